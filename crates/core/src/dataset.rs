@@ -1,0 +1,97 @@
+//! The records of a localisation dataset as the stages see them, independent of where they came
+//! from (the built-in generator, the native on-disk format or the InLoc layout).
+
+use crate::{Grid, Intrinsics, Iso3};
+
+/// A panoramic RGB-D scan in scanner (grid) order: `rows × cols` points in the scan frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Scan {
+    /// Unique name, e.g. `DUC1_024`.
+    pub name: String,
+    /// Floor (building level) the scan belongs to, e.g. `DUC1`.
+    pub floor: String,
+    /// Scan frame → world frame (InLoc's `P_after`).
+    pub world_from_scan: Iso3,
+    /// `rows × cols × 3` point coordinates in the scan frame, metres; NaN where the scanner got
+    /// no return.
+    pub xyz: Grid<f32>,
+    /// `rows × cols × 3` colour at scan time.
+    pub rgb: Grid<u8>,
+}
+
+impl Scan {
+    /// Number of points with a finite position.
+    pub fn valid_points(&self) -> usize {
+        self.xyz.data.chunks_exact(3).filter(|p| p[0].is_finite() && p[1].is_finite() && p[2].is_finite()).count()
+    }
+}
+
+/// A perspective database image cut out of a scan, with per-pixel 3D points.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DbImage {
+    /// Unique name, e.g. `DUC1_024_yaw030_pitch000`.
+    pub name: String,
+    /// Name of the scan it was cut out of.
+    pub scan: String,
+    pub intrinsics: Intrinsics,
+    pub camera_from_world: Iso3,
+    pub rgb: Grid<u8>,
+    /// `height × width × 3` points in the *scan* frame (as InLoc's `XYZcut`), NaN = no point.
+    pub xyz: Grid<f32>,
+    /// ADE20K labels (0..=150) predicted for this image, if a segmentation was run.
+    pub labels: Option<Grid<u16>>,
+}
+
+/// Which query set a query belongs to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Split {
+    /// Used to train TrainPV (the paper's DUC1 training sequences).
+    Train,
+    /// Held out for evaluation (the paper's query set).
+    Test,
+}
+
+impl Split {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Split::Train => "train",
+            Split::Test => "test",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Split> {
+        match s {
+            "train" => Some(Split::Train),
+            "test" => Some(Split::Test),
+            _ => None,
+        }
+    }
+}
+
+/// A query photo with what a segmentation and a normal network predicted for it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Query {
+    pub name: String,
+    pub split: Split,
+    pub intrinsics: Intrinsics,
+    pub rgb: Grid<u8>,
+    /// Reference pose, when known (always for the built-in dataset).
+    pub gt_camera_from_world: Option<Iso3>,
+    /// Predicted ADE20K labels (0..=150), same size as `rgb`.
+    pub labels: Option<Grid<u16>>,
+    /// Predicted unit normals in the camera frame, `height × width × 3`; zero vector = no prediction.
+    pub normals: Option<Grid<f32>>,
+}
+
+/// One pose a localiser proposed for a query, from one retrieved database image.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Candidate {
+    pub query: String,
+    /// 0-based rank in the localiser's own order.
+    pub rank: usize,
+    pub db_image: String,
+    /// `None` where the localiser failed (InLoc writes NaN poses); such candidates are skipped.
+    pub camera_from_world: Option<Iso3>,
+    /// The localiser's score (DensePE: number of inliers).
+    pub score: f64,
+}
