@@ -1,0 +1,270 @@
+//! `ScoreNet`: the score-regression CNN of TrainPV (k×k convolutions + ReLU, then average pooling).
+
+use std::collections::HashMap;
+
+use candle_core::{DType, Device, Tensor, Var};
+use candle_nn::VarMap;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::config::{InvalidPixels, NetSpec};
+use crate::error::{Result, TrainPvError, shape_err};
+use crate::similarity::SimilarityMap;
+
+/// The score-regression network `R` of the paper (§4, Fig. 3).
+///
+/// Layer `i` is a `kernel_size × kernel_size` convolution, stride 1, padding
+/// `kernel_size / 2`, with bias, followed by a ReLU (the last one optionally
+/// without). Channels: 1 → C → … → C → 1. The 1-channel output is average
+/// pooled to one score per map. Tensors are named `conv{i}.weight`
+/// (`out × in × k × k`) and `conv{i}.bias` (`out`).
+pub struct ScoreNet {
+    spec: NetSpec,
+    varmap: VarMap,
+    weights: Vec<Var>,
+    biases: Vec<Var>,
+    dtype: DType,
+}
+
+impl std::fmt::Debug for ScoreNet {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ScoreNet").field("spec", &self.spec).field("dtype", &self.dtype).finish()
+    }
+}
+
+/// Name of layer `i`'s weight tensor.
+pub fn weight_name(i: usize) -> String {
+    format!("conv{i}.weight")
+}
+
+/// Name of layer `i`'s bias tensor.
+pub fn bias_name(i: usize) -> String {
+    format!("conv{i}.bias")
+}
+
+fn check_spec(spec: &NetSpec) -> Result<()> {
+    if spec.layers == 0 || spec.channels == 0 || spec.kernel_size % 2 == 0 {
+        return Err(TrainPvError::Config(format!(
+            "bad network spec: layers {} channels {} kernel {} (need >=1, >=1, odd)",
+            spec.layers, spec.channels, spec.kernel_size
+        )));
+    }
+    Ok(())
+}
+
+/// `(in, out)` channels of every layer.
+pub fn layer_channels(spec: &NetSpec) -> Vec<(usize, usize)> {
+    (0..spec.layers)
+        .map(|i| {
+            let cin = if i == 0 { 1 } else { spec.channels };
+            let cout = if i + 1 == spec.layers { 1 } else { spec.channels };
+            (cin, cout)
+        })
+        .collect()
+}
+
+impl ScoreNet {
+    /// Deterministic initialisation from `seed`, independent of any global RNG:
+    /// PyTorch's `Conv2d` default, i.e. Kaiming-uniform with a = √5 for the
+    /// weights and U(±1/√fan_in) for the biases — both bounds are 1/√fan_in,
+    /// fan_in = in_channels · k². Values are drawn from a ChaCha8 stream, layer
+    /// by layer, weight (row-major) then bias, in f64 and cast to `dtype`.
+    /// `spec.last_bias_init`, when set, overrides the last bias (drawn anyway,
+    /// so the other values do not depend on it).
+    pub fn new_seeded(spec: NetSpec, seed: u64, dtype: DType) -> Result<Self> {
+        check_spec(&spec)?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let k = spec.kernel_size;
+        let mut tensors = HashMap::new();
+        for (i, (cin, cout)) in layer_channels(&spec).into_iter().enumerate() {
+            let fan_in = (cin * k * k) as f64;
+            let bound = 1.0 / fan_in.sqrt();
+            let mut draw =
+                |n: usize| -> Vec<f64> { (0..n).map(|_| (rng.random::<f64>() * 2.0 - 1.0) * bound).collect() };
+            let w = Tensor::from_vec(draw(cout * cin * k * k), (cout, cin, k, k), &Device::Cpu)?;
+            let mut bias = draw(cout);
+            if i + 1 == spec.layers
+                && let Some(v) = spec.last_bias_init
+            {
+                bias.iter_mut().for_each(|b| *b = v);
+            }
+            let b = Tensor::from_vec(bias, cout, &Device::Cpu)?;
+            tensors.insert(weight_name(i), w.to_dtype(dtype)?);
+            tensors.insert(bias_name(i), b.to_dtype(dtype)?);
+        }
+        Self::from_tensors(spec, &tensors, "seeded initialisation", dtype)
+    }
+
+    /// Builds a network from named tensors (see the type docs for names and
+    /// shapes), copying them into fresh variables of `dtype`.
+    pub fn from_tensors(
+        spec: NetSpec,
+        tensors: &HashMap<String, Tensor>,
+        source_name: &str,
+        dtype: DType,
+    ) -> Result<Self> {
+        check_spec(&spec)?;
+        let k = spec.kernel_size;
+        let varmap = VarMap::new();
+        let (mut weights, mut biases) = (Vec::new(), Vec::new());
+        for (i, (cin, cout)) in layer_channels(&spec).into_iter().enumerate() {
+            for (name, shape, list) in
+                [(weight_name(i), vec![cout, cin, k, k], &mut weights), (bias_name(i), vec![cout], &mut biases)]
+            {
+                let t = tensors.get(&name).ok_or_else(|| TrainPvError::MissingKey {
+                    key: name.clone(),
+                    source_name: source_name.to_string(),
+                })?;
+                if t.dims() != shape.as_slice() {
+                    return Err(TrainPvError::WeightShape {
+                        key: name,
+                        source_name: source_name.to_string(),
+                        expected: shape,
+                        got: t.dims().to_vec(),
+                    });
+                }
+                // `copy` detaches from the caller's storage so training never aliases it.
+                let var = Var::from_tensor(&t.to_dtype(dtype)?.copy()?)?;
+                varmap
+                    .data()
+                    .lock()
+                    .map_err(|_| TrainPvError::Invalid("var map lock poisoned".into()))?
+                    .insert(name, var.clone());
+                list.push(var);
+            }
+        }
+        Ok(Self { spec, varmap, weights, biases, dtype })
+    }
+
+    /// Architecture of this network.
+    pub fn spec(&self) -> NetSpec {
+        self.spec
+    }
+
+    /// Element type of the parameters (F32 for training, F64 for gradient checks).
+    pub fn dtype(&self) -> DType {
+        self.dtype
+    }
+
+    /// The candle `VarMap` holding the parameters by name.
+    pub fn varmap(&self) -> &VarMap {
+        &self.varmap
+    }
+
+    /// Trainable variables in a fixed order: conv0.weight, conv0.bias, conv1.weight, ….
+    pub fn vars(&self) -> Vec<Var> {
+        self.weights.iter().zip(&self.biases).flat_map(|(w, b)| [w.clone(), b.clone()]).collect()
+    }
+
+    /// Parameters as `(name, tensor)` in the order of [`ScoreNet::vars`].
+    pub fn named_tensors(&self) -> Vec<(String, Tensor)> {
+        (0..self.spec.layers)
+            .flat_map(|i| {
+                [
+                    (weight_name(i), self.weights[i].as_tensor().clone()),
+                    (bias_name(i), self.biases[i].as_tensor().clone()),
+                ]
+            })
+            .collect()
+    }
+
+    /// Overwrites the parameters with `tensors` (same names and shapes).
+    pub fn load_tensors(&self, tensors: &[(String, Tensor)]) -> Result<()> {
+        let mine = self.vars();
+        if tensors.len() != mine.len() {
+            return Err(shape_err("parameter list", mine.len(), tensors.len()));
+        }
+        for (var, (name, t)) in mine.iter().zip(tensors) {
+            if var.dims() != t.dims() {
+                return Err(TrainPvError::WeightShape {
+                    key: name.clone(),
+                    source_name: "snapshot".into(),
+                    expected: var.dims().to_vec(),
+                    got: t.dims().to_vec(),
+                });
+            }
+            var.set(&t.to_dtype(self.dtype)?)?;
+        }
+        Ok(())
+    }
+
+    /// Scores of `maps` (`N × 1 × H × W`) → `N`, without a validity mask.
+    pub fn forward(&self, maps: &Tensor) -> Result<Tensor> {
+        self.forward_masked(maps, None)
+    }
+
+    /// Scores of `maps` (`N × 1 × H × W`) → `N`.
+    ///
+    /// `valid` (same shape, 1 = valid, 0 = invalid render pixel) zeroes the
+    /// similarity of invalid pixels before the first convolution; with
+    /// [`InvalidPixels::MaskedAverage`] the final average also runs over valid
+    /// pixels only (a map with no valid pixel then scores 0).
+    pub fn forward_masked(&self, maps: &Tensor, valid: Option<&Tensor>) -> Result<Tensor> {
+        let dims = maps.dims();
+        if dims.len() != 4 || dims[1] != 1 || dims[0] == 0 || dims[2] == 0 || dims[3] == 0 {
+            return Err(shape_err("similarity maps tensor", "N x 1 x H x W, all >= 1", format!("{dims:?}")));
+        }
+        let maps = maps.to_dtype(self.dtype)?;
+        let valid = match valid {
+            Some(v) if v.dims() != dims => {
+                return Err(shape_err("valid mask tensor", format!("{dims:?}"), format!("{:?}", v.dims())));
+            }
+            Some(v) => Some(v.to_dtype(self.dtype)?),
+            None => None,
+        };
+        let mut x = match &valid {
+            Some(v) => (&maps * v)?,
+            None => maps,
+        };
+        let pad = self.spec.kernel_size / 2;
+        for i in 0..self.spec.layers {
+            let cout = self.biases[i].dims()[0];
+            x = x.conv2d(self.weights[i].as_tensor(), pad, 1, 1, 1)?;
+            x = x.broadcast_add(&self.biases[i].as_tensor().reshape((1, cout, 1, 1))?)?;
+            if i + 1 < self.spec.layers || self.spec.relu_after_last {
+                x = x.relu()?;
+            }
+        }
+        let x = x.flatten_from(1)?;
+        let scores = match (&valid, self.spec.invalid_pixels) {
+            (Some(v), InvalidPixels::MaskedAverage) => {
+                let v = v.flatten_from(1)?;
+                let count = v.sum(1)?.maximum(1.0)?;
+                (x * v)?.sum(1)?.div(&count)?
+            }
+            _ => x.mean(1)?,
+        };
+        Ok(scores)
+    }
+}
+
+/// Stacks same-sized maps into an `N × 1 × H × W` tensor of `dtype`, with a
+/// mask tensor when any map has a validity mask (maps without one count as all-valid).
+pub fn maps_to_tensors(maps: &[&SimilarityMap], dtype: DType) -> Result<(Tensor, Option<Tensor>)> {
+    let first = maps.first().ok_or_else(|| TrainPvError::Invalid("no similarity maps given".into()))?;
+    let (h, w) = (first.height, first.width);
+    let mut values = Vec::with_capacity(maps.len() * h * w);
+    let any_mask = maps.iter().any(|m| m.valid.is_some());
+    let mut mask = Vec::new();
+    for (i, m) in maps.iter().enumerate() {
+        m.check()?;
+        if (m.height, m.width) != (h, w) {
+            return Err(shape_err(
+                &format!("similarity map {i} (maps of one batch share a size)"),
+                format!("{h}x{w}"),
+                format!("{}x{}", m.height, m.width),
+            ));
+        }
+        values.extend_from_slice(&m.values);
+        if any_mask {
+            match &m.valid {
+                Some(v) => mask.extend(v.iter().map(|&b| if b { 1f32 } else { 0f32 })),
+                None => mask.extend(std::iter::repeat_n(1f32, h * w)),
+            }
+        }
+    }
+    let n = maps.len();
+    let t = Tensor::from_vec(values, (n, 1, h, w), &Device::Cpu)?.to_dtype(dtype)?;
+    let m = if any_mask { Some(Tensor::from_vec(mask, (n, 1, h, w), &Device::Cpu)?.to_dtype(dtype)?) } else { None };
+    Ok((t, m))
+}

@@ -1,0 +1,104 @@
+//! Similarity maps: per-pixel cosine similarity of two dense descriptor grids (paper eq. 8).
+
+use crate::error::{Result, TrainPvError, shape_err};
+
+/// A 1-channel similarity map `S_D` (row-major `height × width`) with an
+/// optional validity mask (`true` = the render has a point there).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SimilarityMap {
+    pub height: usize,
+    pub width: usize,
+    pub values: Vec<f32>,
+    pub valid: Option<Vec<bool>>,
+}
+
+impl SimilarityMap {
+    /// Builds a map, checking lengths and finiteness.
+    pub fn new(height: usize, width: usize, values: Vec<f32>, valid: Option<Vec<bool>>) -> Result<Self> {
+        let map = Self { height, width, values, valid };
+        map.check()?;
+        Ok(map)
+    }
+
+    /// Checks lengths (`values` and `valid` = `height * width`, both > 0) and finiteness.
+    pub fn check(&self) -> Result<()> {
+        let n = self.height * self.width;
+        if n == 0 {
+            return Err(shape_err("similarity map", "height, width >= 1", format!("{}x{}", self.height, self.width)));
+        }
+        if self.values.len() != n {
+            return Err(shape_err(
+                "similarity map values",
+                format!("{n} ({}x{})", self.height, self.width),
+                self.values.len(),
+            ));
+        }
+        if let Some(v) = &self.valid
+            && v.len() != n
+        {
+            return Err(shape_err("similarity map valid mask", n, v.len()));
+        }
+        if let Some(i) = self.values.iter().position(|v| !v.is_finite()) {
+            return Err(TrainPvError::Invalid(format!("similarity map value {i} is not finite ({})", self.values[i])));
+        }
+        Ok(())
+    }
+
+    /// The values with invalid pixels set to 0, i.e. what the network sees.
+    pub fn masked_values(&self) -> Vec<f32> {
+        match &self.valid {
+            None => self.values.clone(),
+            Some(valid) => self.values.iter().zip(valid).map(|(&v, &ok)| if ok { v } else { 0.0 }).collect(),
+        }
+    }
+}
+
+/// Per-pixel cosine similarity of two channel-first (`c × h × w`) descriptor grids.
+///
+/// Each pixel's descriptor is L2-normalised and the two are dotted, giving a
+/// value in [-1, 1] (RootSIFT descriptors are non-negative, so [0, 1]). A pixel
+/// where either descriptor is all-zero (VLFeat zeroes low-contrast descriptors)
+/// gets 0. Accumulates in f64.
+pub fn cosine_similarity_map(
+    photo_desc: &[f32],
+    render_desc: &[f32],
+    c: usize,
+    h: usize,
+    w: usize,
+) -> Result<Vec<f32>> {
+    let n = c * h * w;
+    if c == 0 || h == 0 || w == 0 {
+        return Err(shape_err("descriptor grid", "c, h, w >= 1", format!("{c}x{h}x{w}")));
+    }
+    if photo_desc.len() != n {
+        return Err(shape_err("photo descriptors", format!("{n} ({c}x{h}x{w})"), photo_desc.len()));
+    }
+    if render_desc.len() != n {
+        return Err(shape_err("render descriptors", format!("{n} ({c}x{h}x{w})"), render_desc.len()));
+    }
+    let hw = h * w;
+    let mut dot = vec![0f64; hw];
+    let mut np = vec![0f64; hw];
+    let mut nr = vec![0f64; hw];
+    // Channel-outer loop keeps memory access sequential on channel-first grids.
+    for ch in 0..c {
+        let p = &photo_desc[ch * hw..(ch + 1) * hw];
+        let r = &render_desc[ch * hw..(ch + 1) * hw];
+        for i in 0..hw {
+            let (a, b) = (f64::from(p[i]), f64::from(r[i]));
+            dot[i] += a * b;
+            np[i] += a * a;
+            nr[i] += b * b;
+        }
+    }
+    let mut out = Vec::with_capacity(hw);
+    for i in 0..hw {
+        let denom = (np[i] * nr[i]).sqrt();
+        let v = if denom > 0.0 && denom.is_finite() { dot[i] / denom } else { 0.0 };
+        if !v.is_finite() {
+            return Err(TrainPvError::Invalid(format!("descriptor at pixel {i} is not finite")));
+        }
+        out.push(v as f32);
+    }
+    Ok(out)
+}

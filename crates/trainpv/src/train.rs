@@ -1,0 +1,335 @@
+//! Training (Adam on the cross-entropy of paper eq. 11), evaluation, scoring and model (de)serialisation.
+
+use std::collections::HashMap;
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::config::{SelectionMetric, TrainConfig};
+use crate::error::{Result, TrainPvError};
+use crate::loss::{cross_entropy_tensor, target_distribution, top1_correct};
+use crate::model::{ScoreNet, maps_to_tensors};
+use crate::similarity::SimilarityMap;
+
+/// Layout version of [`TrainedModel::to_safetensors_bytes`]; bump on any change.
+pub const MODEL_FORMAT_VERSION: u32 = 1;
+/// `format` field of a serialised model's metadata.
+pub const MODEL_FORMAT_NAME: &str = "rp-trainpv-scorenet";
+/// The single safetensors metadata key of a serialised model.
+pub const MODEL_METADATA_KEY: &str = "trainpv";
+
+/// What a serialised model carries besides its tensors (as JSON under [`MODEL_METADATA_KEY`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelMetadata {
+    pub format: String,
+    pub format_version: u32,
+    pub config: TrainConfig,
+    pub best_epoch: usize,
+    pub history: Vec<EpochReport>,
+}
+
+/// Salts of the validation-split and shuffle RNG streams, so that they differ
+/// from the weight-initialisation stream seeded with the same `seed`.
+const SPLIT_SALT: u64 = 0x5EED_0000_5B11_7000;
+const SHUFFLE_SALT: u64 = 0x5EED_0000_5AFF_1E00;
+
+/// One candidate pose of a query: its similarity map and its reprojection error `r_i` (pixels).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Candidate {
+    pub map: SimilarityMap,
+    pub reprojection_error_px: f64,
+}
+
+/// One training query: its candidates (all maps of one query share a size).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct QueryExample {
+    pub candidates: Vec<Candidate>,
+}
+
+/// A set of training (or validation) queries.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TrainSet {
+    pub queries: Vec<QueryExample>,
+}
+
+/// Numbers reported after each epoch.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpochReport {
+    /// 1-based epoch number.
+    pub epoch: usize,
+    /// Mean per-query loss over the epoch's training steps (each measured before its update).
+    pub train_loss: f64,
+    /// Mean per-query loss on the validation set after the epoch (None without validation).
+    pub val_loss: Option<f64>,
+    /// Fraction of validation queries whose top-scoring candidate has the minimal `r`.
+    pub val_top1: Option<f64>,
+    /// Whether this epoch is the best so far by the selection metric.
+    pub is_best: bool,
+}
+
+/// A trained scorer: the kept (best) network, the config it was trained with and its history.
+#[derive(Debug)]
+pub struct TrainedModel {
+    pub config: TrainConfig,
+    /// Epoch whose weights are kept (0 = the initial weights, when no epoch ran).
+    pub best_epoch: usize,
+    pub history: Vec<EpochReport>,
+    net: ScoreNet,
+}
+
+struct Prepared {
+    maps: Tensor,
+    mask: Option<Tensor>,
+    target: Tensor,
+    reprojection_errors_px: Vec<f64>,
+}
+
+fn prepare(set: &TrainSet, cfg: &TrainConfig, what: &str) -> Result<Vec<Prepared>> {
+    set.queries
+        .iter()
+        .enumerate()
+        .map(|(qi, q)| {
+            if q.candidates.is_empty() {
+                return Err(TrainPvError::Invalid(format!("{what} query {qi} has no candidates")));
+            }
+            let maps: Vec<&SimilarityMap> = q.candidates.iter().map(|c| &c.map).collect();
+            let (maps, mask) = maps_to_tensors(&maps, DType::F32)
+                .map_err(|e| TrainPvError::Invalid(format!("{what} query {qi}: {e}")))?;
+            let r: Vec<f64> = q.candidates.iter().map(|c| c.reprojection_error_px).collect();
+            let p = target_distribution(&r, cfg.min_reprojection_error_px)
+                .map_err(|e| TrainPvError::Invalid(format!("{what} query {qi}: {e}")))?;
+            let target = Tensor::from_vec(p, r.len(), &Device::Cpu)?.to_dtype(DType::F32)?;
+            Ok(Prepared { maps, mask, target, reprojection_errors_px: r })
+        })
+        .collect()
+}
+
+fn query_loss(net: &ScoreNet, q: &Prepared) -> Result<(Tensor, Tensor)> {
+    let scores = net.forward_masked(&q.maps, q.mask.as_ref())?;
+    let loss = cross_entropy_tensor(&scores, &q.target)?;
+    Ok((loss, scores))
+}
+
+/// Mean loss and top-1 accuracy of `net` on prepared queries (None when empty).
+fn evaluate_prepared(net: &ScoreNet, set: &[Prepared]) -> Result<Option<(f64, f64)>> {
+    if set.is_empty() {
+        return Ok(None);
+    }
+    let (mut loss_sum, mut hits) = (0.0, 0usize);
+    for q in set {
+        let (loss, scores) = query_loss(net, q)?;
+        loss_sum += f64::from(loss.detach().to_scalar::<f32>()?);
+        let s: Vec<f32> = scores.detach().to_vec1()?;
+        hits += usize::from(top1_correct(&s, &q.reprojection_errors_px));
+    }
+    let n = set.len() as f64;
+    Ok(Some((loss_sum / n, hits as f64 / n)))
+}
+
+/// `true` when `(loss, top1)` beats `best` under `metric`.
+fn improves(metric: SelectionMetric, cand: (f64, f64), best: Option<(f64, f64)>) -> bool {
+    let Some(best) = best else { return true };
+    match metric {
+        SelectionMetric::ValLoss => cand.0 < best.0,
+        SelectionMetric::ValTop1 => cand.1 > best.1 || (cand.1 == best.1 && cand.0 < best.0),
+    }
+}
+
+/// Trains a [`ScoreNet`] with Adam on the TrainPV cross-entropy.
+///
+/// Each optimiser step takes `cfg.batch_queries` queries; its loss is the mean
+/// of their per-query losses `-Σ_i p_i log softmax(s)_i`. Validation: `val`
+/// if it has queries; else, when `cfg.validation_fraction > 0`, a seeded
+/// random subset of `data` (at least one query, leaving at least one for
+/// training); else none. With validation the weights of the best epoch by
+/// `cfg.selection_metric` are kept (ties: the earlier epoch); without, those of
+/// the last epoch. `progress` is called after every epoch.
+///
+/// Deterministic: the same inputs and config give bit-identical weights
+/// (see the crate README for the thread-count findings).
+pub fn train(
+    data: &TrainSet,
+    val: &TrainSet,
+    cfg: &TrainConfig,
+    progress: &mut dyn FnMut(EpochReport),
+) -> Result<TrainedModel> {
+    cfg.validate()?;
+    if data.queries.is_empty() {
+        return Err(TrainPvError::Invalid("training set has no queries".into()));
+    }
+    let (train_set, val_set) = if !val.queries.is_empty() || cfg.validation_fraction == 0.0 {
+        (prepare(data, cfg, "training")?, prepare(val, cfg, "validation")?)
+    } else {
+        let n = data.queries.len();
+        if n < 2 {
+            return Err(TrainPvError::Invalid("validation_fraction needs at least 2 training queries".into()));
+        }
+        let n_val = ((n as f64 * cfg.validation_fraction).round() as usize).clamp(1, n - 1);
+        let mut idx: Vec<usize> = (0..n).collect();
+        idx.shuffle(&mut ChaCha8Rng::seed_from_u64(cfg.seed ^ SPLIT_SALT));
+        let (vi, ti) = idx.split_at(n_val);
+        let (mut vi, mut ti) = (vi.to_vec(), ti.to_vec());
+        vi.sort_unstable();
+        ti.sort_unstable();
+        let pick = |ids: &[usize]| TrainSet { queries: ids.iter().map(|&i| data.queries[i].clone()).collect() };
+        (prepare(&pick(&ti), cfg, "training")?, prepare(&pick(&vi), cfg, "validation")?)
+    };
+
+    let net = ScoreNet::new_seeded(cfg.net_spec(), cfg.seed, DType::F32)?;
+    let mut opt = AdamW::new(
+        net.vars(),
+        ParamsAdamW {
+            lr: cfg.learning_rate,
+            beta1: cfg.adam_beta1,
+            beta2: cfg.adam_beta2,
+            eps: cfg.adam_eps,
+            weight_decay: cfg.weight_decay,
+        },
+    )?;
+
+    let mut history = Vec::with_capacity(cfg.epochs);
+    let mut best: Option<(f64, f64)> = None;
+    let mut best_epoch = 0;
+    let mut best_weights: Option<Vec<(String, Tensor)>> = None;
+    for epoch in 1..=cfg.epochs {
+        let mut order: Vec<usize> = (0..train_set.len()).collect();
+        if cfg.shuffle {
+            let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ SHUFFLE_SALT);
+            rng.set_stream(epoch as u64);
+            order.shuffle(&mut rng);
+        }
+        let mut loss_sum = 0.0;
+        for batch in order.chunks(cfg.batch_queries) {
+            let mut total: Option<Tensor> = None;
+            for &qi in batch {
+                let (loss, _) = query_loss(&net, &train_set[qi])?;
+                total = Some(match total {
+                    None => loss,
+                    Some(t) => (t + loss)?,
+                });
+            }
+            let Some(total) = total else { continue };
+            let mean = (total / batch.len() as f64)?;
+            loss_sum += f64::from(mean.to_scalar::<f32>()?) * batch.len() as f64;
+            opt.backward_step(&mean)?;
+        }
+        let train_loss = loss_sum / train_set.len() as f64;
+        let eval = evaluate_prepared(&net, &val_set)?;
+        let is_best = match eval {
+            Some(m) => improves(cfg.selection_metric, m, best),
+            None => true,
+        };
+        if is_best {
+            best = eval;
+            best_epoch = epoch;
+            best_weights =
+                Some(net.named_tensors().into_iter().map(|(n, t)| Ok((n, t.copy()?))).collect::<Result<Vec<_>>>()?);
+        }
+        let report =
+            EpochReport { epoch, train_loss, val_loss: eval.map(|m| m.0), val_top1: eval.map(|m| m.1), is_best };
+        progress(report.clone());
+        history.push(report);
+    }
+    if let Some(w) = &best_weights {
+        net.load_tensors(w)?;
+    }
+    Ok(TrainedModel { config: cfg.clone(), best_epoch, history, net })
+}
+
+/// Scores of `maps`, one per map; see [`TrainedModel::score`].
+pub fn score(model: &TrainedModel, maps: &[SimilarityMap]) -> Result<Vec<f32>> {
+    model.score(maps)
+}
+
+impl TrainedModel {
+    /// A model with freshly initialised (untrained) weights from `cfg.seed`.
+    pub fn untrained(cfg: &TrainConfig) -> Result<Self> {
+        cfg.validate()?;
+        Ok(Self {
+            config: cfg.clone(),
+            best_epoch: 0,
+            history: Vec::new(),
+            net: ScoreNet::new_seeded(cfg.net_spec(), cfg.seed, DType::F32)?,
+        })
+    }
+
+    /// The network.
+    pub fn net(&self) -> &ScoreNet {
+        &self.net
+    }
+
+    /// Scores of `maps` (higher = more likely the right pose), one per map.
+    /// Each map is scored on its own, so a score does not depend on the
+    /// other maps passed along; invalid pixels are handled per `config.invalid_pixels`.
+    pub fn score(&self, maps: &[SimilarityMap]) -> Result<Vec<f32>> {
+        maps.iter()
+            .map(|m| {
+                let (t, mask) = maps_to_tensors(&[m], DType::F32)?;
+                let s = self.net.forward_masked(&t, mask.as_ref())?.detach();
+                Ok(s.to_dtype(DType::F32)?.to_vec1::<f32>()?[0])
+            })
+            .collect()
+    }
+
+    /// Mean loss and top-1 accuracy on `set` (None when `set` is empty).
+    pub fn evaluate(&self, set: &TrainSet) -> Result<Option<(f64, f64)>> {
+        let prepared = prepare(set, &self.config, "evaluation")?;
+        evaluate_prepared(&self.net, &prepared)
+    }
+
+    /// Serialises the weights (f32) as safetensors. The safetensors metadata
+    /// holds one entry, [`MODEL_METADATA_KEY`], whose value is the JSON of
+    /// [`ModelMetadata`] (format name and version, the `TrainConfig`, the kept
+    /// epoch and the history). One entry, because safetensors writes a
+    /// metadata map in hash order: several keys would make the bytes differ
+    /// from run to run.
+    pub fn to_safetensors_bytes(&self) -> Result<Vec<u8>> {
+        let tensors = self
+            .net
+            .named_tensors()
+            .into_iter()
+            .map(|(n, t)| Ok((n, t.to_dtype(DType::F32)?)))
+            .collect::<Result<Vec<_>>>()?;
+        let meta = ModelMetadata {
+            format: MODEL_FORMAT_NAME.to_string(),
+            format_version: MODEL_FORMAT_VERSION,
+            config: self.config.clone(),
+            best_epoch: self.best_epoch,
+            history: self.history.clone(),
+        };
+        let meta = HashMap::from([(MODEL_METADATA_KEY.to_string(), serde_json::to_string(&meta)?)]);
+        safetensors::serialize(tensors.iter().map(|(n, t)| (n.as_str(), t)), Some(meta))
+            .map_err(|e| TrainPvError::SafeTensors(e.to_string()))
+    }
+
+    /// Reads bytes written by [`TrainedModel::to_safetensors_bytes`].
+    pub fn from_safetensors_bytes(bytes: &[u8]) -> Result<Self> {
+        let (_, header) =
+            safetensors::SafeTensors::read_metadata(bytes).map_err(|e| TrainPvError::SafeTensors(e.to_string()))?;
+        let json = header
+            .metadata()
+            .as_ref()
+            .and_then(|m| m.get(MODEL_METADATA_KEY))
+            .ok_or_else(|| TrainPvError::Format(format!("metadata lacks `{MODEL_METADATA_KEY}`")))?;
+        let meta: serde_json::Value = serde_json::from_str(json)?;
+        if meta.get("format").and_then(|v| v.as_str()) != Some(MODEL_FORMAT_NAME) {
+            return Err(TrainPvError::Format(format!("format is not `{MODEL_FORMAT_NAME}`")));
+        }
+        let version = meta.get("format_version").and_then(|v| v.as_u64());
+        if version != Some(u64::from(MODEL_FORMAT_VERSION)) {
+            return Err(TrainPvError::Format(format!(
+                "format_version {version:?}, this code reads {MODEL_FORMAT_VERSION}"
+            )));
+        }
+        let ModelMetadata { config, best_epoch, history, .. } = serde_json::from_value(meta)?;
+        config.validate()?;
+        let tensors = candle_core::safetensors::load_buffer(bytes, &Device::Cpu)?;
+        let net = ScoreNet::from_tensors(config.net_spec(), &tensors, "serialized model", DType::F32)?;
+        Ok(Self { config, best_epoch, history, net })
+    }
+}

@@ -1,0 +1,85 @@
+//! Training on a small synthetic set: the loss falls, ranking beats chance, weights are reproducible.
+
+mod common;
+
+use common::{N_CAND, synthetic_set};
+use rp_trainpv::{TrainConfig, TrainSet, TrainedModel, train};
+
+fn quick_config() -> TrainConfig {
+    TrainConfig { epochs: 12, learning_rate: 2e-3, channels: 8, batch_queries: 2, seed: 3, ..TrainConfig::default() }
+}
+
+#[test]
+fn training_lowers_loss_and_ranks_better_than_chance() {
+    let train_set = synthetic_set(40, 1);
+    let val_set = synthetic_set(20, 2);
+    let cfg = quick_config();
+    let before = TrainedModel::untrained(&cfg).unwrap().evaluate(&val_set).unwrap().unwrap();
+    let mut reports = Vec::new();
+    let model = train(&train_set, &val_set, &cfg, &mut |r| reports.push(r)).unwrap();
+    for r in &reports {
+        eprintln!(
+            "epoch {:2} train {:.4} val {:.4} top1 {:.3} best {}",
+            r.epoch,
+            r.train_loss,
+            r.val_loss.unwrap(),
+            r.val_top1.unwrap(),
+            r.is_best
+        );
+    }
+    let after = model.evaluate(&val_set).unwrap().unwrap();
+    eprintln!("before: loss {:.4} top1 {:.3}; after: loss {:.4} top1 {:.3}", before.0, before.1, after.0, after.1);
+    assert_eq!(reports.len(), cfg.epochs);
+    assert!(reports.last().unwrap().train_loss < reports[0].train_loss);
+    assert!(after.0 < before.0 - 0.1, "val loss {} -> {}", before.0, after.0);
+    let chance = 1.0 / N_CAND as f64;
+    assert!(after.1 >= 3.0 * chance, "val top-1 {} vs chance {chance}", after.1);
+    // The kept epoch is the one with the lowest validation loss.
+    let best = reports.iter().min_by(|a, b| a.val_loss.partial_cmp(&b.val_loss).unwrap()).unwrap();
+    assert_eq!(model.best_epoch, best.epoch);
+    assert!((after.0 - best.val_loss.unwrap()).abs() < 1e-6);
+}
+
+#[test]
+fn same_seed_gives_bit_identical_weights_and_roundtrips() {
+    let data = synthetic_set(6, 5);
+    let cfg = TrainConfig { epochs: 2, validation_fraction: 0.34, ..quick_config() };
+    let a = train(&data, &TrainSet::default(), &cfg, &mut |_| {}).unwrap();
+    let b = train(&data, &TrainSet::default(), &cfg, &mut |_| {}).unwrap();
+    let bytes = a.to_safetensors_bytes().unwrap();
+    assert_eq!(bytes, b.to_safetensors_bytes().unwrap());
+    let c = train(&data, &TrainSet::default(), &TrainConfig { seed: 4, ..cfg.clone() }, &mut |_| {}).unwrap();
+    assert_ne!(bytes, c.to_safetensors_bytes().unwrap());
+
+    let back = TrainedModel::from_safetensors_bytes(&bytes).unwrap();
+    assert_eq!(back.config, cfg);
+    assert_eq!(back.best_epoch, a.best_epoch);
+    assert_eq!(back.history, a.history);
+    let maps: Vec<_> = data.queries[0].candidates.iter().map(|c| c.map.clone()).collect();
+    assert_eq!(a.score(&maps).unwrap(), back.score(&maps).unwrap());
+    assert_eq!(back.to_safetensors_bytes().unwrap(), bytes);
+}
+
+#[test]
+fn bad_inputs_are_errors_not_panics() {
+    let cfg = quick_config();
+    let empty = TrainSet::default();
+    assert!(train(&empty, &empty, &cfg, &mut |_| {}).is_err());
+    let mut data = synthetic_set(2, 9);
+    data.queries[1].candidates[2].reprojection_error_px = -1.0;
+    assert!(train(&data, &empty, &cfg, &mut |_| {}).is_err());
+    let mut data = synthetic_set(2, 9);
+    data.queries[0].candidates[1].map.values.pop();
+    let err = train(&data, &empty, &cfg, &mut |_| {}).unwrap_err();
+    assert!(err.to_string().contains("query 0"), "{err}");
+    let mut data = synthetic_set(2, 9);
+    data.queries[0].candidates.clear();
+    assert!(train(&data, &empty, &cfg, &mut |_| {}).is_err());
+    let bad = TrainConfig { kernel_size: 4, ..cfg.clone() };
+    assert!(train(&synthetic_set(2, 9), &empty, &bad, &mut |_| {}).is_err());
+    assert!(TrainedModel::from_safetensors_bytes(b"not a model").is_err());
+    // deny_unknown_fields
+    assert!(serde_json::from_str::<TrainConfig>(r#"{"epochs": 3, "lr": 1.0}"#).is_err());
+    let parsed: TrainConfig = serde_json::from_str(r#"{"epochs": 3}"#).unwrap();
+    assert_eq!(parsed, TrainConfig { epochs: 3, ..TrainConfig::default() });
+}
