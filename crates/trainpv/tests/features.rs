@@ -59,6 +59,63 @@ fn resnet18_layer3_has_stride_16_and_256_channels() {
     assert!(net.extract(&DenseGrid::new(1, h, w, vec![0.0; h * w]).unwrap()).is_err());
 }
 
+/// Unfolded eval-mode reference: conv → BatchNorm with running stats, max-pool padded with −∞.
+fn reference_forward(sd: &HashMap<String, Tensor>, x: &Tensor) -> Tensor {
+    let t = |k: &str| sd[k].clone();
+    let conv_bn = |x: &Tensor, conv: &str, bn: &str, stride: usize, pad: usize| -> Tensor {
+        let y = x.conv2d(&t(&format!("{conv}.weight")), pad, stride, 1, 1).unwrap();
+        let c = y.dims()[1];
+        let r = |k: &str| t(&format!("{bn}.{k}")).reshape((1, c, 1, 1)).unwrap();
+        let norm = y.broadcast_sub(&r("running_mean")).unwrap();
+        let norm = norm.broadcast_div(&(r("running_var") + 1e-5).unwrap().sqrt().unwrap()).unwrap();
+        norm.broadcast_mul(&r("weight")).unwrap().broadcast_add(&r("bias")).unwrap()
+    };
+    let y = conv_bn(x, "conv1", "bn1", 2, 3).relu().unwrap();
+    let (n, c, h, w) = y.dims4().unwrap();
+    let neg = |h: usize, w: usize| Tensor::full(-1e30f32, (n, c, h, w), &Device::Cpu).unwrap();
+    let y = Tensor::cat(&[&neg(1, w), &y, &neg(1, w)], 2).unwrap();
+    let y = Tensor::cat(&[&neg(h + 2, 1), &y, &neg(h + 2, 1)], 3).unwrap();
+    let mut y = y.max_pool2d_with_stride(3, 2).unwrap();
+    for (p, stride, down) in [
+        ("layer1.0", 1, false),
+        ("layer1.1", 1, false),
+        ("layer2.0", 2, true),
+        ("layer2.1", 1, false),
+        ("layer3.0", 2, true),
+        ("layer3.1", 1, false),
+    ] {
+        let a = conv_bn(&y, &format!("{p}.conv1"), &format!("{p}.bn1"), stride, 1).relu().unwrap();
+        let a = conv_bn(&a, &format!("{p}.conv2"), &format!("{p}.bn2"), 1, 1);
+        let skip = if down {
+            conv_bn(&y, &format!("{p}.downsample.0"), &format!("{p}.downsample.1"), stride, 0)
+        } else {
+            y.clone()
+        };
+        y = (a + skip).unwrap().relu().unwrap();
+    }
+    y
+}
+
+#[test]
+fn resnet18_matches_unfolded_batchnorm_reference() {
+    let sd = random_state_dict(4);
+    let net = ResNet18Conv4::from_tensors(&sd, "in-memory").unwrap();
+    let (h, w) = (48, 40);
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let img: Vec<f32> = (0..3 * h * w).map(|_| rng.random()).collect();
+    let out = net.extract(&DenseGrid::new(3, h, w, img.clone()).unwrap()).unwrap();
+    // Reference on the ImageNet-normalised image.
+    let mean = [0.485f32, 0.456, 0.406];
+    let std = [0.229f32, 0.224, 0.225];
+    let norm: Vec<f32> = img.iter().enumerate().map(|(i, v)| (v - mean[i / (h * w)]) / std[i / (h * w)]).collect();
+    let x = Tensor::from_vec(norm, (1, 3, h, w), &Device::Cpu).unwrap();
+    let reference: Vec<f32> = reference_forward(&sd, &x).flatten_all().unwrap().to_vec1().unwrap();
+    assert_eq!(reference.len(), out.data.len());
+    let scale = reference.iter().fold(0f32, |m, v| m.max(v.abs()));
+    let max_diff = reference.iter().zip(&out.data).fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+    assert!(scale > 0.0 && max_diff <= 1e-4 * scale, "max diff {max_diff} at scale {scale}");
+}
+
 #[test]
 fn resnet18_missing_key_names_key_and_file() {
     let dir = tempfile::tempdir().unwrap();
