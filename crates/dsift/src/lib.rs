@@ -1,0 +1,338 @@
+//! Dense SIFT / RootSIFT on a regular grid, matching VLFeat 0.9.21 `vl_phow` as InLoc's
+//! DensePV calls it: `vl_phow(im, 'sizes', 8, 'step', 4)` then RootSIFT.
+//!
+//! The pipeline, with every number a field of [`DsiftConfig`] (defaults = InLoc's values):
+//!
+//! 1. Gaussian smoothing with `sigma = bin_size / magnif` (`vl_imsmooth_f`);
+//! 2. gradients split into 8 orientation bins (`vl_dsift_process`);
+//! 3. spatial binning into 4 x 4 bins of `bin_size` pixels, with the 'Fast' flat window
+//!    (triangular kernels by running sums, each bin reweighted by the mean of a Gaussian
+//!    window of `window_size` bins) or the exact Gaussian window;
+//! 4. VLFeat's normalisation (L2, clamp at 0.2, L2) and frame contrast (the descriptor mass
+//!    VLFeat reports as the frame "norm");
+//! 5. `vl_phow`'s uint8 conversion `min(255, 512 x)` and the zeroing of descriptors whose
+//!    contrast is below `contrast_threshold`;
+//! 6. RootSIFT: `sqrt(x / (sum |x| + eps))`.
+//!
+//! Steps 1-5 reproduce VLFeat's float arithmetic operation by operation; the golden test
+//! (`tests/golden.rs`, data from `tools/make_golden.sh`) checks it against VLFeat itself.
+//!
+//! Descriptors use VLFeat's C bin ordering: index `(biny * 4 + binx) * 8 + orientation`,
+//! orientation `t` covering angle `t * 45` degrees of `atan2(gy, gx)` in image coordinates
+//! (x right, y down). The core is single-threaded; callers parallelise across images.
+
+mod descriptor;
+mod flat;
+mod gauss;
+mod gradient;
+mod smooth;
+mod vlmath;
+mod zscore;
+
+pub use descriptor::{descriptor_distance, root_sift};
+pub use zscore::zscore_masked;
+
+use serde::{Deserialize, Serialize};
+
+/// Number of orientation bins of a SIFT descriptor (VLFeat's `numBinT`).
+pub const NUM_ORIENTATIONS: usize = 8;
+/// Number of spatial bins along x and along y (VLFeat's `numBinX`, `numBinY`).
+pub const NUM_BINS_XY: usize = 4;
+/// Length of one descriptor.
+pub const DESCRIPTOR_LEN: usize = NUM_BINS_XY * NUM_BINS_XY * NUM_ORIENTATIONS;
+
+/// Dense SIFT parameters. `Default` gives InLoc's DensePV settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DsiftConfig {
+    /// Spatial bin size in pixels (`vl_phow` 'sizes'; InLoc: 8).
+    pub bin_size: usize,
+    /// Grid step in pixels (InLoc: 4).
+    pub step: usize,
+    /// Smoothing sigma is `bin_size / magnif` (`vl_phow` 'Magnif', 6).
+    pub magnif: f64,
+    /// Smooth the image before computing gradients (`vl_phow` always does).
+    pub smoothing: bool,
+    /// Gaussian window size in bins (`vl_phow` 'WindowSize', 1.5).
+    pub window_size: f64,
+    /// Flat-window approximation of the Gaussian spatial weighting (`vl_phow` 'Fast', true).
+    pub fast: bool,
+    /// Descriptors whose contrast is below this are zeroed (`vl_phow` 'ContrastThreshold',
+    /// 0.005; 0 disables). Compared in double precision, as MATLAB does.
+    pub contrast_threshold: f64,
+    /// `true`: `vl_phow`'s default uint8 descriptors, `trunc(min(255, 512 x))`;
+    /// `false`: its 'FloatDescriptors' output `min(255, 512 x)` without truncation.
+    pub quantize_u8: bool,
+    /// Replace each descriptor by its RootSIFT, `sqrt(x / (sum |x| + root_sift_eps))`.
+    pub root_sift: bool,
+    /// The L1 regulariser of RootSIFT (InLoc's `relja_rootsift`: 1e-12).
+    pub root_sift_eps: f32,
+}
+
+impl Default for DsiftConfig {
+    fn default() -> Self {
+        Self {
+            bin_size: 8,
+            step: 4,
+            magnif: 6.0,
+            smoothing: true,
+            window_size: 1.5,
+            fast: true,
+            contrast_threshold: 0.005,
+            quantize_u8: true,
+            root_sift: true,
+            root_sift_eps: 1e-12,
+        }
+    }
+}
+
+impl DsiftConfig {
+    /// The configuration VLFeat's `vl_phow(im, 'sizes', 8, 'step', 4)` uses, without RootSIFT.
+    pub fn vl_phow() -> Self {
+        Self {
+            root_sift: false,
+            ..Self::default()
+        }
+    }
+
+    /// Checks that the parameters describe a computable descriptor.
+    pub fn validate(&self) -> Result<(), DsiftError> {
+        let bad = |what: &str| Err(DsiftError::InvalidConfig(what.to_string()));
+        if self.bin_size == 0 {
+            return bad("bin_size must be at least 1");
+        }
+        if self.step == 0 {
+            return bad("step must be at least 1");
+        }
+        if self.smoothing && !(self.magnif.is_finite() && self.magnif > 0.0) {
+            return bad("magnif must be finite and positive");
+        }
+        if !(self.window_size.is_finite() && self.window_size > 0.0) {
+            return bad("window_size must be finite and positive");
+        }
+        if !self.contrast_threshold.is_finite() {
+            return bad("contrast_threshold must be finite");
+        }
+        if !(self.root_sift_eps.is_finite() && self.root_sift_eps >= 0.0) {
+            return bad("root_sift_eps must be finite and non-negative");
+        }
+        Ok(())
+    }
+
+    /// Side of the square a descriptor's bins span, in pixels: `3 bin_size + 1` (VLFeat's
+    /// frame size); images smaller than this along either axis have no descriptor.
+    pub fn frame_size(&self) -> usize {
+        self.bin_size * (NUM_BINS_XY - 1) + 1
+    }
+}
+
+/// Errors of [`try_dense_sift`].
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DsiftError {
+    /// The pixel buffer does not hold `width * height` values.
+    #[error("image buffer holds {len} values, expected {width} x {height}")]
+    BufferSize {
+        /// Buffer length.
+        len: usize,
+        /// Image width.
+        width: usize,
+        /// Image height.
+        height: usize,
+    },
+    /// The image is smaller than one descriptor frame.
+    #[error("image {width} x {height} is smaller than one descriptor frame of {frame} x {frame}")]
+    TooSmall {
+        /// Image width.
+        width: usize,
+        /// Image height.
+        height: usize,
+        /// Frame side, `3 bin_size + 1`.
+        frame: usize,
+    },
+    /// A configuration field is out of range.
+    #[error("invalid dense SIFT configuration: {0}")]
+    InvalidConfig(String),
+}
+
+/// Dense descriptors on a regular grid.
+///
+/// Descriptor `k = j * num_x + i` (row-major over the grid) is centred on pixel
+/// `(x0 + i * step, y0 + j * step)` (0-based). VLFeat's exact centre is `1.5 bin_size` from
+/// the frame origin; for an odd `bin_size` that is half a pixel right of / below `(x0, y0)`.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct DenseDescriptors {
+    /// Grid columns.
+    pub num_x: usize,
+    /// Grid rows.
+    pub num_y: usize,
+    /// Centre x of the first column, 0-based pixels.
+    pub x0: usize,
+    /// Centre y of the first row, 0-based pixels.
+    pub y0: usize,
+    /// Grid step in pixels.
+    pub step: usize,
+    /// Per-descriptor contrast: the mass VLFeat reports as the frame norm.
+    pub contrast: Vec<f32>,
+    /// `num_x * num_y` descriptors of [`DESCRIPTOR_LEN`] values each.
+    pub descriptors: Vec<f32>,
+}
+
+impl DenseDescriptors {
+    /// Number of descriptors.
+    pub fn len(&self) -> usize {
+        self.num_x * self.num_y
+    }
+
+    /// True when the grid is empty.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Descriptor `k` (`None` past the end).
+    pub fn descriptor(&self, k: usize) -> Option<&[f32]> {
+        self.descriptors
+            .get(k * DESCRIPTOR_LEN..(k + 1) * DESCRIPTOR_LEN)
+    }
+
+    /// 0-based centre pixel `(x, y)` of descriptor `k`.
+    pub fn centre(&self, k: usize) -> (usize, usize) {
+        let (i, j) = (k % self.num_x.max(1), k / self.num_x.max(1));
+        (self.x0 + i * self.step, self.y0 + j * self.step)
+    }
+
+    fn empty(step: usize) -> Self {
+        Self {
+            step,
+            ..Self::default()
+        }
+    }
+}
+
+/// Offset of spatial bin `bin_index` from the descriptor centre, in bins:
+/// VLFeat's `binIndex - 0.5 (numBins - 1)` in single precision.
+pub(crate) fn bin_offset(bin_index: usize) -> f32 {
+    bin_index as f32 - 0.5f32 * (NUM_BINS_XY - 1) as f32
+}
+
+/// Number of frames along an axis of `len` pixels (VLFeat, bounds = whole image).
+fn frames_along(len: usize, cfg: &DsiftConfig) -> usize {
+    let span = cfg.bin_size * (NUM_BINS_XY - 1);
+    if len == 0 || len - 1 < span {
+        0
+    } else {
+        (len - 1 - span) / cfg.step + 1
+    }
+}
+
+/// Dense SIFT of a grayscale `width x height` row-major image, as configured by `cfg`.
+///
+/// Never panics: for an image smaller than one descriptor frame ([`DsiftConfig::frame_size`]),
+/// a buffer whose length is not `width * height`, or an invalid `cfg`, the result is empty
+/// (`num_x = num_y = 0`); [`try_dense_sift`] says which.
+pub fn dense_sift(img: &[f32], width: usize, height: usize, cfg: &DsiftConfig) -> DenseDescriptors {
+    try_dense_sift(img, width, height, cfg).unwrap_or_else(|_| DenseDescriptors::empty(cfg.step))
+}
+
+/// Like [`dense_sift`], but reports why no descriptor can be computed.
+pub fn try_dense_sift(
+    img: &[f32],
+    width: usize,
+    height: usize,
+    cfg: &DsiftConfig,
+) -> Result<DenseDescriptors, DsiftError> {
+    cfg.validate()?;
+    if width.checked_mul(height) != Some(img.len()) {
+        return Err(DsiftError::BufferSize {
+            len: img.len(),
+            width,
+            height,
+        });
+    }
+    let (num_x, num_y) = (frames_along(width, cfg), frames_along(height, cfg));
+    if num_x == 0 || num_y == 0 {
+        return Err(DsiftError::TooSmall {
+            width,
+            height,
+            frame: cfg.frame_size(),
+        });
+    }
+
+    let smoothed;
+    let image = if cfg.smoothing {
+        smoothed = smooth::smooth(img, width, height, cfg.bin_size as f64 / cfg.magnif);
+        &smoothed[..]
+    } else {
+        img
+    };
+    let grads = gradient::oriented_gradients(image, width, height);
+
+    let bs = cfg.bin_size;
+    let n_frames = num_x * num_y;
+    let (contrast, descriptors) = if cfg.fast {
+        let rows = sample_positions(num_y, cfg);
+        let cols = sample_positions(num_x, cfg);
+        let sampled = flat::flat_binning(&grads, width, height, bs, &rows, &cols);
+        let row_of = index_of(&rows, height);
+        let col_of = index_of(&cols, width);
+        let weights = descriptor::flat_window_weights(bs, cfg.window_size);
+        descriptor::finish(n_frames, cfg, |frame, out| {
+            let (i, j) = (frame % num_x, frame / num_x);
+            for biny in 0..NUM_BINS_XY {
+                let ri = row_of[j * cfg.step + biny * bs];
+                for binx in 0..NUM_BINS_XY {
+                    let ci = col_of[i * cfg.step + binx * bs];
+                    let w = weights[biny * NUM_BINS_XY + binx];
+                    let src = &sampled.values[(ri * sampled.n_cols + ci) * NUM_ORIENTATIONS..]
+                        [..NUM_ORIENTATIONS];
+                    let dst = &mut out[(biny * NUM_BINS_XY + binx) * NUM_ORIENTATIONS..]
+                        [..NUM_ORIENTATIONS];
+                    for (d, &s) in dst.iter_mut().zip(src) {
+                        *d = w * s;
+                    }
+                }
+            }
+        })
+    } else {
+        let raw = gauss::gaussian_binning(
+            &grads,
+            width,
+            height,
+            bs,
+            cfg.step,
+            num_x,
+            num_y,
+            cfg.window_size,
+        );
+        descriptor::finish(n_frames, cfg, |frame, out| {
+            out.copy_from_slice(&raw[frame * DESCRIPTOR_LEN..(frame + 1) * DESCRIPTOR_LEN]);
+        })
+    };
+
+    Ok(DenseDescriptors {
+        num_x,
+        num_y,
+        x0: bs * (NUM_BINS_XY - 1) / 2,
+        y0: bs * (NUM_BINS_XY - 1) / 2,
+        step: cfg.step,
+        contrast,
+        descriptors,
+    })
+}
+
+/// Sorted, unique pixel positions where some frame samples a spatial bin along an axis.
+fn sample_positions(num_frames: usize, cfg: &DsiftConfig) -> Vec<usize> {
+    let mut v: Vec<usize> = (0..num_frames)
+        .flat_map(|f| (0..NUM_BINS_XY).map(move |b| f * cfg.step + b * cfg.bin_size))
+        .collect();
+    v.sort_unstable();
+    v.dedup();
+    v
+}
+
+fn index_of(positions: &[usize], len: usize) -> Vec<usize> {
+    let mut idx = vec![usize::MAX; len];
+    for (i, &p) in positions.iter().enumerate() {
+        idx[p] = i;
+    }
+    idx
+}

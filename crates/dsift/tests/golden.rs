@@ -1,0 +1,224 @@
+//! Agreement with VLFeat 0.9.21: compares rp-dsift with golden data written by
+//! `tools/make_golden.sh` (VLFeat's vl_imsmooth_f + vl_dsift with vl_phow's settings).
+//!
+//! Run with `--nocapture` to see the agreement figures.
+
+use rp_dsift::{DESCRIPTOR_LEN, DenseDescriptors, DsiftConfig, dense_sift};
+use std::path::{Path, PathBuf};
+
+/// Minimum fraction of uint8 entries that must equal VLFeat's exactly.
+const MIN_EXACT_U8_FRACTION: f64 = 1.0;
+/// Largest tolerated uint8 difference (in quantisation steps).
+const MAX_U8_ABS_DIFF: u32 = 0;
+/// Largest tolerated relative contrast difference.
+const MAX_CONTRAST_REL_DIFF: f32 = 0.0;
+/// Largest tolerated float-descriptor difference (descriptor scaled by 512, as vl_phow).
+const MAX_FLOAT_ABS_DIFF: f32 = 0.0;
+
+fn data_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data")
+}
+
+struct Golden {
+    width: usize,
+    height: usize,
+    input_kind: u32,
+    num_x: usize,
+    num_y: usize,
+    row_stride: usize,
+    flat_window: bool,
+    first: (f64, f64),
+    last: (f64, f64),
+    contrast: Vec<f32>,
+    descr: Vec<u8>,
+    fdescr: Option<Vec<f32>>,
+}
+
+struct Reader<'a>(&'a [u8]);
+
+impl Reader<'_> {
+    fn take(&mut self, n: usize) -> &[u8] {
+        let (a, b) = self.0.split_at(n);
+        self.0 = b;
+        a
+    }
+    fn u32(&mut self) -> u32 {
+        u32::from_le_bytes(self.take(4).try_into().unwrap())
+    }
+    fn f64(&mut self) -> f64 {
+        f64::from_le_bytes(self.take(8).try_into().unwrap())
+    }
+    fn f32s(&mut self, n: usize) -> Vec<f32> {
+        self.take(4 * n)
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+            .collect()
+    }
+}
+
+fn load_golden(name: &str) -> Golden {
+    let bytes = std::fs::read(data_dir().join(format!("{name}.golden"))).unwrap();
+    let mut r = Reader(&bytes);
+    assert_eq!(r.take(8), b"RPDSGLD1");
+    let (width, height, input_kind) = (r.u32() as usize, r.u32() as usize, r.u32());
+    let (num_x, num_y, row_stride) = (r.u32() as usize, r.u32() as usize, r.u32() as usize);
+    let has_float = r.u32() == 1;
+    let flat_window = r.u32() == 1;
+    let first = (r.f64(), r.f64());
+    let last = (r.f64(), r.f64());
+    let n = num_x * num_y;
+    let contrast = r.f32s(n);
+    let kept = n.div_ceil(row_stride);
+    let descr = r.take(kept * DESCRIPTOR_LEN).to_vec();
+    let fdescr = has_float.then(|| r.f32s(kept * DESCRIPTOR_LEN));
+    assert!(r.0.is_empty(), "trailing bytes in {name}");
+    Golden {
+        width,
+        height,
+        input_kind,
+        num_x,
+        num_y,
+        row_stride,
+        flat_window,
+        first,
+        last,
+        contrast,
+        descr,
+        fdescr,
+    }
+}
+
+fn load_pgm(name: &str) -> (Vec<u8>, usize, usize) {
+    let bytes = std::fs::read(data_dir().join(name)).unwrap();
+    // "P5\n<w> <h>\n255\n" header written by vlfeat_golden.c
+    let mut fields = Vec::new();
+    let mut pos = 0;
+    while fields.len() < 4 {
+        while bytes[pos].is_ascii_whitespace() {
+            pos += 1;
+        }
+        let start = pos;
+        while !bytes[pos].is_ascii_whitespace() {
+            pos += 1;
+        }
+        fields.push(String::from_utf8(bytes[start..pos].to_vec()).unwrap());
+    }
+    assert_eq!(fields[0], "P5");
+    let (w, h): (usize, usize) = (fields[1].parse().unwrap(), fields[2].parse().unwrap());
+    (bytes[pos + 1..pos + 1 + w * h].to_vec(), w, h)
+}
+
+fn input(pixels: &[u8], kind: u32) -> Vec<f32> {
+    match kind {
+        0 => pixels.iter().map(|&v| v as f32 / 255.0).collect(),
+        1 => pixels.iter().map(|&v| (v as f32 - 120.0) / 50.0).collect(),
+        k => panic!("unknown input kind {k}"),
+    }
+}
+
+fn run(g: &Golden, pgm: &str, quantize_u8: bool) -> DenseDescriptors {
+    let (pixels, w, h) = load_pgm(pgm);
+    assert_eq!((w, h), (g.width, g.height));
+    let cfg = DsiftConfig {
+        fast: g.flat_window,
+        quantize_u8,
+        root_sift: false,
+        ..DsiftConfig::default()
+    };
+    dense_sift(&input(&pixels, g.input_kind), w, h, &cfg)
+}
+
+fn check(name: &str, pgm: &str) {
+    let g = load_golden(name);
+    let d = run(&g, pgm, true);
+    assert_eq!((d.num_x, d.num_y), (g.num_x, g.num_y), "{name}: grid");
+    let n = d.len();
+    let (cx, cy) = d.centre(0);
+    assert_eq!((cx as f64, cy as f64), g.first, "{name}: first centre");
+    let (cx, cy) = d.centre(n - 1);
+    assert_eq!((cx as f64, cy as f64), g.last, "{name}: last centre");
+
+    let mut contrast_equal = 0;
+    let mut contrast_rel = 0.0f32;
+    for (a, b) in d.contrast.iter().zip(&g.contrast) {
+        contrast_equal += (a.to_bits() == b.to_bits()) as usize;
+        contrast_rel = contrast_rel.max((a - b).abs() / b.abs().max(f32::MIN_POSITIVE));
+    }
+
+    let (mut equal, mut total, mut max_diff) = (0usize, 0usize, 0u32);
+    for (row, k) in (0..n).step_by(g.row_stride).enumerate() {
+        let ours = d.descriptor(k).unwrap();
+        let theirs = &g.descr[row * DESCRIPTOR_LEN..(row + 1) * DESCRIPTOR_LEN];
+        for (&a, &b) in ours.iter().zip(theirs) {
+            let diff = (a as i64 - b as i64).unsigned_abs() as u32;
+            assert_eq!(a, a.trunc(), "{name}: quantised value {a} not an integer");
+            max_diff = max_diff.max(diff);
+            equal += (diff == 0) as usize;
+            total += 1;
+        }
+    }
+    let fraction = equal as f64 / total as f64;
+    let nonzero = g.descr.iter().filter(|&&v| v != 0).count();
+    // Guards against vacuous agreement (e.g. both sides all zero).
+    assert!(nonzero * 10 > g.descr.len(), "{name}: golden data mostly zero");
+    eprintln!(
+        "{name}: {n} descriptors ({}x{}), {total} uint8 entries compared: \
+         exact {:.6} ({equal}/{total}), max |diff| {max_diff}, {nonzero} non-zero; \
+         contrast bit-equal {contrast_equal}/{n}, max rel diff {contrast_rel:e}",
+        g.num_x, g.num_y, fraction
+    );
+
+    if let Some(fdescr) = &g.fdescr {
+        let f = run(&g, pgm, false);
+        let mut max_f = 0.0f32;
+        let mut bit_equal = 0usize;
+        for (row, k) in (0..n).step_by(g.row_stride).enumerate() {
+            let ours = f.descriptor(k).unwrap();
+            let theirs = &fdescr[row * DESCRIPTOR_LEN..(row + 1) * DESCRIPTOR_LEN];
+            for (a, b) in ours.iter().zip(theirs) {
+                max_f = max_f.max((a - b).abs());
+                bit_equal += (a.to_bits() == b.to_bits()) as usize;
+            }
+        }
+        eprintln!(
+            "{name}: float descriptors (512 x, clamped at 255): max |diff| {max_f:e}, \
+             bit-equal {bit_equal}/{total}"
+        );
+        assert!(max_f <= MAX_FLOAT_ABS_DIFF, "{name}: float drift {max_f}");
+    }
+
+    assert!(
+        contrast_rel <= MAX_CONTRAST_REL_DIFF,
+        "{name}: contrast drift {contrast_rel}"
+    );
+    assert!(max_diff <= MAX_U8_ABS_DIFF, "{name}: uint8 drift {max_diff}");
+    assert!(
+        fraction >= MIN_EXACT_U8_FRACTION,
+        "{name}: only {fraction} of uint8 entries equal"
+    );
+}
+
+#[test]
+fn indoor_504x378_unit_matches_vlfeat() {
+    check("indoor_504x378_unit", "indoor_504x378.pgm");
+}
+
+#[test]
+fn indoor_504x378_zscore_matches_vlfeat() {
+    check("indoor_504x378_zscore", "indoor_504x378.pgm");
+}
+
+#[test]
+fn indoor_131x97_unit_matches_vlfeat() {
+    check("indoor_131x97_unit", "indoor_131x97.pgm");
+}
+
+#[test]
+fn indoor_131x97_zscore_matches_vlfeat() {
+    check("indoor_131x97_zscore", "indoor_131x97.pgm");
+}
+
+#[test]
+fn indoor_131x97_gaussian_window_matches_vlfeat() {
+    check("indoor_131x97_unit_gauss", "indoor_131x97.pgm");
+}
