@@ -932,7 +932,8 @@ impl Src<'_> {
         let total = h.numel.checked_mul(nf).ok_or_else(|| self.malformed(at, "struct too large"))?;
         let mut values = Vec::with_capacity(self.container_capacity(total));
         let base = self.path.len();
-        for e in 0..h.numel {
+        // A struct without fields holds no values, however many elements it has.
+        for e in 0..if nf == 0 { 0 } else { h.numel } {
             for f in &field_names {
                 let _ = write!(self.path, "({}).{}", e + 1, f);
                 values.push(self.read_nested(opts, depth)?);

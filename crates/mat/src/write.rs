@@ -238,7 +238,7 @@ fn matrix_size(name: &str, v: &Value) -> u64 {
     let body = match v {
         Value::Numeric(a) => element_size(a.data.len() as u64 * numeric_mi(&a.data).size() as u64),
         Value::Logical(a) => element_size(a.data.len() as u64),
-        Value::Char(a) => element_size(2 * a.data.len() as u64),
+        Value::Char(a) => element_size(char_payload(&a.data, Endian::Little).1.len() as u64),
         Value::Cell(c) => c.data.iter().map(|e| 8 + matrix_size("", e)).sum(),
         Value::Struct(s) => {
             let len = field_name_len(&s.field_names);
@@ -248,6 +248,21 @@ fn matrix_size(name: &str, v: &Value) -> u64 {
         }
     };
     header + body
+}
+
+/// Char data as miUTF8 (what scipy writes and MATLAB reads; scipy misreads non-ASCII
+/// miUINT16 data by default), or as miUINT16 code units when the text is not valid UTF-16.
+fn char_payload(units: &[u16], endian: Endian) -> (MiType, Vec<u8>) {
+    match String::from_utf16(units) {
+        Ok(s) => (MiType::Utf8, s.into_bytes()),
+        Err(_) => {
+            let mut b = Vec::with_capacity(2 * units.len());
+            for &u in units {
+                b.extend_from_slice(&endian.u16_bytes(u));
+            }
+            (MiType::UInt16, b)
+        }
+    }
 }
 
 /// Bytes reserved per field name: longest name plus a terminating NUL.
@@ -315,11 +330,8 @@ impl<W: Write> Enc<W> {
                 self.element(MiType::UInt8, &b)?;
             }
             Value::Char(a) => {
-                let mut b = Vec::with_capacity(2 * a.data.len());
-                for &u in &a.data {
-                    b.extend_from_slice(&self.endian.u16_bytes(u));
-                }
-                self.element(MiType::UInt16, &b)?;
+                let (ty, b) = char_payload(&a.data, self.endian);
+                self.element(ty, &b)?;
             }
             Value::Cell(c) => {
                 for e in &c.data {
