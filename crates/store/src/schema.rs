@@ -1,0 +1,121 @@
+//! The SQLite schema and its migrations. The schema version lives in `meta`; each migration
+//! moves the database one version up inside one transaction.
+
+use rusqlite::Connection;
+
+use crate::records::all_tables;
+
+/// Schema version this build writes. A database with a higher version is refused.
+pub const SCHEMA_VERSION: u32 = 1;
+
+const CORE_V1: &str = "
+CREATE TABLE IF NOT EXISTS meta(key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE runs(
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    stage TEXT NOT NULL,
+    code_version INTEGER NOT NULL,
+    config_hash TEXT NOT NULL,
+    config_json TEXT NOT NULL,
+    pid INTEGER NOT NULL,
+    threads INTEGER NOT NULL,
+    started_at TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ','now')),
+    finished_at TEXT,
+    status TEXT NOT NULL CHECK (status IN ('running','ok','failed','interrupted')),
+    items_total INTEGER NOT NULL DEFAULT 0,
+    items_computed INTEGER NOT NULL DEFAULT 0,
+    items_cached INTEGER NOT NULL DEFAULT 0,
+    items_skipped INTEGER NOT NULL DEFAULT 0,
+    items_failed INTEGER NOT NULL DEFAULT 0,
+    wall_ms INTEGER,
+    error TEXT
+);
+CREATE TABLE items(
+    fingerprint TEXT PRIMARY KEY,
+    stage TEXT NOT NULL,
+    item TEXT NOT NULL,
+    run_id INTEGER NOT NULL REFERENCES runs(id),
+    status TEXT NOT NULL CHECK (status IN ('ok','skipped')),
+    message TEXT,
+    compute_ms INTEGER NOT NULL,
+    created_at TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ','now'))
+);
+CREATE INDEX items_by_stage ON items(stage, item);
+CREATE TABLE artifacts(
+    fingerprint TEXT NOT NULL REFERENCES items(fingerprint) ON DELETE CASCADE,
+    name TEXT NOT NULL,
+    blob TEXT NOT NULL,
+    dtype TEXT NOT NULL,
+    shape TEXT NOT NULL,
+    bytes INTEGER NOT NULL,
+    PRIMARY KEY (fingerprint, name)
+);
+CREATE INDEX artifacts_by_blob ON artifacts(blob);
+CREATE TABLE lineage(
+    fingerprint TEXT NOT NULL REFERENCES items(fingerprint) ON DELETE CASCADE,
+    input_stage TEXT NOT NULL,
+    input_item TEXT NOT NULL,
+    input_fingerprint TEXT NOT NULL,
+    PRIMARY KEY (fingerprint, input_stage, input_item)
+);
+CREATE TABLE heads(
+    stage TEXT NOT NULL,
+    item TEXT NOT NULL,
+    fingerprint TEXT NOT NULL REFERENCES items(fingerprint),
+    config_hash TEXT NOT NULL,
+    code_version INTEGER NOT NULL,
+    run_id INTEGER NOT NULL,
+    PRIMARY KEY (stage, item)
+);
+CREATE INDEX heads_by_fingerprint ON heads(fingerprint);
+CREATE TABLE item_events(
+    run_id INTEGER NOT NULL REFERENCES runs(id),
+    stage TEXT NOT NULL,
+    item TEXT NOT NULL,
+    fingerprint TEXT NOT NULL,
+    action TEXT NOT NULL CHECK (action IN ('computed','cached','skipped','failed')),
+    reason TEXT NOT NULL,
+    compute_ms INTEGER NOT NULL DEFAULT 0
+);
+CREATE INDEX item_events_by_run ON item_events(run_id);
+";
+
+/// Creates or migrates the schema to [`SCHEMA_VERSION`]. `found` is the version read from `meta`
+/// (0 for an empty database).
+pub(crate) fn migrate(conn: &mut Connection, found: u32) -> rusqlite::Result<()> {
+    if found >= SCHEMA_VERSION {
+        return Ok(());
+    }
+    let tx = conn.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
+    // Re-read inside the write lock: another process may have migrated meanwhile.
+    let now: u32 = current_version(&tx)?;
+    if now < 1 {
+        tx.execute_batch(CORE_V1)?;
+        for (table, columns, decls) in all_tables() {
+            let cols: Vec<String> = columns.iter().zip(decls).map(|(c, d)| format!("{c} {d}")).collect();
+            tx.execute_batch(&format!(
+                "CREATE TABLE {table}(fingerprint TEXT NOT NULL REFERENCES items(fingerprint) ON DELETE CASCADE, {});
+                 CREATE INDEX {table}_by_fingerprint ON {table}(fingerprint);
+                 CREATE VIEW current_{table} AS SELECT t.* FROM {table} t JOIN heads h ON h.fingerprint = t.fingerprint;",
+                cols.join(", ")
+            ))?;
+        }
+    }
+    tx.execute("INSERT OR REPLACE INTO meta(key, value) VALUES ('schema_version', ?1)", [SCHEMA_VERSION.to_string()])?;
+    tx.commit()
+}
+
+/// The schema version recorded in the database, 0 if there is none yet.
+pub(crate) fn current_version(conn: &Connection) -> rusqlite::Result<u32> {
+    let has_meta: bool =
+        conn.query_row("SELECT EXISTS(SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'meta')", [], |r| {
+            r.get(0)
+        })?;
+    if !has_meta {
+        return Ok(0);
+    }
+    let v: Option<String> = conn
+        .query_row("SELECT value FROM meta WHERE key = 'schema_version'", [], |r| r.get(0))
+        .map(Some)
+        .or_else(|e| if e == rusqlite::Error::QueryReturnedNoRows { Ok(None) } else { Err(e) })?;
+    Ok(v.and_then(|s| s.parse().ok()).unwrap_or(0))
+}
