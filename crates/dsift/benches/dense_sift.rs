@@ -92,19 +92,14 @@ fn bench(c: &mut Criterion) {
     let (img, w, h) = load_image();
     let mut group = c.benchmark_group("dense_sift_504x378");
     let rootsift = DsiftConfig::default();
-    group.bench_function("rp_dsift_rootsift", |b| {
-        b.iter(|| dense_sift(black_box(&img), w, h, &rootsift))
-    });
+    group.bench_function("rp_dsift_rootsift", |b| b.iter(|| dense_sift(black_box(&img), w, h, &rootsift)));
     let phow = DsiftConfig::vl_phow();
-    group.bench_function("rp_dsift_phow_u8", |b| {
-        b.iter(|| dense_sift(black_box(&img), w, h, &phow))
-    });
+    group.bench_function("rp_dsift_phow_u8", |b| b.iter(|| dense_sift(black_box(&img), w, h, &phow)));
     #[cfg(feature = "vlfeat")]
     {
         let mut smoothed = vec![0.0f32; w * h];
-        group.bench_function("vlfeat_imsmooth_dsift", |b| {
-            b.iter(|| vlfeat::phow(black_box(&img), w, h, &mut smoothed))
-        });
+        group
+            .bench_function("vlfeat_imsmooth_dsift", |b| b.iter(|| vlfeat::phow(black_box(&img), w, h, &mut smoothed)));
     }
     group.finish();
 }

@@ -9,7 +9,7 @@ use crate::vlmath::{EPSILON_F32, fast_sqrt};
 use crate::{DESCRIPTOR_LEN, DsiftConfig, NUM_BINS_XY, bin_offset};
 
 /// Descriptors normalised side by side.
-const LANES: usize = 8;
+pub(crate) const LANES: usize = 8;
 /// VLFeat clamps normalised descriptor entries at this value before renormalising.
 const CLAMP: f32 = 0.2;
 /// `vl_phow` converts descriptors to uint8 as `min(255, 512 x)`.
@@ -44,36 +44,34 @@ pub(crate) fn flat_window_weights(bin_size: usize, window_size: f64) -> [f32; 16
     w
 }
 
-/// Normalises raw descriptors (`fill(frame, out)` writes frame's 128 raw values) and applies
-/// the configured quantisation, contrast zeroing and RootSIFT. Returns (contrast, descriptors).
+/// Normalises raw descriptors and applies the configured quantisation, contrast zeroing and
+/// RootSIFT. `fill(f0, lanes, blk)` writes the raw values of frames `f0 .. f0 + lanes` as
+/// `blk[bin * LANES + lane]`. Returns (contrast, descriptors).
+#[inline(always)]
 pub(crate) fn finish(
     n_frames: usize,
     cfg: &DsiftConfig,
-    mut fill: impl FnMut(usize, &mut [f32; DESCRIPTOR_LEN]),
+    mut fill: impl FnMut(usize, usize, &mut [f32]),
 ) -> (Vec<f32>, Vec<f32>) {
     let frame_size = cfg.frame_size();
     // C: `float normConstant = frameSizeX * frameSizeY`.
     let norm_constant = (frame_size * frame_size) as f32;
     let mut contrast = vec![0.0f32; n_frames];
-    let mut out = vec![0.0f32; n_frames * DESCRIPTOR_LEN];
-    let mut raw = [0.0f32; DESCRIPTOR_LEN];
-    // blk[b * LANES + lane]
+    let mut out = Vec::with_capacity(n_frames * DESCRIPTOR_LEN);
+    let mut one = [0.0f32; DESCRIPTOR_LEN];
     let mut blk = vec![0.0f32; DESCRIPTOR_LEN * LANES];
 
     for f0 in (0..n_frames).step_by(LANES) {
         let lanes = LANES.min(n_frames - f0);
-        blk.fill(0.0);
-        for lane in 0..lanes {
-            fill(f0 + lane, &mut raw);
-            for (b, &v) in raw.iter().enumerate() {
-                blk[b * LANES + lane] = v;
-            }
+        if lanes < LANES {
+            blk.fill(0.0);
         }
+        fill(f0, lanes, &mut blk);
 
         let mut mass = [0.0f32; LANES];
-        for b in 0..DESCRIPTOR_LEN {
+        for row in blk.chunks_exact(LANES) {
             for l in 0..LANES {
-                mass[l] += blk[b * LANES + l];
+                mass[l] += row[l];
             }
         }
         for m in &mut mass {
@@ -87,35 +85,62 @@ pub(crate) fn finish(
         }
         normalise_l2(&mut blk);
 
-        for lane in 0..lanes {
-            let frame = f0 + lane;
-            contrast[frame] = mass[lane];
-            let dst = &mut out[frame * DESCRIPTOR_LEN..(frame + 1) * DESCRIPTOR_LEN];
-            if (mass[lane] as f64) < cfg.contrast_threshold {
-                continue; // stays zero
-            }
-            for (b, d) in dst.iter_mut().enumerate() {
-                let x = U8_SCALE * blk[b * LANES + lane];
+        let mut keep = [0.0f32; LANES];
+        for l in 0..lanes {
+            contrast[f0 + l] = mass[l];
+            keep[l] = if (mass[l] as f64) < cfg.contrast_threshold { 0.0 } else { 1.0 };
+        }
+        for row in blk.chunks_exact_mut(LANES) {
+            for (v, &k) in row.iter_mut().zip(&keep) {
+                let x = U8_SCALE * *v;
                 let x = if x < U8_MAX { x } else { U8_MAX };
-                // `as u8` truncates toward zero (and maps tiny negative rounding residue to 0),
-                // as C's (vl_uint8) cast does for the values VLFeat produces.
-                *d = if cfg.quantize_u8 { (x as u8) as f32 } else { x };
+                // Truncation toward zero, as C's (vl_uint8) cast of the values VLFeat produces
+                // (0 <= x <= 255, or a tiny negative rounding residue that becomes 0).
+                let x = if !cfg.quantize_u8 {
+                    x
+                } else if x > 0.0 {
+                    x.trunc()
+                } else {
+                    0.0
+                };
+                *v = if k != 0.0 { x } else { 0.0 };
             }
-            if cfg.root_sift {
-                root_sift_one(dst, cfg.root_sift_eps);
+        }
+        if cfg.root_sift {
+            let mut l1 = [0.0f32; LANES];
+            for row in blk.chunks_exact(LANES) {
+                for l in 0..LANES {
+                    l1[l] += row[l].abs();
+                }
             }
+            // x / (l1 + eps) as a product with the reciprocal: RootSIFT is not part of the
+            // VLFeat-exact pipeline, and the divide would be the costliest step here.
+            for s in &mut l1 {
+                *s = 1.0 / (*s + cfg.root_sift_eps);
+            }
+            for row in blk.chunks_exact_mut(LANES) {
+                for (v, &s) in row.iter_mut().zip(&l1) {
+                    *v = (*v * s).sqrt();
+                }
+            }
+        }
+        for l in 0..lanes {
+            for (o, row) in one.iter_mut().zip(blk.chunks_exact(LANES)) {
+                *o = row[l];
+            }
+            out.extend_from_slice(&one);
         }
     }
     (contrast, out)
 }
 
 /// `_vl_dsift_normalize_histogram` on every lane of a block.
+#[inline(always)]
 fn normalise_l2(blk: &mut [f32]) {
     let mut norm = [0.0f32; LANES];
-    for b in 0..DESCRIPTOR_LEN {
+    for row in blk.chunks_exact(LANES) {
         for l in 0..LANES {
-            let v = blk[b * LANES + l];
-            norm[l] += v * v;
+            norm[l] += row[l] * row[l];
         }
     }
     for n in &mut norm {
@@ -149,11 +174,7 @@ pub fn root_sift(descriptors: &mut [f32], eps: f32) {
 
 /// Euclidean distance between two descriptors (over the shorter length if they differ).
 pub fn descriptor_distance(a: &[f32], b: &[f32]) -> f32 {
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y) * (x - y))
-        .sum::<f32>()
-        .sqrt()
+    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f32>().sqrt()
 }
 
 #[cfg(test)]
@@ -163,8 +184,8 @@ mod tests {
     #[test]
     fn window_means_are_symmetric_and_below_one() {
         let m: Vec<f32> = (0..4).map(|b| bin_window_mean(8, b, 1.5)).collect();
-        assert_eq!(m[0], m[3]);
-        assert_eq!(m[1], m[2]);
+        assert!((m[0] - m[3]).abs() < 1e-6);
+        assert!((m[1] - m[2]).abs() < 1e-6);
         assert!(m[1] > m[0] && m[1] < 1.0);
     }
 

@@ -21,13 +21,20 @@ const ROW_GROUP: usize = 8;
 /// Runs `vl_imconvcoltri_f` (padding by continuity, subsampling step 1) on `lanes`
 /// independent signals of length `n` at once, with filter size `d`.
 ///
-/// `buf` holds `n + d` rows of `lanes` floats (row `k` is signal position `k - d`).
-/// `add_input(y, row)` must add signal sample `y` of every lane into `row`, which holds the
-/// running sum of the samples below. On return `emit(y, values)` has been called for every
-/// `y` with `wanted(y)`, in increasing order, with the filtered values (before the kernel's
-/// `1 / d^2` normalisation, which `emit` receives as `scale`).
+/// VLFeat makes four passes over a buffer `B` of `n + d` samples (index `k` is signal
+/// position `k - d`): integrate backwards, `B(k) -= B(k + d)` (then a continuity tail for the
+/// last `d`), integrate forwards, and output `(B(y + d) - B(y)) / d^2`. Here the first two
+/// and the last two are fused into one sweep each, with the same operations on the same
+/// values: the backward sweep keeps the `d + 1` most recent integrals in `ring`.
+///
+/// `buf` must hold `(n + d) * lanes` floats and `ring` `(d + 1) * lanes`. `add_input(y, row)`
+/// must add signal sample `y` of every lane into `row`. `emit(y, scale, hi, lo)` is called for
+/// every `y` with `wanted(y)`, in increasing order; the filtered value is `scale * (hi - lo)`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
 pub(crate) fn tri_filter(
     buf: &mut [f32],
+    ring: &mut [f32],
     lanes: usize,
     n: usize,
     d: usize,
@@ -35,81 +42,68 @@ pub(crate) fn tri_filter(
     wanted: impl Fn(usize) -> bool,
     mut emit: impl FnMut(usize, f32, &[f32], &[f32]),
 ) {
-    debug_assert!(buf.len() >= (n + d) * lanes && n >= 1 && d >= 1);
+    debug_assert!(n >= 1 && d >= 1);
     let rows = n + d;
     let buf = &mut buf[..rows * lanes];
+    let ring = &mut ring[..(d + 1) * lanes];
+    let slot = |k: usize| (k % (d + 1)) * lanes;
 
-    // 1. Integrate backwards: B(y) = sum_{y' >= y} a(y'), padding below 0 with a(0).
-    {
-        let last = &mut buf[(rows - 1) * lanes..];
-        last.fill(0.0);
-        add_input(n - 1, last);
-    }
-    for k in (0..rows - 1).rev() {
-        let (head, tail) = buf.split_at_mut((k + 1) * lanes);
-        let dst = &mut head[k * lanes..];
-        dst.copy_from_slice(&tail[..lanes]);
-        let y = k.saturating_sub(d);
-        add_input(y, dst);
-    }
-
-    // 2. Difference forwards: B(y) -= B(y + d) for y < n - d, then the continuity tail
-    //    B(y) -= a(n - 1) * (n - d - y) for the last d samples.
-    let ks_end = n; // k = y + d < n  <=>  y < n - d
-    for k in 0..ks_end {
-        let (head, tail) = buf.split_at_mut((k + d) * lanes);
-        let dst = &mut head[k * lanes..(k + 1) * lanes];
-        for (a, &b) in dst.iter_mut().zip(&tail[..lanes]) {
-            *a -= b;
+    // Backward sweep. B(rows - 1) = a(n - 1); B(k) = B(k + 1) + a(max(k - d, 0)).
+    // D(k) = B(k) - B(k + d) for k < n; D(k) = B(k) - a(n - 1) * (n - k) for k >= n.
+    let mut bottom = vec![0.0f32; lanes];
+    add_input(n - 1, &mut bottom);
+    for k in (0..rows).rev() {
+        let s = slot(k);
+        if k == rows - 1 {
+            ring[s..s + lanes].copy_from_slice(&bottom);
+        } else {
+            let p = slot(k + 1);
+            ring.copy_within(p..p + lanes, s);
+            add_input(k.saturating_sub(d), &mut ring[s..s + lanes]);
         }
-    }
-    {
-        // B(n - 1) before the tail loop is the bottom sample itself.
-        let (head, last) = buf.split_at_mut((rows - 1) * lanes);
-        let last_copy: Vec<f32> = last.to_vec();
-        for k in n..rows {
-            // k = y + d  =>  (n - d - y) = n - k
+        let cur = &ring[s..s + lanes];
+        let dst = &mut buf[k * lanes..(k + 1) * lanes];
+        if k < n {
+            let q = slot(k + d);
+            let ahead = &ring[q..q + lanes];
+            for ((o, &b), &a) in dst.iter_mut().zip(cur).zip(ahead) {
+                *o = b - a;
+            }
+        } else {
             let factor = n as f32 - k as f32;
-            let dst = if k == rows - 1 {
-                &mut *last
-            } else {
-                &mut head[k * lanes..(k + 1) * lanes]
-            };
-            for (a, &b) in dst.iter_mut().zip(&last_copy) {
-                *a -= b * factor;
+            for ((o, &b), &l) in dst.iter_mut().zip(cur).zip(&bottom) {
+                *o = b - l * factor;
             }
         }
     }
 
-    // 3. Integrate forwards from y = -d + 1.
+    // Forward sweep: F(0) = D(0), F(k) = F(k - 1) + D(k), in place; out(y) from F(y + d), F(y).
+    let scale = (1.0 / (d as f64 * d as f64)) as f32;
     for k in 1..rows {
         let (head, tail) = buf.split_at_mut(k * lanes);
         let prev = &head[(k - 1) * lanes..];
-        for (a, &b) in tail[..lanes].iter_mut().zip(prev) {
+        let cur = &mut tail[..lanes];
+        for (a, &b) in cur.iter_mut().zip(prev) {
             *a += b;
         }
-    }
-
-    // 4. out(y) = scale * (B(y) - B(y - d)) for the wanted samples.
-    let scale = (1.0 / (d as f64 * d as f64)) as f32;
-    for y in 0..n {
-        if wanted(y) {
-            let hi = &buf[(y + d) * lanes..(y + d + 1) * lanes];
-            let lo = &buf[y * lanes..(y + 1) * lanes];
-            emit(y, scale, hi, lo);
+        if k >= d && wanted(k - d) {
+            emit(k - d, scale, cur, &head[(k - d) * lanes..(k - d + 1) * lanes]);
         }
     }
 }
 
-/// Flat-window filtered orientation planes sampled at the grid's rows and columns:
-/// `values[((ri * cols.len()) + ci) * 8 + t]` for sampled row `rows[ri]`, column `cols[ci]`.
+/// Flat-window filtered orientation planes sampled at the grid's rows and columns,
+/// plane-major: `values[(t * n_rows + ri) * n_cols + ci]` for orientation `t`, sampled row
+/// `rows[ri]` and column `cols[ci]` (so neighbouring frames read neighbouring values).
 pub(crate) struct Sampled {
     pub values: Vec<f32>,
+    pub n_rows: usize,
     pub n_cols: usize,
 }
 
 /// Triangular filtering (half-width `bin_size`) of the 8 orientation planes along columns
-/// then rows, sampled at `rows` x `cols` (sorted, unique).
+/// then rows, sampled at `rows` x `cols` (sorted, unique, inside the image).
+#[inline(always)]
 pub(crate) fn flat_binning(
     grads: &OrientedGradients,
     width: usize,
@@ -120,25 +114,23 @@ pub(crate) fn flat_binning(
 ) -> Sampled {
     let d = bin_size;
     let n_rows = rows.len();
-    let mut row_index = vec![usize::MAX; height];
-    for (i, &r) in rows.iter().enumerate() {
-        row_index[r] = i;
-    }
-    let mut col_index = vec![usize::MAX; width];
-    for (i, &c) in cols.iter().enumerate() {
-        col_index[c] = i;
-    }
+    let n_cols = cols.len();
+    let row_index = crate::index_of(rows, height);
+    let col_index = crate::index_of(cols, width);
 
-    // Column pass: strips of columns, lanes = strip * 8 orientations.
-    // colpass[(x * n_rows + ri) * 8 + t]
+    // Column pass over strips of columns, lanes = strip width x 8 orientations, interleaved
+    // per pixel. Output colpass[(x * n_rows + ri) * 8 + t], the row pass's input order.
     let mut colpass = vec![0.0f32; width * n_rows * NT];
-    let mut buf = vec![0.0f32; (height + d) * STRIP_COLUMNS * NT];
+    let strip_lanes = STRIP_COLUMNS * NT;
+    let mut buf = vec![0.0f32; (height + d) * strip_lanes];
+    let mut ring = vec![0.0f32; (d + 1) * strip_lanes];
     let mut x0 = 0;
     while x0 < width {
         let x1 = (x0 + STRIP_COLUMNS).min(width);
         let lanes = (x1 - x0) * NT;
         tri_filter(
             &mut buf,
+            &mut ring,
             lanes,
             height,
             d,
@@ -147,10 +139,10 @@ pub(crate) fn flat_binning(
                 let bins = &grads.bin[base + x0..base + x1];
                 let lo = &grads.w_lo[base + x0..base + x1];
                 let hi = &grads.w_hi[base + x0..base + x1];
-                for (i, px) in row.chunks_exact_mut(NT).enumerate() {
-                    let b = bins[i] as usize;
-                    px[b] += lo[i];
-                    px[(b + 1) % NT] += hi[i];
+                for (((px, &b), &l), &h) in row.chunks_exact_mut(NT).zip(bins).zip(lo).zip(hi) {
+                    let b = b as usize % NT;
+                    px[b] += l;
+                    px[(b + 1) % NT] += h;
                 }
             },
             |y| row_index[y] != usize::MAX,
@@ -167,16 +159,18 @@ pub(crate) fn flat_binning(
         x0 = x1;
     }
 
-    // Row pass: groups of sampled rows, lanes = group * 8 orientations.
-    let n_cols = cols.len();
-    let mut values = vec![0.0f32; n_rows * n_cols * NT];
-    let mut buf = vec![0.0f32; (width + d) * ROW_GROUP * NT];
+    // Row pass over groups of sampled rows, lanes = group size x 8 orientations.
+    let mut values = vec![0.0f32; NT * n_rows * n_cols];
+    let group_lanes = ROW_GROUP * NT;
+    let mut buf = vec![0.0f32; (width + d) * group_lanes];
+    let mut ring = vec![0.0f32; (d + 1) * group_lanes];
     let mut r0 = 0;
     while r0 < n_rows {
         let r1 = (r0 + ROW_GROUP).min(n_rows);
         let lanes = (r1 - r0) * NT;
         tri_filter(
             &mut buf,
+            &mut ring,
             lanes,
             width,
             d,
@@ -190,16 +184,15 @@ pub(crate) fn flat_binning(
             |x, scale, hi, lo| {
                 let ci = col_index[x];
                 for (g, (h8, l8)) in hi.chunks_exact(NT).zip(lo.chunks_exact(NT)).enumerate() {
-                    let dst = &mut values[((r0 + g) * n_cols + ci) * NT..][..NT];
                     for t in 0..NT {
-                        dst[t] = scale * (h8[t] - l8[t]);
+                        values[(t * n_rows + r0 + g) * n_cols + ci] = scale * (h8[t] - l8[t]);
                     }
                 }
             },
         );
         r0 = r1;
     }
-    Sampled { values, n_cols }
+    Sampled { values, n_rows, n_cols }
 }
 
 #[cfg(test)]
@@ -226,9 +219,11 @@ mod tests {
         let a: Vec<f32> = (0..40).map(|i| ((i * 7919) % 13) as f32 * 0.1).collect();
         for d in [1usize, 3, 8] {
             let mut buf = vec![0.0f32; (a.len() + d) * 2];
+            let mut ring = vec![0.0f32; (d + 1) * 2];
             let mut got = vec![0.0f32; a.len()];
             tri_filter(
                 &mut buf,
+                &mut ring,
                 2,
                 a.len(),
                 d,

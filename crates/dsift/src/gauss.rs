@@ -28,6 +28,7 @@ pub(crate) fn bin_kernel(bin_size: usize, bin_index: usize, window_size: f64) ->
 
 /// Raw (unnormalised) descriptors, `out[frame * 128 + bin]`, for the Gaussian window.
 #[allow(clippy::too_many_arguments)]
+#[inline(always)]
 pub(crate) fn gaussian_binning(
     grads: &OrientedGradients,
     width: usize,
@@ -46,9 +47,7 @@ pub(crate) fn gaussian_binning(
         planes[b * n + p] = grads.w_lo[p];
         planes[((b + 1) % NT) * n + p] = grads.w_hi[p];
     }
-    let kernels: Vec<Vec<f32>> = (0..NUM_BINS_XY)
-        .map(|b| bin_kernel(bin_size, b, window_size))
-        .collect();
+    let kernels: Vec<Vec<f32>> = (0..NUM_BINS_XY).map(|b| bin_kernel(bin_size, b, window_size)).collect();
     let half = bin_size - 1;
     let len = 2 * half + 1;
     let descr_len = NUM_BINS_XY * NUM_BINS_XY * NT;
@@ -97,11 +96,7 @@ mod tests {
     fn kernel_peaks_at_zero_offset() {
         let k = bin_kernel(8, 1, 1.5);
         assert_eq!(k.len(), 15);
-        let (imax, _) = k
-            .iter()
-            .enumerate()
-            .max_by(|a, b| a.1.total_cmp(b.1))
-            .unwrap();
+        let (imax, _) = k.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).unwrap();
         assert_eq!(imax, 7);
         assert!(k.iter().all(|&v| v >= 0.0));
     }

@@ -18,13 +18,10 @@ pub(crate) struct OrientedGradients {
 }
 
 /// Computes the binned gradients of a `width x height` image (`width, height >= 2`).
+#[inline(always)]
 pub(crate) fn oriented_gradients(img: &[f32], width: usize, height: usize) -> OrientedGradients {
     let n = width * height;
-    let mut out = OrientedGradients {
-        bin: vec![0; n],
-        w_lo: vec![0.0; n],
-        w_hi: vec![0.0; n],
-    };
+    let mut out = OrientedGradients { bin: vec![0; n], w_lo: vec![0.0; n], w_hi: vec![0.0; n] };
     // C: `nt = vl_mod_2pi_f(angle) * (numBinT / (2 * VL_PI))` is a double product.
     let bins_per_radian = NUM_ORIENTATIONS as f64 / (2.0 * PI);
     let mut gx_row = vec![0.0f32; width];
@@ -65,9 +62,9 @@ pub(crate) fn oriented_gradients(img: &[f32], width: usize, height: usize) -> Or
             let modulus = fast_sqrt(gx * gx + gy * gy);
             let nt = (mod_2pi(angle) as f64 * bins_per_radian) as f32;
             // nt >= 0, so truncation is vl_floor_f; nt may round up to exactly 8.
-            let bint = nt as u32;
+            let bint = nt as i32;
             let rbint = nt - bint as f32;
-            bins[x] = (bint % NUM_ORIENTATIONS as u32) as u8;
+            bins[x] = (bint as u32 % NUM_ORIENTATIONS as u32) as u8;
             lo[x] = (1.0 - rbint) * modulus;
             hi[x] = rbint * modulus;
         }
@@ -85,9 +82,11 @@ mod tests {
         let img: Vec<f32> = (0..w * h).map(|i| (i % w) as f32).collect();
         let g = oriented_gradients(&img, w, h);
         for i in 0..w * h {
-            assert_eq!(g.bin[i], 0);
-            assert!((g.w_lo[i] - 1.0).abs() < 1e-3, "{}", g.w_lo[i]);
-            assert!(g.w_hi[i] < 1e-3);
+            // The fast atan2 of an exactly horizontal gradient is a hair below 0, i.e. just
+            // under 2 pi: bin 7 with (almost) all the weight on its upper neighbour, bin 0.
+            let pos = g.bin[i] as f32 + g.w_hi[i] / (g.w_lo[i] + g.w_hi[i]);
+            assert!(!(0.01..=7.99).contains(&pos), "{pos}");
+            assert!((g.w_lo[i] + g.w_hi[i] - 1.0).abs() < 1e-3);
         }
     }
 

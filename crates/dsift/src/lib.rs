@@ -89,10 +89,7 @@ impl Default for DsiftConfig {
 impl DsiftConfig {
     /// The configuration VLFeat's `vl_phow(im, 'sizes', 8, 'step', 4)` uses, without RootSIFT.
     pub fn vl_phow() -> Self {
-        Self {
-            root_sift: false,
-            ..Self::default()
-        }
+        Self { root_sift: false, ..Self::default() }
     }
 
     /// Checks that the parameters describe a computable descriptor.
@@ -190,8 +187,7 @@ impl DenseDescriptors {
 
     /// Descriptor `k` (`None` past the end).
     pub fn descriptor(&self, k: usize) -> Option<&[f32]> {
-        self.descriptors
-            .get(k * DESCRIPTOR_LEN..(k + 1) * DESCRIPTOR_LEN)
+        self.descriptors.get(k * DESCRIPTOR_LEN..(k + 1) * DESCRIPTOR_LEN)
     }
 
     /// 0-based centre pixel `(x, y)` of descriptor `k`.
@@ -201,10 +197,7 @@ impl DenseDescriptors {
     }
 
     fn empty(step: usize) -> Self {
-        Self {
-            step,
-            ..Self::default()
-        }
+        Self { step, ..Self::default() }
     }
 }
 
@@ -217,11 +210,7 @@ pub(crate) fn bin_offset(bin_index: usize) -> f32 {
 /// Number of frames along an axis of `len` pixels (VLFeat, bounds = whole image).
 fn frames_along(len: usize, cfg: &DsiftConfig) -> usize {
     let span = cfg.bin_size * (NUM_BINS_XY - 1);
-    if len == 0 || len - 1 < span {
-        0
-    } else {
-        (len - 1 - span) / cfg.step + 1
-    }
+    if len == 0 || len - 1 < span { 0 } else { (len - 1 - span) / cfg.step + 1 }
 }
 
 /// Dense SIFT of a grayscale `width x height` row-major image, as configured by `cfg`.
@@ -240,23 +229,66 @@ pub fn try_dense_sift(
     height: usize,
     cfg: &DsiftConfig,
 ) -> Result<DenseDescriptors, DsiftError> {
+    let (num_x, num_y) = check_input(img, width, height, cfg)?;
+    Ok(compute_dispatch(img, width, height, cfg, num_x, num_y, true))
+}
+
+/// Validates the input and returns the grid size.
+fn check_input(img: &[f32], width: usize, height: usize, cfg: &DsiftConfig) -> Result<(usize, usize), DsiftError> {
     cfg.validate()?;
     if width.checked_mul(height) != Some(img.len()) {
-        return Err(DsiftError::BufferSize {
-            len: img.len(),
-            width,
-            height,
-        });
+        return Err(DsiftError::BufferSize { len: img.len(), width, height });
     }
     let (num_x, num_y) = (frames_along(width, cfg), frames_along(height, cfg));
     if num_x == 0 || num_y == 0 {
-        return Err(DsiftError::TooSmall {
-            width,
-            height,
-            frame: cfg.frame_size(),
-        });
+        return Err(DsiftError::TooSmall { width, height, frame: cfg.frame_size() });
     }
+    Ok((num_x, num_y))
+}
 
+/// Runs [`compute`] with the widest SIMD the CPU has (the arithmetic, hence the result, is
+/// the same: every operation is an IEEE single-precision operation done lane by lane).
+fn compute_dispatch(
+    img: &[f32],
+    width: usize,
+    height: usize,
+    cfg: &DsiftConfig,
+    num_x: usize,
+    num_y: usize,
+    allow_simd: bool,
+) -> DenseDescriptors {
+    #[cfg(target_arch = "x86_64")]
+    if allow_simd && std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { compute_avx2(img, width, height, cfg, num_x, num_y) };
+    }
+    let _ = allow_simd;
+    compute(img, width, height, cfg, num_x, num_y)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn compute_avx2(
+    img: &[f32],
+    width: usize,
+    height: usize,
+    cfg: &DsiftConfig,
+    num_x: usize,
+    num_y: usize,
+) -> DenseDescriptors {
+    compute(img, width, height, cfg, num_x, num_y)
+}
+
+/// The whole pipeline on validated input (at least one frame each way).
+#[inline(always)]
+fn compute(
+    img: &[f32],
+    width: usize,
+    height: usize,
+    cfg: &DsiftConfig,
+    num_x: usize,
+    num_y: usize,
+) -> DenseDescriptors {
     let smoothed;
     let image = if cfg.smoothing {
         smoothed = smooth::smooth(img, width, height, cfg.bin_size as f64 / cfg.magnif);
@@ -267,6 +299,7 @@ pub fn try_dense_sift(
     let grads = gradient::oriented_gradients(image, width, height);
 
     let bs = cfg.bin_size;
+    let step = cfg.step;
     let n_frames = num_x * num_y;
     let (contrast, descriptors) = if cfg.fast {
         let rows = sample_positions(num_y, cfg);
@@ -275,61 +308,93 @@ pub fn try_dense_sift(
         let row_of = index_of(&rows, height);
         let col_of = index_of(&cols, width);
         let weights = descriptor::flat_window_weights(bs, cfg.window_size);
-        descriptor::finish(n_frames, cfg, |frame, out| {
-            let (i, j) = (frame % num_x, frame / num_x);
+        let (nr, nc) = (sampled.n_rows, sampled.n_cols);
+        let values = &sampled.values;
+        const L: usize = descriptor::LANES;
+        descriptor::finish(n_frames, cfg, |f0, lanes, blk| {
+            let (i0, j0) = (f0 % num_x, f0 / num_x);
+            // Common case: the block's frames are consecutive along one grid row and sample
+            // consecutive columns, so each (bin, orientation) row of the block is one slice.
+            let contiguous = lanes == L
+                && i0 + L <= num_x
+                && (0..NUM_BINS_XY).all(|bx| {
+                    let c0 = col_of[i0 * step + bx * bs];
+                    (0..L).all(|l| col_of[(i0 + l) * step + bx * bs] == c0 + l)
+                });
             for biny in 0..NUM_BINS_XY {
-                let ri = row_of[j * cfg.step + biny * bs];
                 for binx in 0..NUM_BINS_XY {
-                    let ci = col_of[i * cfg.step + binx * bs];
-                    let w = weights[biny * NUM_BINS_XY + binx];
-                    let src = &sampled.values[(ri * sampled.n_cols + ci) * NUM_ORIENTATIONS..]
-                        [..NUM_ORIENTATIONS];
-                    let dst = &mut out[(biny * NUM_BINS_XY + binx) * NUM_ORIENTATIONS..]
-                        [..NUM_ORIENTATIONS];
-                    for (d, &s) in dst.iter_mut().zip(src) {
-                        *d = w * s;
+                    let sb = biny * NUM_BINS_XY + binx;
+                    let w = weights[sb];
+                    if contiguous {
+                        let ri = row_of[j0 * step + biny * bs];
+                        let ci = col_of[i0 * step + binx * bs];
+                        for t in 0..NUM_ORIENTATIONS {
+                            let src = &values[(t * nr + ri) * nc + ci..][..L];
+                            let dst = &mut blk[(sb * NUM_ORIENTATIONS + t) * L..][..L];
+                            for (d, &v) in dst.iter_mut().zip(src) {
+                                *d = w * v;
+                            }
+                        }
+                    } else {
+                        for l in 0..lanes {
+                            let (i, j) = ((f0 + l) % num_x, (f0 + l) / num_x);
+                            let ri = row_of[j * step + biny * bs];
+                            let ci = col_of[i * step + binx * bs];
+                            for t in 0..NUM_ORIENTATIONS {
+                                blk[(sb * NUM_ORIENTATIONS + t) * L + l] = w * values[(t * nr + ri) * nc + ci];
+                            }
+                        }
                     }
                 }
             }
         })
     } else {
-        let raw = gauss::gaussian_binning(
-            &grads,
-            width,
-            height,
-            bs,
-            cfg.step,
-            num_x,
-            num_y,
-            cfg.window_size,
-        );
-        descriptor::finish(n_frames, cfg, |frame, out| {
-            out.copy_from_slice(&raw[frame * DESCRIPTOR_LEN..(frame + 1) * DESCRIPTOR_LEN]);
+        let raw = gauss::gaussian_binning(&grads, width, height, bs, step, num_x, num_y, cfg.window_size);
+        descriptor::finish(n_frames, cfg, |f0, lanes, blk| {
+            const L: usize = descriptor::LANES;
+            for l in 0..lanes {
+                let src = &raw[(f0 + l) * DESCRIPTOR_LEN..(f0 + l + 1) * DESCRIPTOR_LEN];
+                for (b, &v) in src.iter().enumerate() {
+                    blk[b * L + l] = v;
+                }
+            }
         })
     };
 
-    Ok(DenseDescriptors {
+    DenseDescriptors {
         num_x,
         num_y,
         x0: bs * (NUM_BINS_XY - 1) / 2,
         y0: bs * (NUM_BINS_XY - 1) / 2,
-        step: cfg.step,
+        step,
         contrast,
         descriptors,
-    })
+    }
+}
+
+/// Test hook: [`try_dense_sift`] restricted to the baseline instruction set, so tests can
+/// check that the SIMD dispatch does not change a single bit.
+#[doc(hidden)]
+pub fn try_dense_sift_baseline(
+    img: &[f32],
+    width: usize,
+    height: usize,
+    cfg: &DsiftConfig,
+) -> Result<DenseDescriptors, DsiftError> {
+    let (num_x, num_y) = check_input(img, width, height, cfg)?;
+    Ok(compute_dispatch(img, width, height, cfg, num_x, num_y, false))
 }
 
 /// Sorted, unique pixel positions where some frame samples a spatial bin along an axis.
 fn sample_positions(num_frames: usize, cfg: &DsiftConfig) -> Vec<usize> {
-    let mut v: Vec<usize> = (0..num_frames)
-        .flat_map(|f| (0..NUM_BINS_XY).map(move |b| f * cfg.step + b * cfg.bin_size))
-        .collect();
+    let mut v: Vec<usize> =
+        (0..num_frames).flat_map(|f| (0..NUM_BINS_XY).map(move |b| f * cfg.step + b * cfg.bin_size)).collect();
     v.sort_unstable();
     v.dedup();
     v
 }
 
-fn index_of(positions: &[usize], len: usize) -> Vec<usize> {
+pub(crate) fn index_of(positions: &[usize], len: usize) -> Vec<usize> {
     let mut idx = vec![usize::MAX; len];
     for (i, &p) in positions.iter().enumerate() {
         idx[p] = i;

@@ -30,6 +30,7 @@ pub(crate) fn gaussian_taps(sigma: f64) -> Vec<f32> {
 /// Smooths the `width x height` row-major image `img` with the VLFeat Gaussian of `sigma`.
 ///
 /// `width` and `height` must be at least 1 and `img.len() == width * height`.
+#[inline(always)]
 pub(crate) fn smooth(img: &[f32], width: usize, height: usize, sigma: f64) -> Vec<f32> {
     let taps = gaussian_taps(sigma);
     let half = taps.len() / 2;

@@ -41,11 +41,7 @@ pub(crate) fn fast_resqrt(x: f32) -> f32 {
 /// `vl_fast_sqrt_f`: `x * resqrt(x)`, zero below `1e-8` (compared in double, as C promotes).
 #[inline(always)]
 pub(crate) fn fast_sqrt(x: f32) -> f32 {
-    if (x as f64) < 1e-8 {
-        0.0
-    } else {
-        x * fast_resqrt(x)
-    }
+    if (x as f64) < 1e-8 { 0.0 } else { x * fast_resqrt(x) }
 }
 
 /// `vl_mod_2pi_f` for arguments in `(-2 pi, 4 pi)`, which covers every `fast_atan2` output.

@@ -8,8 +8,6 @@ use std::path::{Path, PathBuf};
 
 /// Minimum fraction of uint8 entries that must equal VLFeat's exactly.
 const MIN_EXACT_U8_FRACTION: f64 = 1.0;
-/// Largest tolerated uint8 difference (in quantisation steps).
-const MAX_U8_ABS_DIFF: u32 = 0;
 /// Largest tolerated relative contrast difference.
 const MAX_CONTRAST_REL_DIFF: f32 = 0.0;
 /// Largest tolerated float-descriptor difference (descriptor scaled by 512, as vl_phow).
@@ -49,10 +47,7 @@ impl Reader<'_> {
         f64::from_le_bytes(self.take(8).try_into().unwrap())
     }
     fn f32s(&mut self, n: usize) -> Vec<f32> {
-        self.take(4 * n)
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
-            .collect()
+        self.take(4 * n).chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect()
     }
 }
 
@@ -72,20 +67,7 @@ fn load_golden(name: &str) -> Golden {
     let descr = r.take(kept * DESCRIPTOR_LEN).to_vec();
     let fdescr = has_float.then(|| r.f32s(kept * DESCRIPTOR_LEN));
     assert!(r.0.is_empty(), "trailing bytes in {name}");
-    Golden {
-        width,
-        height,
-        input_kind,
-        num_x,
-        num_y,
-        row_stride,
-        flat_window,
-        first,
-        last,
-        contrast,
-        descr,
-        fdescr,
-    }
+    Golden { width, height, input_kind, num_x, num_y, row_stride, flat_window, first, last, contrast, descr, fdescr }
 }
 
 fn load_pgm(name: &str) -> (Vec<u8>, usize, usize) {
@@ -119,12 +101,7 @@ fn input(pixels: &[u8], kind: u32) -> Vec<f32> {
 fn run(g: &Golden, pgm: &str, quantize_u8: bool) -> DenseDescriptors {
     let (pixels, w, h) = load_pgm(pgm);
     assert_eq!((w, h), (g.width, g.height));
-    let cfg = DsiftConfig {
-        fast: g.flat_window,
-        quantize_u8,
-        root_sift: false,
-        ..DsiftConfig::default()
-    };
+    let cfg = DsiftConfig { fast: g.flat_window, quantize_u8, root_sift: false, ..DsiftConfig::default() };
     dense_sift(&input(&pixels, g.input_kind), w, h, &cfg)
 }
 
@@ -187,15 +164,10 @@ fn check(name: &str, pgm: &str) {
         assert!(max_f <= MAX_FLOAT_ABS_DIFF, "{name}: float drift {max_f}");
     }
 
-    assert!(
-        contrast_rel <= MAX_CONTRAST_REL_DIFF,
-        "{name}: contrast drift {contrast_rel}"
-    );
-    assert!(max_diff <= MAX_U8_ABS_DIFF, "{name}: uint8 drift {max_diff}");
-    assert!(
-        fraction >= MIN_EXACT_U8_FRACTION,
-        "{name}: only {fraction} of uint8 entries equal"
-    );
+    assert!(contrast_rel <= MAX_CONTRAST_REL_DIFF, "{name}: contrast drift {contrast_rel}");
+    // Exact agreement: any uint8 difference at all is a drift.
+    assert_eq!(max_diff, 0, "{name}: uint8 drift {max_diff}");
+    assert!(fraction >= MIN_EXACT_U8_FRACTION, "{name}: only {fraction} of uint8 entries equal");
 }
 
 #[test]
@@ -221,4 +193,16 @@ fn indoor_131x97_zscore_matches_vlfeat() {
 #[test]
 fn indoor_131x97_gaussian_window_matches_vlfeat() {
     check("indoor_131x97_unit_gauss", "indoor_131x97.pgm");
+}
+
+#[test]
+fn simd_dispatch_is_bit_identical_to_the_baseline_path() {
+    let (pixels, w, h) = load_pgm("indoor_504x378.pgm");
+    for cfg in [DsiftConfig::default(), DsiftConfig::vl_phow()] {
+        let img = input(&pixels, 0);
+        let a = dense_sift(&img, w, h, &cfg);
+        let b = rp_dsift::try_dense_sift_baseline(&img, w, h, &cfg).unwrap();
+        assert_eq!(a.contrast, b.contrast);
+        assert!(a.descriptors.iter().zip(&b.descriptors).all(|(x, y)| x.to_bits() == y.to_bits()));
+    }
 }
