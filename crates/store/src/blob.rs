@@ -281,7 +281,7 @@ fn parse_header(path: &Path, bytes: &[u8]) -> Result<(BlobHeader, usize), StoreE
 /// Reads only the header of a blob.
 pub fn read_header(path: &Path) -> Result<BlobHeader, StoreError> {
     let mut f = File::open(path).map_err(|e| StoreError::io(path, e))?;
-    let mut buf = vec![0u8; 12 + MAX_DIMS * 8 + 40];
+    let mut buf = [0u8; 12 + MAX_DIMS * 8 + 40];
     let mut n = 0;
     while n < buf.len() {
         let r = f.read(&mut buf[n..]).map_err(|e| StoreError::io(path, e))?;
