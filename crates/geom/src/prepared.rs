@@ -1,0 +1,268 @@
+//! Scans prepared for rendering: points moved to the world frame once, grouped in blocks of the
+//! scanner grid with a bounding sphere each, so a render culls whole blocks outside its frustum.
+
+use nalgebra::{Point3, Vector3};
+use rp_core::{Grid, Iso3};
+
+use crate::render::RenderConfig;
+use crate::{GeomError, check_pose, xyz_channels};
+
+/// Scale of the signed 16-bit fixed-point normals (`n · NORMAL_SCALE`, rounded).
+pub const NORMAL_SCALE: f32 = i16::MAX as f32;
+
+/// A rectangle of the scanner grid: its points are `start..end` of the prepared arrays, all inside
+/// the sphere of `radius` around `center` (world frame, metres).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Block {
+    pub start: u32,
+    pub end: u32,
+    pub center: [f32; 3],
+    pub radius: f32,
+}
+
+/// A scan ready to be rendered many times. Valid points only, in block-major scanner order (blocks
+/// row by row over the grid, points row by row inside a block); structure-of-arrays so the hot
+/// projection loop streams 12 bytes per point and touches attributes only for z-buffer winners.
+#[derive(Clone, Debug)]
+pub struct PreparedScan {
+    world_from_scan: Iso3,
+    rows: usize,
+    cols: usize,
+    block_size: usize,
+    pub(crate) xyz_world: Vec<[f32; 3]>,
+    /// World-frame unit normals in fixed point; `[0, 0, 0]` where the scan has no normal.
+    pub(crate) normals_world: Vec<[i16; 3]>,
+    pub(crate) rgb: Vec<[u8; 3]>,
+    pub(crate) labels: Option<Vec<u16>>,
+    pub(crate) blocks: Vec<Block>,
+}
+
+impl PreparedScan {
+    /// Prepares a scan: `xyz` and `normals` are `rows × cols × 3` in the scan frame (NaN = none),
+    /// `rgb` the same shape in `u8`, `labels` one ADE20K id per grid cell if any.
+    pub fn new(
+        xyz: &Grid<f32>,
+        rgb: &Grid<u8>,
+        normals: &Grid<f32>,
+        labels: Option<&[u16]>,
+        world_from_scan: &Iso3,
+        cfg: &RenderConfig,
+    ) -> Result<PreparedScan, GeomError> {
+        cfg.validate()?;
+        check_pose(world_from_scan)?;
+        xyz_channels(xyz, "scan xyz")?;
+        let (rows, cols) = (xyz.height, xyz.width);
+        let shape = |what, w: usize, h: usize, c: usize, len: usize| {
+            if w != cols || h != rows || c != 3 || len != rows * cols * 3 {
+                return Err(GeomError::Shape {
+                    what,
+                    expected: format!("{rows}x{cols}x3"),
+                    got: format!("{h}x{w}x{c} ({len} values)"),
+                });
+            }
+            Ok(())
+        };
+        shape("scan rgb", rgb.width, rgb.height, rgb.channels, rgb.data.len())?;
+        shape("scan normals", normals.width, normals.height, normals.channels, normals.data.len())?;
+        if let Some(l) = labels
+            && l.len() != rows * cols
+        {
+            return Err(GeomError::Shape {
+                what: "scan labels",
+                expected: format!("{} labels", rows * cols),
+                got: format!("{}", l.len()),
+            });
+        }
+        let valid = xyz.data.chunks_exact(3).filter(|p| p.iter().all(|v| v.is_finite())).count();
+        if valid == 0 {
+            return Err(GeomError::EmptyScan);
+        }
+        if valid >= u32::MAX as usize {
+            return Err(GeomError::TooManyPoints(valid));
+        }
+        let m = world_from_scan.to_homogeneous();
+        let rot = m.fixed_view::<3, 3>(0, 0).into_owned();
+        let t = m.fixed_view::<3, 1>(0, 3).into_owned();
+        let bs = cfg.block_size_cells;
+        let mut out = PreparedScan {
+            world_from_scan: *world_from_scan,
+            rows,
+            cols,
+            block_size: bs,
+            xyz_world: Vec::with_capacity(valid),
+            normals_world: Vec::with_capacity(valid),
+            rgb: Vec::with_capacity(valid),
+            labels: labels.map(|_| Vec::with_capacity(valid)),
+            blocks: Vec::new(),
+        };
+        let mut block_points: Vec<Vector3<f64>> = Vec::with_capacity(bs * bs);
+        for r0 in (0..rows).step_by(bs) {
+            for c0 in (0..cols).step_by(bs) {
+                block_points.clear();
+                let start = out.xyz_world.len();
+                for r in r0..(r0 + bs).min(rows) {
+                    for c in c0..(c0 + bs).min(cols) {
+                        let i = r * cols + c;
+                        let p = &xyz.data[i * 3..i * 3 + 3];
+                        if !p.iter().all(|v| v.is_finite()) {
+                            continue;
+                        }
+                        let pw = rot * Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64) + t;
+                        block_points.push(pw);
+                        out.xyz_world.push([pw.x as f32, pw.y as f32, pw.z as f32]);
+                        let n = &normals.data[i * 3..i * 3 + 3];
+                        out.normals_world.push(quantize_normal(&rot, n));
+                        out.rgb.push([rgb.data[i * 3], rgb.data[i * 3 + 1], rgb.data[i * 3 + 2]]);
+                        if let (Some(dst), Some(src)) = (out.labels.as_mut(), labels) {
+                            dst.push(src[i]);
+                        }
+                    }
+                }
+                if block_points.is_empty() {
+                    continue;
+                }
+                out.blocks.push(bounding_block(&block_points, start as u32, out.xyz_world.len() as u32));
+            }
+        }
+        Ok(out)
+    }
+
+    /// Scan frame → world frame.
+    pub fn world_from_scan(&self) -> &Iso3 {
+        &self.world_from_scan
+    }
+
+    /// The scanner position in the world frame.
+    pub fn center(&self) -> Point3<f64> {
+        self.world_from_scan.transform_point(&Point3::origin())
+    }
+
+    /// Number of valid points.
+    pub fn len(&self) -> usize {
+        self.xyz_world.len()
+    }
+
+    /// Never true: a prepared scan has at least one point.
+    pub fn is_empty(&self) -> bool {
+        self.xyz_world.is_empty()
+    }
+
+    /// `(rows, cols)` of the scanner grid.
+    pub fn grid_shape(&self) -> (usize, usize) {
+        (self.rows, self.cols)
+    }
+
+    /// Side of the square grid blocks.
+    pub fn block_size(&self) -> usize {
+        self.block_size
+    }
+
+    /// The non-empty blocks, in grid order.
+    pub fn blocks(&self) -> &[Block] {
+        &self.blocks
+    }
+
+    /// World-frame points in storage (block-major) order.
+    pub fn points_world(&self) -> &[[f32; 3]] {
+        &self.xyz_world
+    }
+
+    /// Bytes of point coordinates a full projection pass streams.
+    pub fn point_bytes(&self) -> usize {
+        self.xyz_world.len() * std::mem::size_of::<[f32; 3]>()
+    }
+}
+
+/// A scan-frame normal turned into the world frame in 16-bit fixed point; `[0, 0, 0]` if it is not a
+/// finite non-zero vector.
+fn quantize_normal(rot: &nalgebra::Matrix3<f64>, n: &[f32]) -> [i16; 3] {
+    let v = Vector3::new(n[0] as f64, n[1] as f64, n[2] as f64);
+    let len = v.norm();
+    if !(len.is_finite() && len > 0.0) {
+        return [0; 3];
+    }
+    let w = rot * v / len * NORMAL_SCALE as f64;
+    [w.x.round() as i16, w.y.round() as i16, w.z.round() as i16]
+}
+
+/// Sphere around the axis-aligned box of the points; the radius is padded so f32 rounding of
+/// the stored points cannot leave them outside.
+fn bounding_block(points: &[Vector3<f64>], start: u32, end: u32) -> Block {
+    let mut lo = points[0];
+    let mut hi = points[0];
+    for p in points {
+        lo = lo.inf(p);
+        hi = hi.sup(p);
+    }
+    let c = (lo + hi) / 2.0;
+    let r = points.iter().map(|p| (p - c).norm()).fold(0.0f64, f64::max);
+    let pad = SPHERE_PAD_REL * (c.norm() + r) + SPHERE_PAD_M;
+    Block { start, end, center: [c.x as f32, c.y as f32, c.z as f32], radius: (r + pad) as f32 }
+}
+
+/// Relative padding of block spheres (a few f32 ulps of the coordinates).
+const SPHERE_PAD_REL: f64 = 1e-6;
+/// Absolute padding of block spheres, metres.
+const SPHERE_PAD_M: f64 = 1e-6;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synthetic::{BoxRoom, box_room_normals, box_room_rgb, box_room_scan};
+
+    #[test]
+    fn blocks_cover_every_valid_point_inside_their_spheres() {
+        let room = BoxRoom::default();
+        let mut xyz = box_room_scan(&room, 50, 100);
+        // Knock out a few points.
+        for i in (0..xyz.data.len()).step_by(37) {
+            xyz.data[i] = f32::NAN;
+        }
+        let normals = box_room_normals(&room, 50, 100);
+        let rgb = box_room_rgb(&room, &xyz);
+        let pose = Iso3::new(Vector3::new(1.0, 2.0, 3.0), Vector3::new(0.1, 0.2, 0.3));
+        let cfg = RenderConfig { block_size_cells: 16, ..Default::default() };
+        let s = PreparedScan::new(&xyz, &rgb, &normals, None, &pose, &cfg).unwrap();
+        let valid = xyz.data.chunks_exact(3).filter(|p| p.iter().all(|v| v.is_finite())).count();
+        assert_eq!(s.len(), valid);
+        assert_eq!(s.blocks().len(), 4 * 7);
+        let mut next = 0;
+        for b in s.blocks() {
+            assert_eq!(b.start, next);
+            next = b.end;
+            for p in &s.points_world()[b.start as usize..b.end as usize] {
+                let d =
+                    ((p[0] - b.center[0]).powi(2) + (p[1] - b.center[1]).powi(2) + (p[2] - b.center[2]).powi(2)).sqrt();
+                assert!(d <= b.radius);
+            }
+        }
+        assert_eq!(next as usize, valid);
+    }
+
+    #[test]
+    fn bad_inputs_are_errors() {
+        let room = BoxRoom::default();
+        let xyz = box_room_scan(&room, 8, 16);
+        let normals = box_room_normals(&room, 8, 16);
+        let rgb = box_room_rgb(&room, &xyz);
+        let cfg = RenderConfig::default();
+        let id = Iso3::identity();
+        let empty = Grid::filled(16, 8, 3, f32::NAN);
+        assert_eq!(PreparedScan::new(&empty, &rgb, &normals, None, &id, &cfg).unwrap_err(), GeomError::EmptyScan);
+        let small_rgb = Grid::filled(16, 7, 3, 0u8);
+        assert!(matches!(PreparedScan::new(&xyz, &small_rgb, &normals, None, &id, &cfg), Err(GeomError::Shape { .. })));
+        let labels = vec![0u16; 5];
+        assert!(matches!(
+            PreparedScan::new(&xyz, &rgb, &normals, Some(&labels), &id, &cfg),
+            Err(GeomError::Shape { .. })
+        ));
+        let mut nan_pose = id;
+        nan_pose.translation.vector.x = f64::NAN;
+        assert_eq!(
+            PreparedScan::new(&xyz, &rgb, &normals, None, &nan_pose, &cfg).unwrap_err(),
+            GeomError::NonFinitePose
+        );
+        let bad_cfg = RenderConfig { block_size_cells: 0, ..Default::default() };
+        assert!(matches!(PreparedScan::new(&xyz, &rgb, &normals, None, &id, &bad_cfg), Err(GeomError::BadConfig(_))));
+    }
+}

@@ -1,0 +1,365 @@
+//! Candidate rendering: scan points projected one pixel each into a z-buffer (InLoc's reference
+//! mode), several scans merged by depth with back-facing points dropped (the scan-graph mode).
+
+use nalgebra::{Point3, Vector3};
+use rp_core::{Grid, Intrinsics, Iso3};
+use serde::{Deserialize, Serialize};
+
+use crate::prepared::{NORMAL_SCALE, PreparedScan};
+use crate::{GeomError, check_pose};
+
+/// `source_scan` of a pixel no point landed in.
+pub const NO_SOURCE: u16 = u16::MAX;
+/// Largest image (in pixels) a render accepts; beyond it the intrinsics are taken for a mistake.
+pub const MAX_RENDER_PIXELS: usize = 1 << 28;
+/// Slack, in pixels, of the frustum planes used to cull blocks (culling must stay conservative).
+const CULL_MARGIN_PX: f64 = 1.0;
+/// An empty z-buffer cell.
+pub(crate) const EMPTY_KEY: u64 = u64::MAX;
+
+/// When points whose normal faces away from the camera are dropped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BackfaceCulling {
+    /// Never (InLoc's single-scan rendering).
+    Never,
+    /// Only when more than one scan is rendered together (the scan-graph merge).
+    MultiScan,
+    /// Always.
+    Always,
+}
+
+/// How candidates are rendered and scans prepared.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RenderConfig {
+    /// Side of the square scanner-grid blocks that are culled as a whole.
+    pub block_size_cells: usize,
+    /// Points must lie strictly in front of this camera depth (InLoc: z > 0).
+    pub min_depth_m: f64,
+    /// Points deeper than this are dropped; `None` = no limit (InLoc).
+    pub max_depth_m: Option<f64>,
+    pub backface_culling: BackfaceCulling,
+    /// A point is dropped as back-facing when the angle between its normal and the direction to the
+    /// camera exceeds this.
+    pub max_backface_angle_deg: f64,
+    /// Under back-face culling, keep points that have no normal.
+    pub keep_points_without_normal: bool,
+}
+
+impl Default for RenderConfig {
+    fn default() -> Self {
+        RenderConfig {
+            block_size_cells: 32,
+            min_depth_m: 0.0,
+            max_depth_m: None,
+            backface_culling: BackfaceCulling::MultiScan,
+            max_backface_angle_deg: 90.0,
+            keep_points_without_normal: true,
+        }
+    }
+}
+
+impl RenderConfig {
+    /// Checks that the numbers make sense.
+    pub fn validate(&self) -> Result<(), GeomError> {
+        let bad = |m: &str| Err(GeomError::BadConfig(format!("render: {m}")));
+        if self.block_size_cells == 0 || self.block_size_cells > u16::MAX as usize {
+            return bad("block_size_cells must be in 1..=65535");
+        }
+        if !(self.min_depth_m.is_finite() && self.min_depth_m >= 0.0) {
+            return bad("min_depth_m must be finite and non-negative");
+        }
+        if let Some(m) = self.max_depth_m
+            && !(m > self.min_depth_m)
+        {
+            return bad("max_depth_m must exceed min_depth_m");
+        }
+        if !(self.max_backface_angle_deg.is_finite() && (0.0..=180.0).contains(&self.max_backface_angle_deg)) {
+            return bad("max_backface_angle_deg must be in [0, 180]");
+        }
+        Ok(())
+    }
+}
+
+/// A rendered candidate view, all grids `height × width`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Render {
+    /// Camera z of the winning point, metres; NaN where no point.
+    pub depth: Grid<f32>,
+    pub rgb: Grid<u8>,
+    /// Unit normals in the camera frame (×3); NaN where no point or the point has no normal.
+    pub normals: Grid<f32>,
+    /// ADE20K label of the winning point; 0 where none.
+    pub labels: Grid<u16>,
+    /// Index into the rendered scans of the winning point; [`NO_SOURCE`] where none.
+    pub source_scan: Grid<u16>,
+    pub valid: Grid<bool>,
+}
+
+impl Render {
+    /// Number of pixels some point landed in.
+    pub fn valid_pixels(&self) -> usize {
+        self.valid.data.iter().filter(|v| **v).count()
+    }
+}
+
+/// What the projection pass needs besides the scans.
+pub(crate) struct RasterOptions {
+    pub min_depth_m: f64,
+    pub max_depth_m: Option<f64>,
+    /// Cosine of the largest accepted angle between normal and direction to the camera, or `None`
+    /// for no back-face culling.
+    pub backface_cos: Option<f64>,
+    pub keep_points_without_normal: bool,
+}
+
+/// A z-buffer over the image: per pixel `(depth bits << 32) | global point id`, [`EMPTY_KEY`] where
+/// empty. Positive f32 depths order like their bit patterns, so the smallest key is the nearest
+/// point, ties broken by the lower id (lower scan index, then earlier in storage order): the result
+/// does not depend on the order points are visited.
+pub(crate) struct ZBuffer {
+    pub width: usize,
+    pub height: usize,
+    pub keys: Vec<u64>,
+    /// First global id of each scan.
+    pub offsets: Vec<u32>,
+}
+
+impl ZBuffer {
+    /// `(scan index, point index in the scan, depth)` of pixel `i`.
+    #[inline]
+    pub fn winner(&self, i: usize) -> Option<(usize, usize, f32)> {
+        let key = self.keys[i];
+        if key == EMPTY_KEY {
+            return None;
+        }
+        let id = key as u32;
+        let scan = self.offsets.partition_point(|&o| o <= id) - 1;
+        Some((scan, (id - self.offsets[scan]) as usize, f32::from_bits((key >> 32) as u32)))
+    }
+}
+
+/// Projects every point of `scans` visible from `camera_from_world` into a z-buffer.
+pub(crate) fn rasterize(
+    scans: &[&PreparedScan],
+    camera_from_world: &Iso3,
+    k: &Intrinsics,
+    opts: &RasterOptions,
+) -> Result<ZBuffer, GeomError> {
+    check_pose(camera_from_world)?;
+    k.validate()?;
+    if scans.is_empty() {
+        return Err(GeomError::NoScans);
+    }
+    if scans.len() >= NO_SOURCE as usize {
+        return Err(GeomError::TooManyScans(scans.len()));
+    }
+    let pixels = k.width.checked_mul(k.height).filter(|&p| p <= MAX_RENDER_PIXELS).ok_or_else(|| {
+        GeomError::BadConfig(format!("image {}x{} exceeds {MAX_RENDER_PIXELS} pixels", k.width, k.height))
+    })?;
+    let mut offsets = Vec::with_capacity(scans.len());
+    let mut total: u64 = 0;
+    for s in scans {
+        offsets.push(total as u32);
+        total += s.len() as u64;
+        if total >= u32::MAX as u64 {
+            return Err(GeomError::TooManyPoints(total as usize));
+        }
+    }
+    let mut zb = ZBuffer { width: k.width, height: k.height, keys: vec![EMPTY_KEY; pixels], offsets };
+    let frustum = Frustum::new(camera_from_world, k, opts);
+    for (s, scan) in scans.iter().enumerate() {
+        project_scan(scan, zb.offsets[s], &frustum, &mut zb.keys);
+    }
+    Ok(zb)
+}
+
+/// The camera as the inner loop sees it, in f32, plus the culling planes in f64.
+struct Frustum {
+    r: [f32; 9],
+    t: [f32; 3],
+    fx: f32,
+    fy: f32,
+    cx_half: f32,
+    cy_half: f32,
+    width: usize,
+    width_f: f32,
+    height_f: f32,
+    near: f32,
+    far: f32,
+    camera_center_world: [f32; 3],
+    backface_cos: Option<f32>,
+    keep_without_normal: bool,
+    camera_from_world: Iso3,
+    /// Inward unit normals of the four side planes through the camera centre (camera frame).
+    planes: [Vector3<f64>; 4],
+    near_f64: f64,
+    far_f64: f64,
+}
+
+impl Frustum {
+    fn new(camera_from_world: &Iso3, k: &Intrinsics, opts: &RasterOptions) -> Frustum {
+        let m = camera_from_world.to_homogeneous();
+        let mut r = [0f32; 9];
+        for i in 0..3 {
+            for j in 0..3 {
+                r[i * 3 + j] = m[(i, j)] as f32;
+            }
+        }
+        let c = rp_core::pose::camera_center(camera_from_world);
+        // A point lands in the image iff 0 < u + 0.5 < width (and alike for v), with u = fx·x/z + cx.
+        let left = -(k.cx + 0.5 + CULL_MARGIN_PX) / k.fx;
+        let right = (k.width as f64 - 0.5 - k.cx + CULL_MARGIN_PX) / k.fx;
+        let top = -(k.cy + 0.5 + CULL_MARGIN_PX) / k.fy;
+        let bottom = (k.height as f64 - 0.5 - k.cy + CULL_MARGIN_PX) / k.fy;
+        let planes = [
+            Vector3::new(1.0, 0.0, -left).normalize(),
+            Vector3::new(-1.0, 0.0, right).normalize(),
+            Vector3::new(0.0, 1.0, -top).normalize(),
+            Vector3::new(0.0, -1.0, bottom).normalize(),
+        ];
+        Frustum {
+            r,
+            t: [m[(0, 3)] as f32, m[(1, 3)] as f32, m[(2, 3)] as f32],
+            fx: k.fx as f32,
+            fy: k.fy as f32,
+            cx_half: (k.cx + 0.5) as f32,
+            cy_half: (k.cy + 0.5) as f32,
+            width: k.width,
+            width_f: k.width as f32,
+            height_f: k.height as f32,
+            near: opts.min_depth_m as f32,
+            far: opts.max_depth_m.map_or(f32::INFINITY, |d| d as f32),
+            camera_center_world: [c.x as f32, c.y as f32, c.z as f32],
+            backface_cos: opts.backface_cos.map(|c| c as f32),
+            keep_without_normal: opts.keep_points_without_normal,
+            camera_from_world: *camera_from_world,
+            planes,
+            near_f64: opts.min_depth_m,
+            far_f64: opts.max_depth_m.unwrap_or(f64::INFINITY),
+        }
+    }
+
+    /// False when no point of the sphere can land in the image.
+    fn sphere_visible(&self, center: &[f32; 3], radius: f32) -> bool {
+        let c =
+            self.camera_from_world.transform_point(&Point3::new(center[0] as f64, center[1] as f64, center[2] as f64));
+        let r = radius as f64;
+        if c.z + r <= self.near_f64 || c.z - r > self.far_f64 {
+            return false;
+        }
+        self.planes.iter().all(|n| n.dot(&c.coords) >= -r)
+    }
+}
+
+/// The hot loop: one scan's visible blocks into the z-buffer.
+fn project_scan(scan: &PreparedScan, first_id: u32, f: &Frustum, keys: &mut [u64]) {
+    let [r0, r1, r2, r3, r4, r5, r6, r7, r8] = f.r;
+    let [t0, t1, t2] = f.t;
+    for block in &scan.blocks {
+        if !f.sphere_visible(&block.center, block.radius) {
+            continue;
+        }
+        let (start, end) = (block.start as usize, block.end as usize);
+        for (j, p) in scan.xyz_world[start..end].iter().enumerate() {
+            let z = r6 * p[0] + r7 * p[1] + r8 * p[2] + t2;
+            if !(z > f.near && z <= f.far) {
+                continue;
+            }
+            let inv_z = 1.0 / z;
+            let x = r0 * p[0] + r1 * p[1] + r2 * p[2] + t0;
+            let u = f.fx * x * inv_z + f.cx_half;
+            if !(u > 0.0 && u < f.width_f) {
+                continue;
+            }
+            let y = r3 * p[0] + r4 * p[1] + r5 * p[2] + t1;
+            let v = f.fy * y * inv_z + f.cy_half;
+            if !(v > 0.0 && v < f.height_f) {
+                continue;
+            }
+            // u, v > 0: truncation is floor(u' + 0.5), i.e. rounding to the nearest pixel centre.
+            let pixel = v as usize * f.width + u as usize;
+            let id = first_id + (start + j) as u32;
+            let key = ((z.to_bits() as u64) << 32) | id as u64;
+            let Some(cell) = keys.get_mut(pixel) else { continue };
+            if key < *cell && (f.backface_cos.is_none() || faces_camera(scan, start + j, p, f)) {
+                *cell = key;
+            }
+        }
+    }
+}
+
+/// Whether point `i` (at world position `p`) faces the camera closely enough.
+#[inline]
+fn faces_camera(scan: &PreparedScan, i: usize, p: &[f32; 3], f: &Frustum) -> bool {
+    let n = scan.normals_world[i];
+    if n == [0, 0, 0] {
+        return f.keep_without_normal;
+    }
+    let c = f.camera_center_world;
+    let to_camera = [c[0] - p[0], c[1] - p[1], c[2] - p[2]];
+    let dot = n[0] as f32 * to_camera[0] + n[1] as f32 * to_camera[1] + n[2] as f32 * to_camera[2];
+    let cos = f.backface_cos.unwrap_or(0.0);
+    if cos == 0.0 {
+        return dot > 0.0;
+    }
+    let dist = (to_camera[0] * to_camera[0] + to_camera[1] * to_camera[1] + to_camera[2] * to_camera[2]).sqrt();
+    dot > cos * dist * NORMAL_SCALE
+}
+
+/// Renders `scans` from `camera_from_world`: one pixel per point, nearest depth wins, holes stay
+/// invalid. With more than one scan (or [`BackfaceCulling::Always`]) back-facing points are dropped
+/// first. Single-threaded; render many candidates in parallel.
+pub fn render(
+    scans: &[&PreparedScan],
+    camera_from_world: &Iso3,
+    k: &Intrinsics,
+    cfg: &RenderConfig,
+) -> Result<Render, GeomError> {
+    cfg.validate()?;
+    let cull = match cfg.backface_culling {
+        BackfaceCulling::Never => false,
+        BackfaceCulling::MultiScan => scans.len() > 1,
+        BackfaceCulling::Always => true,
+    };
+    let opts = RasterOptions {
+        min_depth_m: cfg.min_depth_m,
+        max_depth_m: cfg.max_depth_m,
+        backface_cos: cull.then(|| cfg.max_backface_angle_deg.to_radians().cos()),
+        keep_points_without_normal: cfg.keep_points_without_normal,
+    };
+    let zb = rasterize(scans, camera_from_world, k, &opts)?;
+    Ok(resolve(&zb, scans, camera_from_world))
+}
+
+/// Gathers the winners' attributes into the output grids.
+fn resolve(zb: &ZBuffer, scans: &[&PreparedScan], camera_from_world: &Iso3) -> Render {
+    let (w, h) = (zb.width, zb.height);
+    let mut out = Render {
+        depth: Grid::filled(w, h, 1, f32::NAN),
+        rgb: Grid::filled(w, h, 3, 0u8),
+        normals: Grid::filled(w, h, 3, f32::NAN),
+        labels: Grid::filled(w, h, 1, 0u16),
+        source_scan: Grid::filled(w, h, 1, NO_SOURCE),
+        valid: Grid::filled(w, h, 1, false),
+    };
+    let rot = camera_from_world.rotation;
+    for i in 0..w * h {
+        let Some((s, j, depth)) = zb.winner(i) else { continue };
+        let scan = scans[s];
+        out.depth.data[i] = depth;
+        out.valid.data[i] = true;
+        out.source_scan.data[i] = s as u16;
+        out.rgb.data[i * 3..i * 3 + 3].copy_from_slice(&scan.rgb[j]);
+        if let Some(l) = &scan.labels {
+            out.labels.data[i] = l[j];
+        }
+        let n = scan.normals_world[j];
+        if n != [0, 0, 0] {
+            let v = (rot * Vector3::new(n[0] as f64, n[1] as f64, n[2] as f64)).normalize();
+            out.normals.data[i * 3..i * 3 + 3].copy_from_slice(&[v.x as f32, v.y as f32, v.z as f32]);
+        }
+    }
+    out
+}

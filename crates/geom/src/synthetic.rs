@@ -1,0 +1,80 @@
+//! Synthetic panoramic scans of box rooms with known geometry, for tests and benchmarks.
+
+use rp_core::Grid;
+use std::f64::consts::{PI, TAU};
+
+/// An axis-aligned box room seen by a scanner inside it; coordinates in the room (world) frame,
+/// metres. The scan frame is the room frame translated to the scanner.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BoxRoom {
+    pub min: [f64; 3],
+    pub max: [f64; 3],
+    pub scanner: [f64; 3],
+}
+
+impl Default for BoxRoom {
+    fn default() -> Self {
+        BoxRoom { min: [0.0, 0.0, 0.0], max: [6.0, 4.0, 3.0], scanner: [2.5, 1.8, 1.5] }
+    }
+}
+
+/// Unit direction of equirectangular cell `(row, col)` of a `rows × cols` panorama: row 0 looks
+/// up (elevation just below +90°), columns sweep the azimuth from +x towards +y.
+pub fn panorama_ray(row: usize, col: usize, rows: usize, cols: usize) -> [f64; 3] {
+    let elevation = PI / 2.0 - (row as f64 + 0.5) * PI / rows as f64;
+    let azimuth = TAU * col as f64 / cols as f64;
+    [elevation.cos() * azimuth.cos(), elevation.cos() * azimuth.sin(), elevation.sin()]
+}
+
+/// Distance along `dir` from the scanner to the room's boundary, and the axis of the face hit.
+pub fn hit_box(room: &BoxRoom, dir: &[f64; 3]) -> (f64, usize) {
+    let mut best = (f64::INFINITY, 0);
+    for k in 0..3 {
+        if dir[k] == 0.0 {
+            continue;
+        }
+        let bound = if dir[k] > 0.0 { room.max[k] } else { room.min[k] };
+        let t = (bound - room.scanner[k]) / dir[k];
+        if t < best.0 {
+            best = (t, k);
+        }
+    }
+    best
+}
+
+/// `rows × cols × 3` points of the room in the scan frame, in scanner order.
+pub fn box_room_scan(room: &BoxRoom, rows: usize, cols: usize) -> Grid<f32> {
+    let mut g = Grid::filled(cols, rows, 3, f32::NAN);
+    for (i, p) in g.data.chunks_exact_mut(3).enumerate() {
+        let d = panorama_ray(i / cols, i % cols, rows, cols);
+        let (t, _) = hit_box(room, &d);
+        for k in 0..3 {
+            p[k] = (t * d[k]) as f32;
+        }
+    }
+    g
+}
+
+/// Exact normals of [`box_room_scan`]: each face's inward normal (towards the scanner).
+pub fn box_room_normals(room: &BoxRoom, rows: usize, cols: usize) -> Grid<f32> {
+    let mut g = Grid::filled(cols, rows, 3, 0.0f32);
+    for (i, n) in g.data.chunks_exact_mut(3).enumerate() {
+        let d = panorama_ray(i / cols, i % cols, rows, cols);
+        let (_, k) = hit_box(room, &d);
+        n[k] = if d[k] > 0.0 { -1.0 } else { 1.0 };
+    }
+    g
+}
+
+/// A colour per face with a 0.5 m checkerboard, so renders have texture.
+pub fn box_room_rgb(room: &BoxRoom, xyz: &Grid<f32>) -> Grid<u8> {
+    const CHECKER_M: f64 = 0.5;
+    let mut g = Grid::filled(xyz.width, xyz.height, 3, 0u8);
+    for (p, c) in xyz.data.chunks_exact(3).zip(g.data.chunks_exact_mut(3)) {
+        let w = [p[0] as f64 + room.scanner[0], p[1] as f64 + room.scanner[1], p[2] as f64 + room.scanner[2]];
+        let cell = w.iter().map(|v| (v / CHECKER_M).floor() as i64).sum::<i64>();
+        let shade = if cell.rem_euclid(2) == 0 { 200 } else { 90 };
+        c.copy_from_slice(&[shade, (w[2] * 60.0) as u8, (w[0] * 30.0) as u8]);
+    }
+    g
+}
