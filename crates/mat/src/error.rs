@@ -41,10 +41,7 @@ pub struct MatError {
 
 impl MatError {
     pub(crate) fn new(file: &Path, kind: ErrorKind) -> MatError {
-        MatError {
-            file: file.to_path_buf(),
-            kind,
-        }
+        MatError { file: file.to_path_buf(), kind }
     }
 }
 
@@ -78,10 +75,7 @@ pub enum ErrorKind {
     },
 
     #[error("variable `{name}` not found (variables in the file: {})", list_names(available))]
-    VariableNotFound {
-        name: String,
-        available: Vec<String>,
-    },
+    VariableNotFound { name: String, available: Vec<String> },
 
     #[error("variable `{variable}`: unsupported {what}")]
     Unsupported { variable: String, what: String },
@@ -101,11 +95,7 @@ fn list_names(names: &[String]) -> String {
     if names.is_empty() {
         "none".to_string()
     } else {
-        names
-            .iter()
-            .map(|n| format!("`{n}`"))
-            .collect::<Vec<_>>()
-            .join(", ")
+        names.iter().map(|n| format!("`{n}`")).collect::<Vec<_>>().join(", ")
     }
 }
 
@@ -126,10 +116,7 @@ pub enum ValueError {
     DimsMismatch { expected: String, found: Vec<usize> },
 
     #[error("struct has no field `{field}` (fields: {})", list_names(available))]
-    FieldNotFound {
-        field: String,
-        available: Vec<String>,
-    },
+    FieldNotFound { field: String, available: Vec<String> },
 
     #[error("index {index} out of range for {len} elements")]
     IndexOutOfRange { index: usize, len: usize },
@@ -141,11 +128,7 @@ pub enum ValueError {
 impl ValueError {
     /// Attach the variable and file names, giving a file-level error.
     pub fn in_variable(self, file: impl AsRef<Path>, variable: &str) -> MatError {
-        ErrorKind::Value {
-            variable: variable.to_string(),
-            source: self,
-        }
-        .in_file(file)
+        ErrorKind::Value { variable: variable.to_string(), source: self }.in_file(file)
     }
 }
 
@@ -155,11 +138,7 @@ mod tests {
 
     #[test]
     fn messages_name_file_and_problem() {
-        let e = ErrorKind::Truncated {
-            at: Location::File(1234),
-            needed: 8,
-        }
-        .in_file("/data/scan.ptx.mat");
+        let e = ErrorKind::Truncated { at: Location::File(1234), needed: 8 }.in_file("/data/scan.ptx.mat");
         let s = e.to_string();
         assert!(s.contains("/data/scan.ptx.mat"), "{s}");
         assert!(s.contains("byte offset 1234"), "{s}");
@@ -167,12 +146,9 @@ mod tests {
         let e = ErrorKind::UnsupportedV73.in_file("x.mat").to_string();
         assert!(e.contains("-v7") && e.contains("x.mat"), "{e}");
 
-        let e = ValueError::FieldNotFound {
-            field: "P".into(),
-            available: vec!["queryname".into()],
-        }
-        .in_variable("list.mat", "ImgList")
-        .to_string();
+        let e = ValueError::FieldNotFound { field: "P".into(), available: vec!["queryname".into()] }
+            .in_variable("list.mat", "ImgList")
+            .to_string();
         assert!(e.contains("list.mat") && e.contains("ImgList") && e.contains("`P`"), "{e}");
     }
 }

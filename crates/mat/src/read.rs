@@ -10,12 +10,10 @@ use flate2::read::ZlibDecoder;
 
 use crate::error::{ErrorKind, Location, MatError};
 use crate::format::{
-    Class, Endian, FLAG_COMPLEX, FLAG_LOGICAL, HDF5_SIGNATURE, HEADER_LEN, HEADER_TEXT_LEN,
-    MiType, NumericClass, VERSION_5, VERSION_73, pad8,
+    Class, Endian, FLAG_COMPLEX, FLAG_LOGICAL, HDF5_SIGNATURE, HEADER_LEN, HEADER_TEXT_LEN, MiType, NumericClass,
+    VERSION_5, VERSION_73, pad8,
 };
-use crate::value::{
-    CellArray, CharArray, LogicalArray, NumericArray, NumericData, StructArray, Value,
-};
+use crate::value::{CellArray, CharArray, LogicalArray, NumericArray, NumericData, StructArray, Value};
 
 /// Deepest nesting of cells/structs accepted (guards the stack against crafted files).
 const MAX_DEPTH: usize = 64;
@@ -79,12 +77,7 @@ impl<R: Read + Seek> MatReader<R> {
     pub fn new(mut r: R, name: impl Into<PathBuf>) -> Result<Self, MatError> {
         let file = name.into();
         let (endian, elements) = scan(&mut r).map_err(|k| k.in_file(&file))?;
-        Ok(MatReader {
-            r,
-            file,
-            endian,
-            elements,
-        })
+        Ok(MatReader { r, file, endian, elements })
     }
 
     /// Byte order of the file.
@@ -121,8 +114,7 @@ impl<R: Read + Seek> MatReader<R> {
     /// Read one variable.
     pub fn read_with(&mut self, name: &str, opts: &ReadOptions) -> Result<Value, MatError> {
         let mut v = self.read_many(&[name], opts)?;
-        v.pop()
-            .ok_or_else(|| ErrorKind::Io(io::ErrorKind::NotFound.into()).in_file(&self.file))
+        v.pop().ok_or_else(|| ErrorKind::Io(io::ErrorKind::NotFound.into()).in_file(&self.file))
     }
 
     /// Read the named variables in one pass, returned in the order asked; others are skipped.
@@ -135,11 +127,7 @@ impl<R: Read + Seek> MatReader<R> {
             }
             let el = self.elements[i];
             let got = self.with_element(el, |src, h| {
-                let want = names
-                    .iter()
-                    .enumerate()
-                    .find(|(j, n)| **n == h.name && found[*j].is_none())
-                    .map(|(j, _)| j);
+                let want = names.iter().enumerate().find(|(j, n)| **n == h.name && found[*j].is_none()).map(|(j, _)| j);
                 match want {
                     Some(j) => Ok((h.name.clone(), Some((j, src.read_body(h, opts, 0)?)))),
                     None => Ok((h.name.clone(), None)),
@@ -157,15 +145,11 @@ impl<R: Read + Seek> MatReader<R> {
                 Some(v) => out.push(v),
                 None => {
                     // Finish the list of names for the message.
-                    let available = self
-                        .variables()
-                        .map(|v| v.into_iter().map(|i| i.name).collect())
-                        .unwrap_or(seen.clone());
-                    return Err(ErrorKind::VariableNotFound {
-                        name: names[j].to_string(),
-                        available,
-                    }
-                    .in_file(&self.file));
+                    let available =
+                        self.variables().map(|v| v.into_iter().map(|i| i.name).collect()).unwrap_or(seen.clone());
+                    return Err(
+                        ErrorKind::VariableNotFound { name: names[j].to_string(), available }.in_file(&self.file)
+                    );
                 }
             }
         }
@@ -202,18 +186,14 @@ impl<R: Read + Seek> MatReader<R> {
                 limit: u64::MAX,
                 endian,
                 compressed_at: Some(el.offset),
-                alloc_bound: el
-                    .nbytes
-                    .saturating_mul(MAX_ZLIB_RATIO)
-                    .saturating_add(ZLIB_BOUND_SLACK),
+                alloc_bound: el.nbytes.saturating_mul(MAX_ZLIB_RATIO).saturating_add(ZLIB_BOUND_SLACK),
                 path: String::new(),
             };
             let tag = src.read_tag()?;
             if tag.ty != MiType::Matrix as u32 {
-                return Err(src.malformed(
-                    tag.at,
-                    format!("compressed element holds data type {} instead of miMATRIX", tag.ty),
-                ));
+                return Err(
+                    src.malformed(tag.at, format!("compressed element holds data type {} instead of miMATRIX", tag.ty))
+                );
             }
             if tag.nbytes == 0 {
                 return Ok(None);
@@ -221,10 +201,7 @@ impl<R: Read + Seek> MatReader<R> {
             if u64::from(tag.nbytes) > src.alloc_bound {
                 return Err(src.malformed(
                     tag.at,
-                    format!(
-                        "array claims {} bytes, more than {} compressed bytes can hold",
-                        tag.nbytes, el.nbytes
-                    ),
+                    format!("array claims {} bytes, more than {} compressed bytes can hold", tag.nbytes, el.nbytes),
                 ));
             }
             src.limit = src.pos + u64::from(tag.nbytes);
@@ -265,10 +242,7 @@ fn scan<R: Read + Seek>(r: &mut R) -> Result<(Endian, Vec<TopElement>), ErrorKin
         return Err(ErrorKind::UnsupportedV73);
     }
     if head.len() < HEADER_LEN {
-        return Err(ErrorKind::Truncated {
-            at: Location::File(0),
-            needed: HEADER_LEN as u64,
-        });
+        return Err(ErrorKind::Truncated { at: Location::File(0), needed: HEADER_LEN as u64 });
     }
     let endian = match &head[126..128] {
         b"IM" => Endian::Little,
@@ -289,9 +263,7 @@ fn scan<R: Read + Seek>(r: &mut R) -> Result<(Endian, Vec<TopElement>), ErrorKin
         return Err(ErrorKind::UnsupportedV73);
     }
     if version != VERSION_5 {
-        return Err(ErrorKind::BadHeader(format!(
-            "unknown version 0x{version:04x} (expected 0x0100)"
-        )));
+        return Err(ErrorKind::BadHeader(format!("unknown version 0x{version:04x} (expected 0x0100)")));
     }
     let subsys = &head[HEADER_TEXT_LEN..HEADER_TEXT_LEN + 8];
     let subsys_offset = if subsys.iter().all(|&b| b == 0 || b == b' ') {
@@ -310,10 +282,7 @@ fn scan<R: Read + Seek>(r: &mut R) -> Result<(Endian, Vec<TopElement>), ErrorKin
     r.seek(SeekFrom::Start(off))?;
     while off < file_len {
         if file_len - off < 8 {
-            return Err(ErrorKind::Truncated {
-                at: Location::File(off),
-                needed: 8,
-            });
+            return Err(ErrorKind::Truncated { at: Location::File(off), needed: 8 });
         }
         r.seek(SeekFrom::Start(off))?;
         let mut tag = [0u8; 8];
@@ -328,19 +297,12 @@ fn scan<R: Read + Seek>(r: &mut R) -> Result<(Endian, Vec<TopElement>), ErrorKin
         }
         let data_end = off + 8 + nbytes;
         if data_end > file_len {
-            return Err(ErrorKind::Truncated {
-                at: Location::File(off),
-                needed: 8 + nbytes,
-            });
+            return Err(ErrorKind::Truncated { at: Location::File(off), needed: 8 + nbytes });
         }
         if Some(off) != subsys_offset {
             elements.push(TopElement { offset: off, ty, nbytes });
         }
-        off = if ty == MiType::Compressed as u32 {
-            data_end
-        } else {
-            (off + 8 + pad8(nbytes)).min(file_len)
-        };
+        off = if ty == MiType::Compressed as u32 { data_end } else { (off + 8 + pad8(nbytes)).min(file_len) };
     }
     Ok((endian, elements))
 }
@@ -441,16 +403,10 @@ macro_rules! decode_as {
     ($out:ident, $bytes:ident, $endian:ident, $t:ty, $conv:ident, $wide:ty) => {{
         const N: usize = std::mem::size_of::<$t>();
         match $endian {
-            Endian::Little => $out.extend(
-                $bytes
-                    .chunks_exact(N)
-                    .map(|c| T::$conv(<$t>::from_le_bytes(arr(c)) as $wide)),
-            ),
-            Endian::Big => $out.extend(
-                $bytes
-                    .chunks_exact(N)
-                    .map(|c| T::$conv(<$t>::from_be_bytes(arr(c)) as $wide)),
-            ),
+            Endian::Little => {
+                $out.extend($bytes.chunks_exact(N).map(|c| T::$conv(<$t>::from_le_bytes(arr(c)) as $wide)))
+            }
+            Endian::Big => $out.extend($bytes.chunks_exact(N).map(|c| T::$conv(<$t>::from_be_bytes(arr(c)) as $wide))),
         }
     }};
 }
@@ -476,39 +432,23 @@ impl Src<'_> {
     fn loc(&self, pos: u64) -> Location {
         match self.compressed_at {
             None => Location::File(pos),
-            Some(element) => Location::Compressed {
-                element,
-                offset: pos,
-            },
+            Some(element) => Location::Compressed { element, offset: pos },
         }
     }
 
     fn malformed(&self, at: u64, what: impl Into<String>) -> ErrorKind {
         let what = what.into();
-        let what = if self.path.is_empty() {
-            what
-        } else {
-            format!("{} (in `{}`)", what, self.path)
-        };
-        ErrorKind::Malformed {
-            at: self.loc(at),
-            what,
-        }
+        let what = if self.path.is_empty() { what } else { format!("{} (in `{}`)", what, self.path) };
+        ErrorKind::Malformed { at: self.loc(at), what }
     }
 
     fn unsupported(&self, what: impl Into<String>) -> ErrorKind {
-        ErrorKind::Unsupported {
-            variable: self.path.clone(),
-            what: what.into(),
-        }
+        ErrorKind::Unsupported { variable: self.path.clone(), what: what.into() }
     }
 
     fn io_err(&self, e: io::Error, at: u64, needed: u64) -> ErrorKind {
         match (e.kind(), self.compressed_at) {
-            (io::ErrorKind::UnexpectedEof, _) => ErrorKind::Truncated {
-                at: self.loc(at),
-                needed,
-            },
+            (io::ErrorKind::UnexpectedEof, _) => ErrorKind::Truncated { at: self.loc(at), needed },
             (io::ErrorKind::InvalidInput | io::ErrorKind::InvalidData | io::ErrorKind::Other, Some(element)) => {
                 ErrorKind::Decompress { element, source: e }
             }
@@ -539,13 +479,9 @@ impl Src<'_> {
             return Ok(());
         }
         let n = n.min(self.limit - self.pos);
-        let copied = io::copy(&mut (&mut self.r).take(n), &mut io::sink())
-            .map_err(|e| self.io_err(e, self.pos, n))?;
+        let copied = io::copy(&mut (&mut self.r).take(n), &mut io::sink()).map_err(|e| self.io_err(e, self.pos, n))?;
         if copied < n {
-            return Err(ErrorKind::Truncated {
-                at: self.loc(self.pos + copied),
-                needed: n - copied,
-            });
+            return Err(ErrorKind::Truncated { at: self.loc(self.pos + copied), needed: n - copied });
         }
         self.pos += n;
         Ok(())
@@ -565,33 +501,19 @@ impl Src<'_> {
             // in the tag's second word.
             let nbytes = first >> 16;
             if nbytes > 4 {
-                return Err(self.malformed(
-                    at,
-                    format!("small data element claims {nbytes} bytes (at most 4 fit)"),
-                ));
+                return Err(self.malformed(at, format!("small data element claims {nbytes} bytes (at most 4 fit)")));
             }
             let mut data = [0u8; 4];
             self.read_exact(&mut data)?;
-            Ok(Tag {
-                ty: first & 0xffff,
-                nbytes,
-                small: Some(data),
-                at,
-            })
+            Ok(Tag { ty: first & 0xffff, nbytes, small: Some(data), at })
         } else {
             let nbytes = self.read_u32()?;
-            Ok(Tag {
-                ty: first,
-                nbytes,
-                small: None,
-                at,
-            })
+            Ok(Tag { ty: first, nbytes, small: None, at })
         }
     }
 
     fn mi_type(&self, tag: &Tag) -> Result<MiType, ErrorKind> {
-        MiType::from_u32(tag.ty)
-            .ok_or_else(|| self.malformed(tag.at, format!("unknown data type {}", tag.ty)))
+        MiType::from_u32(tag.ty).ok_or_else(|| self.malformed(tag.at, format!("unknown data type {}", tag.ty)))
     }
 
     /// Check that a regular element's data fits in the enclosing element.
@@ -600,10 +522,7 @@ impl Src<'_> {
         if tag.small.is_none() && (self.pos + n > self.limit || n > self.alloc_bound) {
             return Err(self.malformed(
                 tag.at,
-                format!(
-                    "data element claims {n} bytes but its enclosing element has {} left",
-                    self.limit - self.pos
-                ),
+                format!("data element claims {n} bytes but its enclosing element has {} left", self.limit - self.pos),
             ));
         }
         Ok(())
@@ -646,10 +565,7 @@ impl Src<'_> {
                 | MiType::UInt64
         );
         if !ok || tag.nbytes as usize % ty.size() != 0 {
-            return Err(self.malformed(
-                tag.at,
-                format!("{what} stored as {ty} with {} bytes", tag.nbytes),
-            ));
+            return Err(self.malformed(tag.at, format!("{what} stored as {ty} with {} bytes", tag.nbytes)));
         }
         let bytes = self.element_bytes(&tag)?;
         let mut out: Vec<i64> = Vec::with_capacity(bytes.len() / ty.size());
@@ -664,16 +580,13 @@ impl Src<'_> {
         if tag.ty != MiType::UInt32 as u32 || flag_bytes.len() < 4 {
             return Err(self.malformed(
                 tag.at,
-                format!(
-                    "array flags should be miUINT32 of 8 bytes, found type {} of {} bytes",
-                    tag.ty, tag.nbytes
-                ),
+                format!("array flags should be miUINT32 of 8 bytes, found type {} of {} bytes", tag.ty, tag.nbytes),
             ));
         }
         let flags = self.endian.u32(arr(&flag_bytes));
         let code = (flags & 0xff) as u8;
-        let mut class = Class::from_code(code)
-            .ok_or_else(|| self.malformed(tag.at, format!("unknown array class {code}")))?;
+        let mut class =
+            Class::from_code(code).ok_or_else(|| self.malformed(tag.at, format!("unknown array class {code}")))?;
         if flags & FLAG_LOGICAL != 0 && matches!(class, Class::Numeric(_)) {
             class = Class::Logical;
         }
@@ -687,11 +600,8 @@ impl Src<'_> {
         let mut dims = Vec::with_capacity(raw.len());
         let mut numel: usize = 1;
         for &d in &raw {
-            let d = usize::try_from(d)
-                .map_err(|_| self.malformed(at, format!("negative dimension {d}")))?;
-            numel = numel
-                .checked_mul(d)
-                .ok_or_else(|| self.malformed(at, format!("dimensions {raw:?} overflow")))?;
+            let d = usize::try_from(d).map_err(|_| self.malformed(at, format!("negative dimension {d}")))?;
+            numel = numel.checked_mul(d).ok_or_else(|| self.malformed(at, format!("dimensions {raw:?} overflow")))?;
             dims.push(d);
         }
         if dims.len() == 1 {
@@ -707,13 +617,7 @@ impl Src<'_> {
         let name_bytes = self.element_bytes(&tag)?;
         let end = name_bytes.iter().position(|&b| b == 0).unwrap_or(name_bytes.len());
         let name = String::from_utf8_lossy(&name_bytes[..end]).into_owned();
-        Ok(ArrayHeader {
-            flags,
-            class,
-            dims,
-            numel,
-            name,
-        })
+        Ok(ArrayHeader { flags, class, dims, numel, name })
     }
 
     /// Read a nested miMATRIX element (a cell element or struct field value).
@@ -723,10 +627,9 @@ impl Src<'_> {
         }
         let tag = self.read_tag()?;
         if tag.ty != MiType::Matrix as u32 || tag.small.is_some() {
-            return Err(self.malformed(
-                tag.at,
-                format!("cell or struct element has data type {} instead of miMATRIX", tag.ty),
-            ));
+            return Err(
+                self.malformed(tag.at, format!("cell or struct element has data type {} instead of miMATRIX", tag.ty))
+            );
         }
         if tag.nbytes == 0 {
             return Ok(Value::empty());
@@ -771,9 +674,7 @@ impl Src<'_> {
             }
             Class::Numeric(c) => {
                 if h.flags & FLAG_COMPLEX != 0 {
-                    return Err(self.unsupported(format!(
-                        "complex {c} array (only real arrays are read)"
-                    )));
+                    return Err(self.unsupported(format!("complex {c} array (only real arrays are read)")));
                 }
                 let data = self.read_numeric_data(c, h.numel, opts)?;
                 Ok(Value::Numeric(NumericArray { dims, data }))
@@ -783,14 +684,12 @@ impl Src<'_> {
                 self.read_data_into(h.numel, &mut data)?;
                 Ok(Value::Logical(LogicalArray { dims, data }))
             }
-            Class::Sparse => Err(self.unsupported(
-                "sparse array (convert with full() before saving)",
-            )),
+            Class::Sparse => Err(self.unsupported("sparse array (convert with full() before saving)")),
             Class::Object => Err(self.unsupported("MATLAB object (classdef/old-style object)")),
             Class::Function => Err(self.unsupported("function handle")),
-            Class::Opaque => Err(self.unsupported(
-                "opaque object (e.g. string, table, datetime; save as char/cell/struct instead)",
-            )),
+            Class::Opaque => {
+                Err(self.unsupported("opaque object (e.g. string, table, datetime; save as char/cell/struct instead)"))
+            }
         }
     }
 
@@ -831,10 +730,7 @@ impl Src<'_> {
         if size == 0 || tag.nbytes as usize % size != 0 || tag.nbytes as usize / size != n {
             return Err(self.malformed(
                 tag.at,
-                format!(
-                    "data element of {} bytes of {ty} does not hold the {n} values the dims call for",
-                    tag.nbytes
-                ),
+                format!("data element of {} bytes of {ty} does not hold the {n} values the dims call for", tag.nbytes),
             ));
         }
         if let Some(d) = tag.small {
@@ -887,12 +783,7 @@ impl Src<'_> {
             } else {
                 return Err(self.malformed(
                     tag.at,
-                    format!(
-                        "char data has {} characters but dims {:?} call for {}",
-                        data.len(),
-                        h.dims,
-                        h.numel
-                    ),
+                    format!("char data has {} characters but dims {:?} call for {}", data.len(), h.dims, h.numel),
                 ));
             }
         }
@@ -940,11 +831,7 @@ impl Src<'_> {
                 self.path.truncate(base);
             }
         }
-        Ok(Value::Struct(StructArray {
-            dims: h.dims.clone(),
-            field_names,
-            values,
-        }))
+        Ok(Value::Struct(StructArray { dims: h.dims.clone(), field_names, values }))
     }
 }
 
@@ -961,11 +848,7 @@ pub fn read_variable(path: impl AsRef<Path>, name: &str) -> Result<Value, MatErr
 }
 
 /// Read several variables in one pass, in the order asked.
-pub fn read_variables(
-    path: impl AsRef<Path>,
-    names: &[&str],
-    opts: &ReadOptions,
-) -> Result<Vec<Value>, MatError> {
+pub fn read_variables(path: impl AsRef<Path>, names: &[&str], opts: &ReadOptions) -> Result<Vec<Value>, MatError> {
     MatReader::open(path)?.read_many(names, opts)
 }
 
@@ -976,17 +859,9 @@ pub fn read_all(path: impl AsRef<Path>) -> Result<Vec<(String, Value)>, MatError
 
 /// Read a numeric (or logical) variable with its values converted to f32 while streaming:
 /// a double array never exists as f64 in memory. Returns the dims and the values.
-pub fn read_numeric_as_f32(
-    path: impl AsRef<Path>,
-    name: &str,
-) -> Result<(Vec<usize>, Vec<f32>), MatError> {
+pub fn read_numeric_as_f32(path: impl AsRef<Path>, name: &str) -> Result<(Vec<usize>, Vec<f32>), MatError> {
     let path = path.as_ref();
-    let v = MatReader::open(path)?.read_with(
-        name,
-        &ReadOptions {
-            doubles_as_f32: true,
-        },
-    )?;
+    let v = MatReader::open(path)?.read_with(name, &ReadOptions { doubles_as_f32: true })?;
     let dims = v.dims().to_vec();
     let data = v.into_f32_vec().map_err(|e| e.in_variable(path, name))?;
     Ok((dims, data))
@@ -994,24 +869,13 @@ pub fn read_numeric_as_f32(
 
 /// Read a cell array of numeric vectors (a `*.ptx.mat` `A`: x, y, z, intensity, r, g, b) as
 /// one f32 vector per cell, converting doubles while streaming.
-pub fn read_cell_columns_as_f32(
-    path: impl AsRef<Path>,
-    name: &str,
-) -> Result<Vec<Vec<f32>>, MatError> {
+pub fn read_cell_columns_as_f32(path: impl AsRef<Path>, name: &str) -> Result<Vec<Vec<f32>>, MatError> {
     let path = path.as_ref();
-    let v = MatReader::open(path)?.read_with(
-        name,
-        &ReadOptions {
-            doubles_as_f32: true,
-        },
-    )?;
+    let v = MatReader::open(path)?.read_with(name, &ReadOptions { doubles_as_f32: true })?;
     let cell = v.into_cell().map_err(|e| e.in_variable(path, name))?;
     cell.data
         .into_iter()
         .enumerate()
-        .map(|(i, c)| {
-            c.into_f32_vec()
-                .map_err(|e| e.in_variable(path, &format!("{name}{{{}}}", i + 1)))
-        })
+        .map(|(i, c)| c.into_f32_vec().map_err(|e| e.in_variable(path, &format!("{name}{{{}}}", i + 1))))
         .collect()
 }

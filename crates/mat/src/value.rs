@@ -77,11 +77,13 @@ impl NumericData {
     }
 
     /// All values converted to f64 (64-bit integers beyond 2^53 lose precision).
+    #[allow(clippy::unnecessary_cast)] // the macro casts every variant, f64 included
     pub fn to_f64_vec(&self) -> Vec<f64> {
         with_numeric!(self, v => v.iter().map(|&x| x as f64).collect())
     }
 
     /// All values converted to f32.
+    #[allow(clippy::unnecessary_cast)] // the macro casts every variant, f64 included
     pub fn to_f32_vec(&self) -> Vec<f32> {
         with_numeric!(self, v => v.iter().map(|&x| x as f32).collect())
     }
@@ -103,6 +105,7 @@ impl NumericData {
     }
 
     /// Value `i` converted to f64.
+    #[allow(clippy::unnecessary_cast)] // the macro casts every variant, f64 included
     pub fn get_f64(&self, i: usize) -> Option<f64> {
         with_numeric!(self, v => v.get(i).map(|&x| x as f64))
     }
@@ -128,26 +131,17 @@ pub struct ImageHwc<T> {
 }
 
 /// Convert a column-major H×W×C (or H×W, taken as C = 1) array into a row-major one.
-pub fn column_major_hwc_to_row_major<T: Copy>(
-    dims: &[usize],
-    data: &[T],
-) -> Result<ImageHwc<T>, ValueError> {
+pub fn column_major_hwc_to_row_major<T: Copy>(dims: &[usize], data: &[T]) -> Result<ImageHwc<T>, ValueError> {
     let (h, w, c) = match *dims {
         [h, w] => (h, w, 1),
         [h, w, c] => (h, w, c),
         _ => {
-            return Err(ValueError::DimsMismatch {
-                expected: "H×W or H×W×C".into(),
-                found: dims.to_vec(),
-            });
+            return Err(ValueError::DimsMismatch { expected: "H×W or H×W×C".into(), found: dims.to_vec() });
         }
     };
     let n = h.checked_mul(w).and_then(|hw| hw.checked_mul(c));
     if n != Some(data.len()) {
-        return Err(ValueError::Invalid(format!(
-            "{} values for dims {dims:?}",
-            data.len()
-        )));
+        return Err(ValueError::Invalid(format!("{} values for dims {dims:?}", data.len())));
     }
     let mut out = Vec::with_capacity(data.len());
     for row in 0..h {
@@ -157,20 +151,12 @@ pub fn column_major_hwc_to_row_major<T: Copy>(
             }
         }
     }
-    Ok(ImageHwc {
-        height: h,
-        width: w,
-        channels: c,
-        data: out,
-    })
+    Ok(ImageHwc { height: h, width: w, channels: c, data: out })
 }
 
 fn check_len(dims: &[usize], len: usize) -> Result<(), ValueError> {
     if dims.len() < 2 {
-        return Err(ValueError::DimsMismatch {
-            expected: "at least two dimensions".into(),
-            found: dims.to_vec(),
-        });
+        return Err(ValueError::DimsMismatch { expected: "at least two dimensions".into(), found: dims.to_vec() });
     }
     let n = dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
     if n != Some(len) {
@@ -216,10 +202,9 @@ impl NumericArray {
     pub fn to_hwc_u8(&self) -> Result<ImageHwc<u8>, ValueError> {
         match &self.data {
             NumericData::U8(v) => column_major_hwc_to_row_major(&self.dims, v),
-            other => Err(ValueError::UnexpectedClass {
-                expected: "uint8".into(),
-                found: Class::Numeric(other.class()),
-            }),
+            other => {
+                Err(ValueError::UnexpectedClass { expected: "uint8".into(), found: Class::Numeric(other.class()) })
+            }
         }
     }
 }
@@ -240,12 +225,9 @@ pub struct CharArray {
 
 impl CharArray {
     /// A 1×N char row from a string.
-    pub fn from_str(s: &str) -> CharArray {
+    pub fn row(s: &str) -> CharArray {
         let data: Vec<u16> = s.encode_utf16().collect();
-        CharArray {
-            dims: vec![if data.is_empty() { 0 } else { 1 }, data.len()],
-            data,
-        }
+        CharArray { dims: vec![if data.is_empty() { 0 } else { 1 }, data.len()], data }
     }
 
     /// A multi-row char array (MATLAB `char('ab', 'cde')`): rows padded with spaces.
@@ -259,10 +241,7 @@ impl CharArray {
                 data[r + height * c] = u;
             }
         }
-        CharArray {
-            dims: vec![height, width],
-            data,
-        }
+        CharArray { dims: vec![height, width], data }
     }
 
     /// Number of rows of a 2-D char array.
@@ -273,10 +252,7 @@ impl CharArray {
     /// The rows as strings, exactly as stored (MATLAB pads short rows with spaces).
     pub fn rows(&self) -> Result<Vec<String>, ValueError> {
         if self.dims.len() != 2 {
-            return Err(ValueError::DimsMismatch {
-                expected: "a 2-D char array".into(),
-                found: self.dims.clone(),
-            });
+            return Err(ValueError::DimsMismatch { expected: "a 2-D char array".into(), found: self.dims.clone() });
         }
         let (h, w) = (self.dims[0], self.dims[1]);
         Ok((0..h)
@@ -303,6 +279,12 @@ impl CharArray {
     }
 }
 
+impl From<&str> for CharArray {
+    fn from(s: &str) -> CharArray {
+        CharArray::row(s)
+    }
+}
+
 /// A cell array.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CellArray {
@@ -320,10 +302,7 @@ impl CellArray {
 
     /// Element `i` (column-major linear index, 0-based).
     pub fn get(&self, i: usize) -> Result<&Value, ValueError> {
-        self.data.get(i).ok_or(ValueError::IndexOutOfRange {
-            index: i,
-            len: self.data.len(),
-        })
+        self.data.get(i).ok_or(ValueError::IndexOutOfRange { index: i, len: self.data.len() })
     }
 }
 
@@ -337,28 +316,16 @@ pub struct StructArray {
 
 impl StructArray {
     /// A struct array from its values, element-major (all fields of element 0, then element 1…).
-    pub fn new(
-        dims: Vec<usize>,
-        field_names: Vec<String>,
-        values: Vec<Value>,
-    ) -> Result<StructArray, ValueError> {
+    pub fn new(dims: Vec<usize>, field_names: Vec<String>, values: Vec<Value>) -> Result<StructArray, ValueError> {
         let n = dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
         let expected = n.and_then(|n| n.checked_mul(field_names.len()));
         if dims.len() < 2 || expected != Some(values.len()) {
             return Err(ValueError::DimsMismatch {
-                expected: format!(
-                    "dims whose product times {} fields is {} values",
-                    field_names.len(),
-                    values.len()
-                ),
+                expected: format!("dims whose product times {} fields is {} values", field_names.len(), values.len()),
                 found: dims,
             });
         }
-        Ok(StructArray {
-            dims,
-            field_names,
-            values,
-        })
+        Ok(StructArray { dims, field_names, values })
     }
 
     /// A 1×N struct array from N elements, each a list of values in `field_names` order.
@@ -368,18 +335,11 @@ impl StructArray {
         let mut values = Vec::with_capacity(n * nf);
         for (i, e) in elements.into_iter().enumerate() {
             if e.len() != nf {
-                return Err(ValueError::Invalid(format!(
-                    "struct element {i} has {} values for {nf} fields",
-                    e.len()
-                )));
+                return Err(ValueError::Invalid(format!("struct element {i} has {} values for {nf} fields", e.len())));
             }
             values.extend(e);
         }
-        StructArray::new(
-            vec![1, n],
-            field_names.iter().map(|s| s.to_string()).collect(),
-            values,
-        )
+        StructArray::new(vec![1, n], field_names.iter().map(|s| s.to_string()).collect(), values)
     }
 
     /// Number of elements.
@@ -397,10 +357,7 @@ impl StructArray {
         self.field_names
             .iter()
             .position(|f| f == name)
-            .ok_or_else(|| ValueError::FieldNotFound {
-                field: name.to_string(),
-                available: self.field_names.clone(),
-            })
+            .ok_or_else(|| ValueError::FieldNotFound { field: name.to_string(), available: self.field_names.clone() })
     }
 
     /// Field `name` of element `elem` (column-major linear index, 0-based).
@@ -410,9 +367,7 @@ impl StructArray {
         if elem >= len {
             return Err(ValueError::IndexOutOfRange { index: elem, len });
         }
-        self.values
-            .get(elem * self.field_names.len() + f)
-            .ok_or(ValueError::IndexOutOfRange { index: elem, len })
+        self.values.get(elem * self.field_names.len() + f).ok_or(ValueError::IndexOutOfRange { index: elem, len })
     }
 
     /// Field `name` of a 1×1 struct.
@@ -480,57 +435,39 @@ impl Value {
 
     /// A 1×1 double.
     pub fn scalar(x: f64) -> Value {
-        Value::Numeric(NumericArray {
-            dims: vec![1, 1],
-            data: NumericData::F64(vec![x]),
-        })
+        Value::Numeric(NumericArray { dims: vec![1, 1], data: NumericData::F64(vec![x]) })
     }
 
     /// A 1×N row vector.
     pub fn row(data: impl Into<NumericData>) -> Value {
         let data = data.into();
-        Value::Numeric(NumericArray {
-            dims: vec![1, data.len()],
-            data,
-        })
+        Value::Numeric(NumericArray { dims: vec![1, data.len()], data })
     }
 
     /// An N×1 column vector.
     pub fn column(data: impl Into<NumericData>) -> Value {
         let data = data.into();
-        Value::Numeric(NumericArray {
-            dims: vec![data.len(), 1],
-            data,
-        })
+        Value::Numeric(NumericArray { dims: vec![data.len(), 1], data })
     }
 
     /// The empty 0×0 double (`[]`).
     pub fn empty() -> Value {
-        Value::Numeric(NumericArray {
-            dims: vec![0, 0],
-            data: NumericData::F64(Vec::new()),
-        })
+        Value::Numeric(NumericArray { dims: vec![0, 0], data: NumericData::F64(Vec::new()) })
     }
 
     /// A 1×N char row.
     pub fn string(s: &str) -> Value {
-        Value::Char(CharArray::from_str(s))
+        Value::Char(CharArray::row(s))
     }
 
     /// A 1×N cell array.
     pub fn cell_row(items: Vec<Value>) -> Value {
-        Value::Cell(CellArray {
-            dims: vec![1, items.len()],
-            data: items,
-        })
+        Value::Cell(CellArray { dims: vec![1, items.len()], data: items })
     }
 
     /// An N×1 cell array.
     pub fn cell_column(items: Vec<Value>) -> Value {
-        Value::Cell(CellArray {
-            dims: vec![items.len(), 1],
-            data: items,
-        })
+        Value::Cell(CellArray { dims: vec![items.len(), 1], data: items })
     }
 
     // ----- inspection -----
@@ -563,10 +500,7 @@ impl Value {
     }
 
     fn unexpected(&self, expected: &str) -> ValueError {
-        ValueError::UnexpectedClass {
-            expected: expected.to_string(),
-            found: self.class(),
-        }
+        ValueError::UnexpectedClass { expected: expected.to_string(), found: self.class() }
     }
 
     pub fn as_numeric(&self) -> Result<&NumericArray, ValueError> {
@@ -653,10 +587,7 @@ impl Value {
         let v = self.to_f64_vec()?;
         match v.as_slice() {
             [x] => Ok(*x),
-            _ => Err(ValueError::DimsMismatch {
-                expected: "a scalar (1×1)".into(),
-                found: self.dims().to_vec(),
-            }),
+            _ => Err(ValueError::DimsMismatch { expected: "a scalar (1×1)".into(), found: self.dims().to_vec() }),
         }
     }
 
@@ -664,10 +595,7 @@ impl Value {
     pub fn to_f64_with_dims(&self, dims: &[usize]) -> Result<Vec<f64>, ValueError> {
         let v = self.to_f64_vec()?;
         if self.dims() != dims {
-            return Err(ValueError::DimsMismatch {
-                expected: format!("{dims:?}"),
-                found: self.dims().to_vec(),
-            });
+            return Err(ValueError::DimsMismatch { expected: format!("{dims:?}"), found: self.dims().to_vec() });
         }
         Ok(v)
     }
@@ -679,11 +607,7 @@ impl Value {
 
     /// The texts of a cell array of char row vectors, in column-major order.
     pub fn to_string_vec(&self) -> Result<Vec<String>, ValueError> {
-        self.as_cell()?
-            .data
-            .iter()
-            .map(Value::to_string_value)
-            .collect()
+        self.as_cell()?.data.iter().map(Value::to_string_value).collect()
     }
 
     /// Field `name` of a 1×1 struct.
@@ -719,10 +643,7 @@ mod tests {
         for r in 0..h {
             for col in 0..w {
                 for k in 0..c {
-                    assert_eq!(
-                        img.data[(r * w + col) * c + k],
-                        (100 * r + 10 * col + k) as f64
-                    );
+                    assert_eq!(img.data[(r * w + col) * c + k], (100 * r + 10 * col + k) as f64);
                 }
             }
         }
@@ -753,10 +674,7 @@ mod tests {
     fn struct_access() {
         let s = StructArray::row(
             &["name", "score"],
-            vec![
-                vec![Value::string("a"), Value::scalar(1.0)],
-                vec![Value::string("b"), Value::scalar(2.0)],
-            ],
+            vec![vec![Value::string("a"), Value::scalar(1.0)], vec![Value::string("b"), Value::scalar(2.0)]],
         )
         .unwrap();
         assert_eq!(s.len(), 2);
@@ -764,12 +682,7 @@ mod tests {
         assert!(matches!(s.get(0, "nope"), Err(ValueError::FieldNotFound { .. })));
         assert!(matches!(s.get(2, "name"), Err(ValueError::IndexOutOfRange { .. })));
         assert!(s.field("name").is_err());
-        let scores: Vec<f64> = s
-            .field_values("score")
-            .unwrap()
-            .iter()
-            .map(|v| v.to_scalar_f64().unwrap())
-            .collect();
+        let scores: Vec<f64> = s.field_values("score").unwrap().iter().map(|v| v.to_scalar_f64().unwrap()).collect();
         assert_eq!(scores, vec![1.0, 2.0]);
         let v = Value::from(s);
         assert!(v.as_cell().is_err());

@@ -9,9 +9,7 @@ use flate2::Compression;
 use flate2::write::ZlibEncoder;
 
 use crate::error::{ErrorKind, MatError};
-use crate::format::{
-    Endian, FLAG_LOGICAL, HEADER_TEXT_LEN, MiType, VERSION_5, pad8,
-};
+use crate::format::{Endian, FLAG_LOGICAL, HEADER_TEXT_LEN, MiType, VERSION_5, pad8};
 use crate::value::{NumericData, Value};
 
 /// Bytes encoded per chunk while writing numeric data.
@@ -52,10 +50,7 @@ impl Default for WriteOptions {
 impl WriteOptions {
     /// Uncompressed (v6-style) options.
     pub fn uncompressed() -> Self {
-        WriteOptions {
-            compress: false,
-            ..WriteOptions::default()
-        }
+        WriteOptions { compress: false, ..WriteOptions::default() }
     }
 }
 
@@ -80,15 +75,13 @@ impl<W: Write> MatWriter<W> {
             Endian::Little => b"IM",
             Endian::Big => b"MI",
         });
-        w.write_all(&header)
-            .map_err(|e| ErrorKind::Io(e).in_file(&target))?;
+        w.write_all(&header).map_err(|e| ErrorKind::Io(e).in_file(&target))?;
         Ok(MatWriter { w, opts, target })
     }
 
     /// Append one variable.
     pub fn write_variable(&mut self, name: &str, value: &Value) -> Result<(), MatError> {
-        self.write_variable_inner(name, value)
-            .map_err(|k| k.in_file(&self.target))
+        self.write_variable_inner(name, value).map_err(|k| k.in_file(&self.target))
     }
 
     fn write_variable_inner(&mut self, name: &str, value: &Value) -> Result<(), ErrorKind> {
@@ -104,23 +97,16 @@ impl<W: Write> MatWriter<W> {
         let endian = self.opts.endian;
         if self.opts.compress {
             let level = Compression::new(self.opts.compression_level.min(9));
-            let mut enc = Enc {
-                w: ZlibEncoder::new(Vec::new(), level),
-                endian,
-            };
+            let mut enc = Enc { w: ZlibEncoder::new(Vec::new(), level), endian };
             enc.matrix(name, value, size32)?;
             let bytes = enc.w.finish()?;
-            let n = u32::try_from(bytes.len()).map_err(|_| {
-                ErrorKind::Write(format!("compressed variable `{name}` exceeds 4 GiB"))
-            })?;
+            let n = u32::try_from(bytes.len())
+                .map_err(|_| ErrorKind::Write(format!("compressed variable `{name}` exceeds 4 GiB")))?;
             self.w.write_all(&endian.u32_bytes(MiType::Compressed as u32))?;
             self.w.write_all(&endian.u32_bytes(n))?;
             self.w.write_all(&bytes)?;
         } else {
-            let mut enc = Enc {
-                w: &mut self.w,
-                endian,
-            };
+            let mut enc = Enc { w: &mut self.w, endian };
             enc.matrix(name, value, size32)?;
         }
         Ok(())
@@ -128,9 +114,7 @@ impl<W: Write> MatWriter<W> {
 
     /// Flush and return the inner writer.
     pub fn finish(mut self) -> Result<W, MatError> {
-        self.w
-            .flush()
-            .map_err(|e| ErrorKind::Io(e).in_file(&self.target))?;
+        self.w.flush().map_err(|e| ErrorKind::Io(e).in_file(&self.target))?;
         Ok(self.w)
     }
 }
@@ -151,11 +135,7 @@ pub fn write_to<W: Write>(
 
 /// Create (or truncate) `path` and write the variables. Not atomic: for that, write to a
 /// temporary file in the same folder and rename it.
-pub fn write_file(
-    path: impl AsRef<Path>,
-    vars: &[(&str, &Value)],
-    opts: &WriteOptions,
-) -> Result<(), MatError> {
+pub fn write_file(path: impl AsRef<Path>, vars: &[(&str, &Value)], opts: &WriteOptions) -> Result<(), MatError> {
     let path = path.as_ref();
     let f = File::create(path).map_err(|e| ErrorKind::Io(e).in_file(path))?;
     let w = write_to(BufWriter::new(f), path, vars, opts)?;
@@ -192,9 +172,7 @@ fn validate(v: &Value, path: &str) -> Result<(), ErrorKind> {
         Value::Struct(a) => a.values.len() / a.field_names.len().max(1),
     };
     if dims.len() < 2 || numel != Some(len) || dims.iter().any(|&d| d > i32::MAX as usize) {
-        return Err(ErrorKind::Write(format!(
-            "`{path}`: dims {dims:?} do not match its {len} elements"
-        )));
+        return Err(ErrorKind::Write(format!("`{path}`: dims {dims:?} do not match its {len} elements")));
     }
     match v {
         Value::Cell(c) => {
@@ -436,12 +414,7 @@ mod tests {
                         Value::numeric(vec![3, 4], vec![f64::NAN; 12]).unwrap(),
                     ]),
                 ],
-                vec![
-                    Value::string("q2"),
-                    Value::cell_row(vec![]),
-                    Value::empty(),
-                    Value::cell_row(vec![]),
-                ],
+                vec![Value::string("q2"), Value::cell_row(vec![]), Value::empty(), Value::cell_row(vec![])],
             ],
         )
         .unwrap();
@@ -482,11 +455,7 @@ mod tests {
     fn roundtrip_all_layouts() {
         for compress in [false, true] {
             for endian in [Endian::Little, Endian::Big] {
-                roundtrip(&WriteOptions {
-                    compress,
-                    endian,
-                    ..WriteOptions::default()
-                });
+                roundtrip(&WriteOptions { compress, endian, ..WriteOptions::default() });
             }
         }
     }

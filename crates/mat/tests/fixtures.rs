@@ -4,20 +4,12 @@
 use std::path::{Path, PathBuf};
 
 use rp_mat::{
-    Class, Endian, ErrorKind, MatReader, NumericData, ReadOptions, Value, list_variables,
-    read_cell_columns_as_f32, read_numeric_as_f32, read_variable, read_variables,
+    Class, Endian, ErrorKind, MatReader, NumericData, ReadOptions, Value, list_variables, read_cell_columns_as_f32,
+    read_numeric_as_f32, read_variable, read_variables,
 };
 use serde_json::Value as Json;
 
-const FIXTURES: &[&str] = &[
-    "numeric",
-    "chars",
-    "cells",
-    "imglist",
-    "ptx",
-    "ptx_col_single",
-    "cutout",
-];
+const FIXTURES: &[&str] = &["numeric", "chars", "cells", "imglist", "ptx", "ptx_col_single", "cutout"];
 
 fn dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures")
@@ -32,12 +24,7 @@ fn expected(name: &str) -> serde_json::Map<String, Json> {
 }
 
 fn dims_of(j: &Json) -> Vec<usize> {
-    j["dims"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|d| d.as_u64().unwrap() as usize)
-        .collect()
+    j["dims"].as_array().unwrap().iter().map(|d| d.as_u64().unwrap() as usize).collect()
 }
 
 /// Integer value `i` of integer storage, widened without loss.
@@ -79,11 +66,7 @@ fn check(at: &str, want: &Json, got: &Value) {
             for (i, w) in data.iter().enumerate() {
                 match int_at(&a.data, i) {
                     Some(g) => {
-                        let w = w
-                            .as_i64()
-                            .map(i128::from)
-                            .or(w.as_u64().map(i128::from))
-                            .unwrap();
+                        let w = w.as_i64().map(i128::from).or(w.as_u64().map(i128::from)).unwrap();
                         assert_eq!(g, w, "{at}[{i}]");
                     }
                     None => {
@@ -95,27 +78,14 @@ fn check(at: &str, want: &Json, got: &Value) {
         }
         "logical" => {
             let a = got.as_logical().unwrap_or_else(|e| panic!("{at}: {e}"));
-            let w: Vec<bool> = want["data"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|b| b.as_bool().unwrap())
-                .collect();
+            let w: Vec<bool> = want["data"].as_array().unwrap().iter().map(|b| b.as_bool().unwrap()).collect();
             assert_eq!(a.data, w, "{at}");
         }
         "char" => {
             let c = got.as_char().unwrap_or_else(|e| panic!("{at}: {e}"));
-            let w: Vec<String> = want["rows"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|s| s.as_str().unwrap().to_string())
-                .collect();
-            let rows = if c.data.is_empty() {
-                Vec::new()
-            } else {
-                c.rows().unwrap()
-            };
+            let w: Vec<String> =
+                want["rows"].as_array().unwrap().iter().map(|s| s.as_str().unwrap().to_string()).collect();
+            let rows = if c.data.is_empty() { Vec::new() } else { c.rows().unwrap() };
             assert_eq!(rows, w, "{at}");
         }
         "cell" => {
@@ -128,12 +98,7 @@ fn check(at: &str, want: &Json, got: &Value) {
         }
         "struct" => {
             let s = got.as_struct().unwrap_or_else(|e| panic!("{at}: {e}"));
-            let fields: Vec<&str> = want["fields"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|f| f.as_str().unwrap())
-                .collect();
+            let fields: Vec<&str> = want["fields"].as_array().unwrap().iter().map(|f| f.as_str().unwrap()).collect();
             assert_eq!(s.field_names, fields, "{at}: fields");
             for (e, elem) in want["data"].as_array().unwrap().iter().enumerate() {
                 for (f, w) in fields.iter().zip(elem.as_array().unwrap()) {
@@ -194,16 +159,10 @@ fn imglist_typed_access() {
         let v = read_variable(&file, "ImgList").unwrap();
         let list = v.as_struct().unwrap();
         assert_eq!(list.len(), 2);
-        assert_eq!(
-            list.get(0, "queryname").unwrap().to_string_value().unwrap(),
-            "IMG_0731.JPG"
-        );
+        assert_eq!(list.get(0, "queryname").unwrap().to_string_value().unwrap(), "IMG_0731.JPG");
         let names = list.get(0, "topNname").unwrap().to_string_vec().unwrap();
         assert_eq!(names[1], "DUC2/110/DUC_cutout_110_30_0.jpg");
-        assert_eq!(
-            list.get(0, "topNscore").unwrap().to_f64_vec().unwrap(),
-            vec![0.91, 0.5, 0.25]
-        );
+        assert_eq!(list.get(0, "topNscore").unwrap().to_f64_vec().unwrap(), vec![0.91, 0.5, 0.25]);
         let p = list.get(0, "P").unwrap();
         // Column-major 3×4: P(1,4) = 0.5, P(2,4) = -1.25.
         let p1 = p.cell(0).unwrap().to_f64_with_dims(&[3, 4]).unwrap();
@@ -232,10 +191,7 @@ fn ptx_columns_as_f32_and_selective_reads() {
             }
         }
         // doubles_as_f32 keeps the uint8 colours as they are.
-        let v = MatReader::open(&file)
-            .unwrap()
-            .read_with("A", &ReadOptions { doubles_as_f32: true })
-            .unwrap();
+        let v = MatReader::open(&file).unwrap().read_with("A", &ReadOptions { doubles_as_f32: true }).unwrap();
         assert!(matches!(v.cell(0).unwrap().as_numeric().unwrap().data, NumericData::F32(_)));
         assert!(matches!(v.cell(4).unwrap().as_numeric().unwrap().data, NumericData::U8(_)));
     }
