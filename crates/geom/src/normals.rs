@@ -206,7 +206,7 @@ pub(crate) fn plane_normal(offsets: &[[f64; 3]], max_planarity_ratio: f64) -> Op
     cov /= n;
     let (values, vector) = smallest_eigen(&cov)?;
     let [l0, l1, l2] = values;
-    if !(l2 > 0.0) || l1 <= MIN_LINE_SPREAD_RATIO * l2 {
+    if l2.is_nan() || l2 <= 0.0 || l1 <= MIN_LINE_SPREAD_RATIO * l2 {
         return None;
     }
     if l0.max(0.0) > max_planarity_ratio * l1 {

@@ -71,7 +71,7 @@ impl RenderConfig {
             return bad("min_depth_m must be finite and non-negative");
         }
         if let Some(m) = self.max_depth_m
-            && !(m > self.min_depth_m)
+            && (m.is_nan() || m <= self.min_depth_m)
         {
             return bad("max_depth_m must exceed min_depth_m");
         }

@@ -29,12 +29,12 @@ pub fn panorama_ray(row: usize, col: usize, rows: usize, cols: usize) -> [f64; 3
 /// Distance along `dir` from the scanner to the room's boundary, and the axis of the face hit.
 pub fn hit_box(room: &BoxRoom, dir: &[f64; 3]) -> (f64, usize) {
     let mut best = (f64::INFINITY, 0);
-    for k in 0..3 {
-        if dir[k] == 0.0 {
+    for (k, &d) in dir.iter().enumerate() {
+        if d == 0.0 {
             continue;
         }
-        let bound = if dir[k] > 0.0 { room.max[k] } else { room.min[k] };
-        let t = (bound - room.scanner[k]) / dir[k];
+        let bound = if d > 0.0 { room.max[k] } else { room.min[k] };
+        let t = (bound - room.scanner[k]) / d;
         if t < best.0 {
             best = (t, k);
         }
