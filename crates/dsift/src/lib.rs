@@ -41,6 +41,9 @@ pub const NUM_BINS_XY: usize = 4;
 /// Length of one descriptor.
 pub const DESCRIPTOR_LEN: usize = NUM_BINS_XY * NUM_BINS_XY * NUM_ORIENTATIONS;
 
+/// Upper bound on `bin_size` and `step`, so no size arithmetic can overflow.
+const MAX_PIXELS_PARAM: usize = 1 << 16;
+
 /// Dense SIFT parameters. `Default` gives InLoc's DensePV settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -95,11 +98,11 @@ impl DsiftConfig {
     /// Checks that the parameters describe a computable descriptor.
     pub fn validate(&self) -> Result<(), DsiftError> {
         let bad = |what: &str| Err(DsiftError::InvalidConfig(what.to_string()));
-        if self.bin_size == 0 {
-            return bad("bin_size must be at least 1");
+        if self.bin_size == 0 || self.bin_size > MAX_PIXELS_PARAM {
+            return bad("bin_size must be in 1..=65536");
         }
-        if self.step == 0 {
-            return bad("step must be at least 1");
+        if self.step == 0 || self.step > MAX_PIXELS_PARAM {
+            return bad("step must be in 1..=65536");
         }
         if self.smoothing && !(self.magnif.is_finite() && self.magnif > 0.0) {
             return bad("magnif must be finite and positive");
