@@ -519,6 +519,24 @@ impl Store {
         Ok(())
     }
 
+    /// Forgets a stored item whose blobs failed verification: deletes the blob files that do not
+    /// verify, the item's rows (artifacts, lineage, records cascade) and heads naming it, so the
+    /// item can be computed and committed afresh.
+    pub fn discard_item(&self, fingerprint: &str) -> Result<()> {
+        for a in self.artifacts(fingerprint)? {
+            let path = self.blob_path(&a.blob);
+            if path.exists() && blob::read_blob(&path, &a.blob).is_err() {
+                fs::remove_file(&path).map_err(|e| StoreError::io(&path, e))?;
+            }
+        }
+        self.with_conn(|c| {
+            let tx = c.transaction_with_behavior(TransactionBehavior::Immediate)?;
+            tx.execute("DELETE FROM heads WHERE fingerprint = ?1", [fingerprint])?;
+            tx.execute("DELETE FROM items WHERE fingerprint = ?1", [fingerprint])?;
+            tx.commit()
+        })
+    }
+
     /// Commits a computed item: its row, artifacts, lineage, records and head, in one
     /// transaction. An item whose fingerprint is already stored (another process made it) only
     /// moves the head.

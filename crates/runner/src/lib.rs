@@ -1,0 +1,503 @@
+//! The stage runner. Given a stage (name, code version, config section) and its work items, it
+//! fingerprints each item from the stage and the heads of the items it reads, reuses items whose
+//! fingerprint is stored (after verifying their blobs), computes the rest in parallel with rayon,
+//! commits each item atomically as soon as it is done, and records why each item was (re)computed.
+//! A killed run resumes where it stopped: committed items are reused, the rest recomputed.
+
+mod output;
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::io::IsTerminal;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use rayon::prelude::*;
+use rp_store::{FingerprintBuilder, ItemCommit, ItemStatus, RunCounts, Store, StoreError};
+use serde::Serialize;
+
+pub use output::{Outcome, Output, grid_from_array};
+
+/// Identity of a stage as far as caching is concerned.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct StageSpec {
+    pub name: String,
+    /// Bumped whenever the stage's code changes what it writes.
+    pub code_version: u32,
+    /// The stage's config section in canonical JSON.
+    pub config_json: String,
+    pub config_hash: String,
+}
+
+impl StageSpec {
+    pub fn new<C: Serialize>(name: &str, code_version: u32, config: &C) -> Result<StageSpec, RunError> {
+        let config_json =
+            rp_store::canonical_json(config).map_err(|e| RunError::Config(format!("stage {name}: {e}")))?;
+        let config_hash = rp_store::config_hash(&config_json);
+        Ok(StageSpec { name: name.to_string(), code_version, config_json, config_hash })
+    }
+}
+
+/// An upstream item an item reads.
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub struct InputRef {
+    pub stage: String,
+    pub item: String,
+}
+
+impl InputRef {
+    pub fn new(stage: &str, item: impl Into<String>) -> Self {
+        InputRef { stage: stage.to_string(), item: item.into() }
+    }
+}
+
+/// One unit of work of a stage.
+#[derive(Clone, Debug)]
+pub struct WorkItem<T> {
+    /// Unique key within the stage (a scan name, `query/rank`, …).
+    pub key: String,
+    pub inputs: Vec<InputRef>,
+    /// Inputs from outside the store (e.g. source file contents' hashes), `(label, bytes)`.
+    pub extra: Vec<(String, Vec<u8>)>,
+    pub payload: T,
+}
+
+impl<T> WorkItem<T> {
+    pub fn new(key: impl Into<String>, payload: T) -> Self {
+        WorkItem { key: key.into(), inputs: Vec::new(), extra: Vec::new(), payload }
+    }
+
+    pub fn input(mut self, stage: &str, item: impl Into<String>) -> Self {
+        self.inputs.push(InputRef::new(stage, item));
+        self
+    }
+
+    pub fn extra(mut self, label: &str, bytes: impl Into<Vec<u8>>) -> Self {
+        self.extra.push((label.to_string(), bytes.into()));
+        self
+    }
+}
+
+/// What the compute function sees of the store: its inputs, resolved to the fingerprints the
+/// item's own fingerprint was computed from.
+pub struct ItemCtx<'a> {
+    pub store: &'a Store,
+    pub key: &'a str,
+    inputs: &'a [(InputRef, String)],
+}
+
+impl ItemCtx<'_> {
+    /// Fingerprint of a declared input.
+    pub fn input_fingerprint(&self, stage: &str, item: &str) -> anyhow::Result<&str> {
+        self.inputs
+            .iter()
+            .find(|(r, _)| r.stage == stage && r.item == item)
+            .map(|(_, f)| f.as_str())
+            .ok_or_else(|| anyhow::anyhow!("item '{}' did not declare input {stage}/{item}", self.key))
+    }
+
+    /// Loads an artifact of a declared input.
+    pub fn load<T: rp_store::Element>(
+        &self,
+        stage: &str,
+        item: &str,
+        name: &str,
+    ) -> anyhow::Result<rp_store::Array<T>> {
+        let fp = self.input_fingerprint(stage, item)?;
+        Ok(self.store.load::<T>(fp, name)?)
+    }
+
+    /// Typed records of a declared input.
+    pub fn records<R: rp_store::Record>(&self, stage: &str, item: &str) -> anyhow::Result<Vec<R>> {
+        let fp = self.input_fingerprint(stage, item)?;
+        Ok(self.store.records_of::<R>(fp)?)
+    }
+}
+
+/// How a run behaves.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    /// Worker threads; `None` = rayon's default (all cores or `RAYON_NUM_THREADS`).
+    pub threads: Option<usize>,
+    /// Draw a progress bar (only ever on a terminal).
+    pub progress: bool,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        RunOptions { threads: None, progress: true }
+    }
+}
+
+/// Why a stage could not run or finish.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    #[error("{0}")]
+    Config(String),
+    #[error(
+        "stage {stage}: input {input_stage}/{input_item} of item '{item}' is not in the store; run stage {input_stage} first"
+    )]
+    MissingInput { stage: String, item: String, input_stage: String, input_item: String },
+    #[error("stage {stage} is out of date ({why}); run it before {downstream}")]
+    StaleUpstream { stage: String, downstream: String, why: String },
+    #[error("stage {stage}: duplicate item key '{key}'")]
+    DuplicateKey { stage: String, key: String },
+    #[error("stage {stage}: item '{item}' failed: {error:#}")]
+    Item { stage: String, item: String, error: anyhow::Error },
+    #[error("stage {stage}: could not start worker threads: {0}", stage = .1)]
+    Threads(rayon::ThreadPoolBuildError, String),
+}
+
+/// Whether an item is up to date, as planned before running.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum PlanStatus {
+    /// The head already has this fingerprint.
+    Fresh,
+    /// The fingerprint is stored (an earlier run made it) but is not the head.
+    Cached(String),
+    /// Must be computed, and why.
+    Compute(String),
+}
+
+/// One planned item.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct PlanEntry {
+    pub key: String,
+    pub fingerprint: String,
+    pub status: PlanStatus,
+}
+
+/// What a run did.
+#[derive(Clone, Debug, Default)]
+pub struct RunReport {
+    pub stage: String,
+    pub run_id: i64,
+    pub counts: RunCounts,
+    /// How many items were (re)computed or reused for each reason.
+    pub reasons: BTreeMap<String, usize>,
+    pub wall_ms: u64,
+    /// Items skipped as bad input, with the reason.
+    pub skipped: Vec<(String, String)>,
+}
+
+impl RunReport {
+    /// One line for the terminal.
+    pub fn summary(&self) -> String {
+        let c = &self.counts;
+        let mut s = format!(
+            "{}: {} items, {} computed, {} cached, {} skipped in {:.2} s",
+            self.stage,
+            c.total,
+            c.computed,
+            c.cached,
+            c.skipped,
+            self.wall_ms as f64 / 1000.0
+        );
+        if !self.reasons.is_empty() {
+            let parts: Vec<String> = self.reasons.iter().map(|(r, n)| format!("{n}× {r}")).collect();
+            s.push_str(&format!(" [{}]", parts.join("; ")));
+        }
+        s
+    }
+}
+
+/// Fails unless every head of `upstream` was made with its current config and code version —
+/// an upstream stage whose config changed must rerun before anything reads it.
+pub fn check_upstream(store: &Store, upstream: &StageSpec, downstream: &str) -> Result<(), RunError> {
+    let heads = store.heads(&upstream.name)?;
+    if heads.is_empty() {
+        return Err(RunError::StaleUpstream {
+            stage: upstream.name.clone(),
+            downstream: downstream.to_string(),
+            why: "it has never run".into(),
+        });
+    }
+    if let Some(h) =
+        heads.iter().find(|h| h.config_hash != upstream.config_hash || h.code_version != upstream.code_version)
+    {
+        let why = if h.code_version != upstream.code_version {
+            format!("its code version changed {} → {}", h.code_version, upstream.code_version)
+        } else {
+            let old = store.run(h.run_id)?.map(|r| r.config_json).unwrap_or_default();
+            let diff = rp_store::config_diff(&old, &upstream.config_json);
+            format!("its config changed: {}", diff.join(", "))
+        };
+        return Err(RunError::StaleUpstream { stage: upstream.name.clone(), downstream: downstream.to_string(), why });
+    }
+    Ok(())
+}
+
+struct Resolved<'a, T> {
+    item: &'a WorkItem<T>,
+    inputs: Vec<(InputRef, String)>,
+    fingerprint: String,
+}
+
+fn resolve<'a, T>(store: &Store, spec: &StageSpec, items: &'a [WorkItem<T>]) -> Result<Vec<Resolved<'a, T>>, RunError> {
+    let mut seen = BTreeSet::new();
+    let mut heads_cache: BTreeMap<String, BTreeMap<String, String>> = BTreeMap::new();
+    let mut out = Vec::with_capacity(items.len());
+    for item in items {
+        if !seen.insert(item.key.as_str()) {
+            return Err(RunError::DuplicateKey { stage: spec.name.clone(), key: item.key.clone() });
+        }
+        let mut inputs = Vec::with_capacity(item.inputs.len());
+        let mut refs = item.inputs.clone();
+        refs.sort();
+        refs.dedup();
+        for r in refs {
+            if !heads_cache.contains_key(&r.stage) {
+                let heads = store.heads(&r.stage)?.into_iter().map(|h| (h.item, h.fingerprint)).collect();
+                heads_cache.insert(r.stage.clone(), heads);
+            }
+            let fp = heads_cache[&r.stage].get(&r.item).cloned().ok_or_else(|| RunError::MissingInput {
+                stage: spec.name.clone(),
+                item: item.key.clone(),
+                input_stage: r.stage.clone(),
+                input_item: r.item.clone(),
+            })?;
+            inputs.push((r, fp));
+        }
+        let mut fb = FingerprintBuilder::new(&spec.name, spec.code_version, &spec.config_hash, &item.key);
+        for (r, fp) in &inputs {
+            fb.input(&r.stage, &r.item, fp);
+        }
+        let mut extra = item.extra.clone();
+        extra.sort();
+        for (label, bytes) in &extra {
+            fb.extra(label, bytes);
+        }
+        out.push(Resolved { item, inputs, fingerprint: fb.finish() });
+    }
+    Ok(out)
+}
+
+/// Why `(stage, key)` with this fingerprint differs from its head.
+fn stale_reason(
+    store: &Store,
+    spec: &StageSpec,
+    key: &str,
+    inputs: &[(InputRef, String)],
+) -> Result<String, StoreError> {
+    let Some(head) = store.head(&spec.name, key)? else { return Ok("new item".into()) };
+    if store.item(&head.fingerprint)?.is_none() {
+        return Ok("head names a missing item".into());
+    }
+    if head.code_version != spec.code_version {
+        return Ok(format!("code version {} → {}", head.code_version, spec.code_version));
+    }
+    if head.config_hash != spec.config_hash {
+        let old = store.run(head.run_id)?.map(|r| r.config_json).unwrap_or_default();
+        let diff = rp_store::config_diff(&old, &spec.config_json);
+        return Ok(format!("config changed: {}", diff.join(", ")));
+    }
+    let old: BTreeMap<(String, String), String> =
+        store.lineage(&head.fingerprint)?.into_iter().map(|(s, i, f)| ((s, i), f)).collect();
+    let mut changed = BTreeSet::new();
+    for (r, fp) in inputs {
+        if old.get(&(r.stage.clone(), r.item.clone())) != Some(fp) {
+            changed.insert(r.stage.clone());
+        }
+    }
+    if !changed.is_empty() {
+        return Ok(format!("input changed: {}", changed.into_iter().collect::<Vec<_>>().join(", ")));
+    }
+    if old.len() != inputs.len() {
+        return Ok("set of inputs changed".into());
+    }
+    Ok("external input changed".into())
+}
+
+/// Says for every item whether it is fresh, reusable from the cache, or must be computed and
+/// why — without computing or writing anything.
+pub fn plan<T>(store: &Store, spec: &StageSpec, items: &[WorkItem<T>]) -> Result<Vec<PlanEntry>, RunError> {
+    let resolved = resolve(store, spec, items)?;
+    let mut out = Vec::with_capacity(resolved.len());
+    for r in resolved {
+        let head = store.head(&spec.name, &r.item.key)?;
+        let status =
+            if head.as_ref().is_some_and(|h| h.fingerprint == r.fingerprint) && store.item(&r.fingerprint)?.is_some() {
+                PlanStatus::Fresh
+            } else if store.item(&r.fingerprint)?.is_some() {
+                PlanStatus::Cached("stored by an earlier run".into())
+            } else {
+                PlanStatus::Compute(stale_reason(store, spec, &r.item.key, &r.inputs)?)
+            };
+        out.push(PlanEntry { key: r.item.key.clone(), fingerprint: r.fingerprint, status });
+    }
+    Ok(out)
+}
+
+/// Runs a stage: reuses what is stored, computes the rest, commits item by item.
+pub fn run<T, F>(
+    store: &Store,
+    spec: &StageSpec,
+    items: &[WorkItem<T>],
+    opts: &RunOptions,
+    compute: F,
+) -> Result<RunReport, RunError>
+where
+    T: Sync,
+    F: Fn(&T, &ItemCtx<'_>) -> anyhow::Result<Outcome> + Sync,
+{
+    let started = Instant::now();
+    let resolved = resolve(store, spec, items)?;
+    let threads = opts.threads.unwrap_or_else(rayon::current_num_threads);
+    let run_id = store.begin_run(&spec.name, spec.code_version, &spec.config_hash, &spec.config_json, threads)?;
+    let mut report = RunReport { stage: spec.name.clone(), run_id, ..Default::default() };
+    report.counts.total = resolved.len();
+
+    let result = (|| -> Result<(), RunError> {
+        // Cache hits first, sequentially: cheap, and their reasons are known.
+        let mut to_compute = Vec::new();
+        for r in &resolved {
+            let head = store.head(&spec.name, &r.item.key)?;
+            let stored = store.item(&r.fingerprint)?;
+            let Some(stored) = stored else {
+                let why = stale_reason(store, spec, &r.item.key, &r.inputs)?;
+                to_compute.push((r, why));
+                continue;
+            };
+            if store.options().verify_cached {
+                if let Err(e) = store.verify_item(&r.fingerprint) {
+                    store.discard_item(&r.fingerprint)?;
+                    to_compute.push((r, format!("cached output corrupt, recomputing: {e}")));
+                    continue;
+                }
+            }
+            let is_head = head.as_ref().is_some_and(|h| h.fingerprint == r.fingerprint);
+            if !is_head {
+                let why = "reused from an earlier run".to_string();
+                store.reuse_item(
+                    &spec.name,
+                    &r.item.key,
+                    &r.fingerprint,
+                    &spec.config_hash,
+                    spec.code_version,
+                    run_id,
+                    &why,
+                )?;
+                *report.reasons.entry(why).or_default() += 1;
+            }
+            if stored.status == "skipped" {
+                report.counts.skipped += 1;
+                report.skipped.push((r.item.key.clone(), stored.message.unwrap_or_default()));
+            } else {
+                report.counts.cached += 1;
+            }
+        }
+
+        let bar = if opts.progress && std::io::stderr().is_terminal() && !to_compute.is_empty() {
+            let b = indicatif::ProgressBar::new(to_compute.len() as u64);
+            b.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{prefix:>12} [{bar:30}] {pos}/{len} {elapsed_precise} eta {eta}",
+                )
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+                .progress_chars("=> "),
+            );
+            b.set_prefix(spec.name.clone());
+            b
+        } else {
+            indicatif::ProgressBar::hidden()
+        };
+
+        let failed = AtomicBool::new(false);
+        let first_error: Mutex<Option<RunError>> = Mutex::new(None);
+        let done: Mutex<Vec<(String, Option<String>, String)>> = Mutex::new(Vec::new());
+        let work = || {
+            to_compute.par_iter().for_each(|(r, why)| {
+                if failed.load(Ordering::Relaxed) {
+                    return;
+                }
+                let t0 = Instant::now();
+                let ctx = ItemCtx { store, key: &r.item.key, inputs: &r.inputs };
+                let outcome = compute(&r.item.payload, &ctx);
+                let committed = outcome
+                    .map_err(|error| RunError::Item { stage: spec.name.clone(), item: r.item.key.clone(), error })
+                    .and_then(|outcome| {
+                        let (status, output) = match outcome {
+                            Outcome::Done(o) => (ItemStatus::Ok, o),
+                            Outcome::Skip(msg) => (ItemStatus::Skipped(msg), Output::default()),
+                        };
+                        let mut artifacts = Vec::with_capacity(output.arrays.len());
+                        for (name, raw) in &output.arrays {
+                            let hash = store.put_blob(raw)?;
+                            artifacts.push((name.clone(), hash, raw.dtype, raw.shape.clone()));
+                        }
+                        let skipped = match &status {
+                            ItemStatus::Skipped(m) => Some(m.clone()),
+                            ItemStatus::Ok => None,
+                        };
+                        store.commit_item(&ItemCommit {
+                            stage: spec.name.clone(),
+                            item: r.item.key.clone(),
+                            fingerprint: r.fingerprint.clone(),
+                            run_id,
+                            config_hash: spec.config_hash.clone(),
+                            code_version: spec.code_version,
+                            status,
+                            compute_ms: t0.elapsed().as_millis() as u64,
+                            artifacts,
+                            inputs: r
+                                .inputs
+                                .iter()
+                                .map(|(i, f)| (i.stage.clone(), i.item.clone(), f.clone()))
+                                .collect(),
+                            records: output.records,
+                            reason: why.clone(),
+                        })?;
+                        Ok(skipped)
+                    });
+                match committed {
+                    Ok(skipped) => done.lock().unwrap().push((r.item.key.clone(), skipped, why.clone())),
+                    Err(e) => {
+                        let _ = store.log_failure(run_id, &spec.name, &r.item.key, &r.fingerprint, &e.to_string());
+                        failed.store(true, Ordering::Relaxed);
+                        let mut slot = first_error.lock().unwrap();
+                        if slot.is_none() {
+                            *slot = Some(e);
+                        }
+                    }
+                }
+                bar.inc(1);
+            })
+        };
+        match opts.threads {
+            Some(n) => rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build()
+                .map_err(|e| RunError::Threads(e, spec.name.clone()))?
+                .install(work),
+            None => work(),
+        }
+        bar.finish_and_clear();
+        let mut done = done.into_inner().unwrap();
+        done.sort();
+        for (key, skipped, why) in done {
+            match skipped {
+                Some(msg) => {
+                    report.counts.skipped += 1;
+                    report.skipped.push((key, msg));
+                }
+                None => report.counts.computed += 1,
+            }
+            *report.reasons.entry(why).or_default() += 1;
+        }
+        report.skipped.sort();
+        if let Some(e) = first_error.into_inner().unwrap() {
+            report.counts.failed = 1;
+            return Err(e);
+        }
+        let keep: BTreeSet<String> = items.iter().map(|i| i.key.clone()).collect();
+        store.retain_heads(&spec.name, &keep)?;
+        Ok(())
+    })();
+
+    report.wall_ms = started.elapsed().as_millis() as u64;
+    let err_text = result.as_ref().err().map(|e| e.to_string());
+    store.finish_run(run_id, report.counts, report.wall_ms, err_text.as_deref())?;
+    result.map(|_| report)
+}
