@@ -95,7 +95,7 @@ impl PreparedScan {
             labels: labels.map(|_| Vec::with_capacity(valid)),
             blocks: Vec::new(),
         };
-        let mut block_points: Vec<Vector3<f64>> = Vec::with_capacity(bs * bs);
+        let mut block_points: Vec<Vector3<f64>> = Vec::with_capacity(bs.min(rows) * bs.min(cols));
         for r0 in (0..rows).step_by(bs) {
             for c0 in (0..cols).step_by(bs) {
                 block_points.clear();

@@ -253,6 +253,27 @@ impl Frustum {
     }
 }
 
+/// Number of points in the blocks of `scan` that a render from `camera_from_world` would visit
+/// (the rest is culled), for diagnostics and benchmarks.
+pub fn points_in_visible_blocks(
+    scan: &PreparedScan,
+    camera_from_world: &Iso3,
+    k: &Intrinsics,
+    cfg: &RenderConfig,
+) -> Result<usize, GeomError> {
+    cfg.validate()?;
+    check_pose(camera_from_world)?;
+    k.validate()?;
+    let opts = RasterOptions {
+        min_depth_m: cfg.min_depth_m,
+        max_depth_m: cfg.max_depth_m,
+        backface_cos: None,
+        keep_points_without_normal: true,
+    };
+    let f = Frustum::new(camera_from_world, k, &opts);
+    Ok(scan.blocks.iter().filter(|b| f.sphere_visible(&b.center, b.radius)).map(|b| (b.end - b.start) as usize).sum())
+}
+
 /// The hot loop: one scan's visible blocks into the z-buffer.
 fn project_scan(scan: &PreparedScan, first_id: u32, f: &Frustum, keys: &mut [u64]) {
     let [r0, r1, r2, r3, r4, r5, r6, r7, r8] = f.r;
@@ -283,7 +304,10 @@ fn project_scan(scan: &PreparedScan, first_id: u32, f: &Frustum, keys: &mut [u64
             let id = first_id + (start + j) as u32;
             let key = ((z.to_bits() as u64) << 32) | id as u64;
             let Some(cell) = keys.get_mut(pixel) else { continue };
-            if key < *cell && (f.backface_cos.is_none() || faces_camera(scan, start + j, p, f)) {
+            if f.backface_cos.is_none() {
+                // Branch-free: which point wins a dense pixel is unpredictable.
+                *cell = (*cell).min(key);
+            } else if key < *cell && faces_camera(scan, start + j, p, f) {
                 *cell = key;
             }
         }
@@ -344,11 +368,17 @@ fn resolve(zb: &ZBuffer, scans: &[&PreparedScan], camera_from_world: &Iso3) -> R
         source_scan: Grid::filled(w, h, 1, NO_SOURCE),
         valid: Grid::filled(w, h, 1, false),
     };
-    let rot = camera_from_world.rotation;
-    for i in 0..w * h {
-        let Some((s, j, depth)) = zb.winner(i) else { continue };
+    let m = camera_from_world.rotation.to_rotation_matrix();
+    let r: [f32; 9] = std::array::from_fn(|i| m[(i / 3, i % 3)] as f32);
+    for (i, &key) in zb.keys.iter().enumerate() {
+        if key == EMPTY_KEY {
+            continue;
+        }
+        let id = key as u32;
+        let s = if zb.offsets.len() == 1 { 0 } else { zb.offsets.partition_point(|&o| o <= id) - 1 };
+        let j = (id - zb.offsets[s]) as usize;
         let scan = scans[s];
-        out.depth.data[i] = depth;
+        out.depth.data[i] = f32::from_bits((key >> 32) as u32);
         out.valid.data[i] = true;
         out.source_scan.data[i] = s as u16;
         out.rgb.data[i * 3..i * 3 + 3].copy_from_slice(&scan.rgb[j]);
@@ -357,8 +387,10 @@ fn resolve(zb: &ZBuffer, scans: &[&PreparedScan], camera_from_world: &Iso3) -> R
         }
         let n = scan.normals_world[j];
         if n != [0, 0, 0] {
-            let v = (rot * Vector3::new(n[0] as f64, n[1] as f64, n[2] as f64)).normalize();
-            out.normals.data[i * 3..i * 3 + 3].copy_from_slice(&[v.x as f32, v.y as f32, v.z as f32]);
+            let n = [n[0] as f32, n[1] as f32, n[2] as f32];
+            let v: [f32; 3] = std::array::from_fn(|a| r[a * 3] * n[0] + r[a * 3 + 1] * n[1] + r[a * 3 + 2] * n[2]);
+            let inv = 1.0 / (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+            out.normals.data[i * 3..i * 3 + 3].copy_from_slice(&[v[0] * inv, v[1] * inv, v[2] * inv]);
         }
     }
     out
