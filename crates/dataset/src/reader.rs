@@ -1,0 +1,417 @@
+//! `NativeDataset`: opens and validates a native dataset, then loads entities one at a time.
+
+use crate::error::{DatasetError, Result, io_err};
+use crate::manifest::*;
+use crate::npy;
+use image::DynamicImage;
+use rp_core::dataset::{Candidate, DbImage, Query, Scan, Split};
+use rp_core::{Grid, Intrinsics, Iso3, ade20k};
+use rp_synth::Dataset;
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Component, Path, PathBuf};
+
+/// Number of fields on a line of `candidates.txt`.
+const CANDIDATE_FIELDS: usize = 10;
+const NUMBER_FIELDS: [&str; 8] = ["qw", "qx", "qy", "qz", "tx", "ty", "tz", "score"];
+
+/// An opened native dataset: manifest and candidates in memory, arrays loaded on demand.
+#[derive(Clone, Debug)]
+pub struct NativeDataset {
+    root: PathBuf,
+    manifest: Manifest,
+    candidates: Vec<Candidate>,
+}
+
+/// What `validate_all` checked.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct ValidationReport {
+    pub scans: usize,
+    pub db_images: usize,
+    pub queries: usize,
+    pub candidates: usize,
+    pub files: usize,
+}
+
+impl NativeDataset {
+    /// Reads and validates `dataset.json` and `candidates.txt` in `dir`.
+    pub fn open(dir: &Path) -> Result<NativeDataset> {
+        let path = dir.join(MANIFEST_FILE);
+        let text = std::fs::read_to_string(&path).map_err(|e| io_err(&path, e))?;
+        let manifest: Manifest =
+            serde_json::from_str(&text).map_err(|source| DatasetError::Json { path: path.clone(), source })?;
+        let fmt = |message: String| DatasetError::Format { path: path.clone(), message };
+        if manifest.format != FORMAT_NAME {
+            return Err(fmt(format!("format is {:?}, expected {FORMAT_NAME:?}", manifest.format)));
+        }
+        if manifest.version != FORMAT_VERSION {
+            return Err(fmt(format!(
+                "format version {} is not supported (expected {FORMAT_VERSION})",
+                manifest.version
+            )));
+        }
+        let floors: BTreeSet<&str> = manifest.floors.iter().map(String::as_str).collect();
+        unique(&path, "scan", manifest.scans.iter().map(|s| &s.name))?;
+        unique(&path, "database image", manifest.db_images.iter().map(|s| &s.name))?;
+        unique(&path, "query", manifest.queries.iter().map(|s| &s.name))?;
+        let scans: BTreeSet<&str> = manifest.scans.iter().map(|s| s.name.as_str()).collect();
+        let pose = |entity: &str, p: &PoseJson| -> Result<Iso3> {
+            p.to_iso().map_err(|source| DatasetError::Pose { path: path.clone(), entity: entity.to_string(), source })
+        };
+        let intr = |entity: &str, k: &Intrinsics| -> Result<()> {
+            k.validate().map_err(|source| DatasetError::Intrinsics {
+                path: path.clone(),
+                entity: entity.into(),
+                source,
+            })
+        };
+        for s in &manifest.scans {
+            if !floors.contains(s.floor.as_str()) {
+                return Err(fmt(format!("scan {} is on unknown floor {:?}", s.name, s.floor)));
+            }
+            pose(&s.name, &s.world_from_scan)?;
+            relative(&path, &s.xyz)?;
+            relative(&path, &s.rgb)?;
+        }
+        for d in &manifest.db_images {
+            if !scans.contains(d.scan.as_str()) {
+                return Err(fmt(format!("database image {} names unknown scan {:?}", d.name, d.scan)));
+            }
+            pose(&d.name, &d.camera_from_world)?;
+            intr(&d.name, &d.intrinsics)?;
+            for p in [Some(&d.rgb), Some(&d.xyz), d.labels.as_ref()].into_iter().flatten() {
+                relative(&path, p)?;
+            }
+        }
+        for q in &manifest.queries {
+            if Split::parse(&q.split).is_none() {
+                return Err(fmt(format!("query {} has split {:?}, expected train or test", q.name, q.split)));
+            }
+            if let Some(p) = &q.camera_from_world {
+                pose(&q.name, p)?;
+            }
+            intr(&q.name, &q.intrinsics)?;
+            for p in [Some(&q.rgb), q.labels.as_ref(), q.normals.as_ref()].into_iter().flatten() {
+                relative(&path, p)?;
+            }
+        }
+        relative(&path, &manifest.candidates)?;
+        let cpath = dir.join(&manifest.candidates);
+        let ctext = std::fs::read_to_string(&cpath).map_err(|e| io_err(&cpath, e))?;
+        let queries: BTreeSet<&str> = manifest.queries.iter().map(|q| q.name.as_str()).collect();
+        let dbs: BTreeSet<&str> = manifest.db_images.iter().map(|d| d.name.as_str()).collect();
+        let candidates = parse_candidates(&cpath, &ctext, &queries, &dbs)?;
+        Ok(NativeDataset { root: dir.to_path_buf(), manifest, candidates })
+    }
+
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+    pub fn manifest(&self) -> &Manifest {
+        &self.manifest
+    }
+    pub fn floors(&self) -> &[String] {
+        &self.manifest.floors
+    }
+    pub fn num_scans(&self) -> usize {
+        self.manifest.scans.len()
+    }
+    pub fn num_db_images(&self) -> usize {
+        self.manifest.db_images.len()
+    }
+    pub fn num_queries(&self) -> usize {
+        self.manifest.queries.len()
+    }
+    /// All candidates, grouped by query (sorted by name), each group in rank order.
+    pub fn candidates(&self) -> &[Candidate] {
+        &self.candidates
+    }
+
+    fn entry_err(&self, kind: &str, i: usize) -> DatasetError {
+        DatasetError::Format { path: self.root.join(MANIFEST_FILE), message: format!("{kind} index {i} out of range") }
+    }
+
+    /// Loads scan `i` (manifest order).
+    pub fn load_scan(&self, i: usize) -> Result<Scan> {
+        let e = self.manifest.scans.get(i).ok_or_else(|| self.entry_err("scan", i))?;
+        let xyz_path = self.root.join(&e.xyz);
+        let xyz = read_grid3(&xyz_path)?;
+        check_size(&xyz_path, &e.name, e.cols, e.rows, xyz.width, xyz.height)?;
+        let rgb_path = self.root.join(&e.rgb);
+        let rgb = read_rgb(&rgb_path)?;
+        check_size(&rgb_path, &e.name, e.cols, e.rows, rgb.width, rgb.height)?;
+        Ok(Scan {
+            name: e.name.clone(),
+            floor: e.floor.clone(),
+            world_from_scan: self.pose(&e.name, &e.world_from_scan)?,
+            xyz,
+            rgb,
+        })
+    }
+
+    /// Loads database image `i` (manifest order).
+    pub fn load_db_image(&self, i: usize) -> Result<DbImage> {
+        let e = self.manifest.db_images.get(i).ok_or_else(|| self.entry_err("database image", i))?;
+        let (w, h) = (e.intrinsics.width, e.intrinsics.height);
+        let rgb_path = self.root.join(&e.rgb);
+        let rgb = read_rgb(&rgb_path)?;
+        check_size(&rgb_path, &e.name, w, h, rgb.width, rgb.height)?;
+        let xyz_path = self.root.join(&e.xyz);
+        let xyz = read_grid3(&xyz_path)?;
+        check_size(&xyz_path, &e.name, w, h, xyz.width, xyz.height)?;
+        let labels = match &e.labels {
+            Some(p) => {
+                let path = self.root.join(p);
+                let l = read_labels(&path)?;
+                check_size(&path, &e.name, w, h, l.width, l.height)?;
+                Some(l)
+            }
+            None => None,
+        };
+        Ok(DbImage {
+            name: e.name.clone(),
+            scan: e.scan.clone(),
+            intrinsics: e.intrinsics,
+            camera_from_world: self.pose(&e.name, &e.camera_from_world)?,
+            rgb,
+            xyz,
+            labels,
+        })
+    }
+
+    /// Loads query `i` (manifest order).
+    pub fn load_query(&self, i: usize) -> Result<Query> {
+        let e = self.manifest.queries.get(i).ok_or_else(|| self.entry_err("query", i))?;
+        let (w, h) = (e.intrinsics.width, e.intrinsics.height);
+        let rgb_path = self.root.join(&e.rgb);
+        let rgb = read_rgb(&rgb_path)?;
+        check_size(&rgb_path, &e.name, w, h, rgb.width, rgb.height)?;
+        let labels = match &e.labels {
+            Some(p) => {
+                let path = self.root.join(p);
+                let l = read_labels(&path)?;
+                check_size(&path, &e.name, w, h, l.width, l.height)?;
+                Some(l)
+            }
+            None => None,
+        };
+        let normals = match &e.normals {
+            Some(p) => {
+                let path = self.root.join(p);
+                let n = read_grid3(&path)?;
+                check_size(&path, &e.name, w, h, n.width, n.height)?;
+                Some(n)
+            }
+            None => None,
+        };
+        let split = Split::parse(&e.split).ok_or_else(|| self.entry_err("query split", i))?;
+        Ok(Query {
+            name: e.name.clone(),
+            split,
+            intrinsics: e.intrinsics,
+            rgb,
+            gt_camera_from_world: e.camera_from_world.as_ref().map(|p| self.pose(&e.name, p)).transpose()?,
+            labels,
+            normals,
+        })
+    }
+
+    fn pose(&self, entity: &str, p: &PoseJson) -> Result<Iso3> {
+        p.to_iso().map_err(|source| DatasetError::Pose {
+            path: self.root.join(MANIFEST_FILE),
+            entity: entity.to_string(),
+            source,
+        })
+    }
+
+    /// Loads and checks every file (existence, decodability, sizes, label range), one at a time.
+    pub fn validate_all(&self) -> Result<ValidationReport> {
+        let mut r = ValidationReport { candidates: self.candidates.len(), files: 2, ..Default::default() };
+        for i in 0..self.num_scans() {
+            self.load_scan(i)?;
+            r.scans += 1;
+            r.files += 2;
+        }
+        for i in 0..self.num_db_images() {
+            let d = self.load_db_image(i)?;
+            r.db_images += 1;
+            r.files += 2 + d.labels.is_some() as usize;
+        }
+        for i in 0..self.num_queries() {
+            let q = self.load_query(i)?;
+            r.queries += 1;
+            r.files += 1 + q.labels.is_some() as usize + q.normals.is_some() as usize;
+        }
+        Ok(r)
+    }
+
+    /// Loads everything into memory (small datasets only).
+    pub fn load_all(&self) -> Result<Dataset> {
+        Ok(Dataset {
+            floors: self.manifest.floors.clone(),
+            scans: (0..self.num_scans()).map(|i| self.load_scan(i)).collect::<Result<_>>()?,
+            db_images: (0..self.num_db_images()).map(|i| self.load_db_image(i)).collect::<Result<_>>()?,
+            queries: (0..self.num_queries()).map(|i| self.load_query(i)).collect::<Result<_>>()?,
+            candidates: self.candidates.clone(),
+        })
+    }
+}
+
+fn unique<'a>(path: &Path, kind: &'static str, names: impl Iterator<Item = &'a String>) -> Result<()> {
+    let mut seen = BTreeSet::new();
+    for n in names {
+        if !seen.insert(n.as_str()) {
+            return Err(DatasetError::DuplicateName { path: path.to_path_buf(), kind, name: n.clone() });
+        }
+    }
+    Ok(())
+}
+
+/// Paths in the manifest must stay inside the dataset directory.
+fn relative(manifest: &Path, p: &str) -> Result<()> {
+    let ok = !p.is_empty() && Path::new(p).components().all(|c| matches!(c, Component::Normal(_)));
+    if ok {
+        Ok(())
+    } else {
+        Err(DatasetError::Format {
+            path: manifest.to_path_buf(),
+            message: format!("file path {p:?} must be relative and inside the dataset"),
+        })
+    }
+}
+
+fn check_size(path: &Path, entity: &str, ew: usize, eh: usize, w: usize, h: usize) -> Result<()> {
+    if (ew, eh) != (w, h) {
+        return Err(DatasetError::SizeMismatch {
+            path: path.to_path_buf(),
+            entity: entity.to_string(),
+            expected_w: ew,
+            expected_h: eh,
+            found_w: w,
+            found_h: h,
+        });
+    }
+    Ok(())
+}
+
+fn read_grid3(path: &Path) -> Result<Grid<f32>> {
+    let (shape, data) = npy::read_f32(path)?;
+    if shape.len() != 3 || shape[2] != 3 {
+        return Err(DatasetError::Npy { path: path.to_path_buf(), message: format!("shape {shape:?} is not H×W×3") });
+    }
+    Grid::from_vec(shape[1], shape[0], 3, data)
+        .map_err(|e| DatasetError::Npy { path: path.to_path_buf(), message: e.to_string() })
+}
+
+fn decode(path: &Path) -> Result<DynamicImage> {
+    let bytes = std::fs::read(path).map_err(|e| io_err(path, e))?;
+    image::load_from_memory_with_format(&bytes, image::ImageFormat::Png)
+        .map_err(|source| DatasetError::Image { path: path.to_path_buf(), source })
+}
+
+fn read_rgb(path: &Path) -> Result<Grid<u8>> {
+    match decode(path)? {
+        DynamicImage::ImageRgb8(img) => {
+            let (w, h) = img.dimensions();
+            Ok(Grid { width: w as usize, height: h as usize, channels: 3, data: img.into_raw() })
+        }
+        other => Err(DatasetError::ImageKind {
+            path: path.to_path_buf(),
+            expected: "8-bit RGB",
+            found: format!("{:?}", other.color()),
+        }),
+    }
+}
+
+fn read_labels(path: &Path) -> Result<Grid<u16>> {
+    match decode(path)? {
+        DynamicImage::ImageLuma16(img) => {
+            let (w, h) = img.dimensions();
+            let data = img.into_raw();
+            if let Some(&value) = data.iter().find(|&&v| v > ade20k::NUM_CLASSES) {
+                return Err(DatasetError::BadLabel { path: path.to_path_buf(), value, max: ade20k::NUM_CLASSES });
+            }
+            Ok(Grid { width: w as usize, height: h as usize, channels: 1, data })
+        }
+        other => Err(DatasetError::ImageKind {
+            path: path.to_path_buf(),
+            expected: "16-bit grayscale",
+            found: format!("{:?}", other.color()),
+        }),
+    }
+}
+
+/// Parses `candidates.txt`; ranks count per query in line order.
+pub fn parse_candidates(
+    path: &Path,
+    text: &str,
+    queries: &BTreeSet<&str>,
+    dbs: &BTreeSet<&str>,
+) -> Result<Vec<Candidate>> {
+    let mut out = vec![];
+    let mut rank: BTreeMap<String, usize> = BTreeMap::new();
+    for (ln, line) in text.lines().enumerate() {
+        let line_no = ln + 1;
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let f: Vec<&str> = line.split_whitespace().collect();
+        if f.len() != CANDIDATE_FIELDS {
+            return Err(DatasetError::BadLine {
+                path: path.to_path_buf(),
+                line: line_no,
+                message: format!("expected {CANDIDATE_FIELDS} fields, found {}", f.len()),
+            });
+        }
+        if !queries.contains(f[0]) {
+            return Err(DatasetError::UnknownName {
+                path: path.to_path_buf(),
+                line: line_no,
+                kind: "query",
+                name: f[0].into(),
+            });
+        }
+        if !dbs.contains(f[1]) {
+            return Err(DatasetError::UnknownName {
+                path: path.to_path_buf(),
+                line: line_no,
+                kind: "database image",
+                name: f[1].into(),
+            });
+        }
+        let mut v = [0.0f64; 8];
+        for (k, text) in f[2..].iter().enumerate() {
+            v[k] = text.parse::<f64>().map_err(|_| DatasetError::BadNumber {
+                path: path.to_path_buf(),
+                line: line_no,
+                field: NUMBER_FIELDS[k],
+                text: text.to_string(),
+            })?;
+        }
+        if !v[7].is_finite() {
+            return Err(DatasetError::BadNumber {
+                path: path.to_path_buf(),
+                line: line_no,
+                field: "score",
+                text: f[9].into(),
+            });
+        }
+        let pose = if v[..7].iter().any(|x| x.is_nan()) {
+            None // the localiser failed (InLoc writes NaN poses)
+        } else {
+            Some(rp_core::pose::iso_from_qt([v[0], v[1], v[2], v[3]], [v[4], v[5], v[6]]).map_err(|source| {
+                DatasetError::Pose { path: path.to_path_buf(), entity: format!("line {line_no}"), source }
+            })?)
+        };
+        let r = rank.entry(f[0].to_string()).or_insert(0);
+        out.push(Candidate {
+            query: f[0].into(),
+            rank: *r,
+            db_image: f[1].into(),
+            camera_from_world: pose,
+            score: v[7],
+        });
+        *r += 1;
+    }
+    Ok(out)
+}

@@ -1,0 +1,225 @@
+//! `NativeWriter`: a `DatasetSink` that writes the native format deterministically (sorted
+//! manifest, shortest round-trip floats, PNGs with fixed encoder settings).
+
+use crate::error::{DatasetError, Result, io_err};
+use crate::manifest::*;
+use crate::npy;
+use image::codecs::png::{CompressionType, FilterType, PngEncoder};
+use image::{ImageBuffer, Luma, Rgb};
+use rp_core::Grid;
+use rp_core::dataset::{Candidate, DbImage, Query, Scan};
+use rp_synth::{Dataset, DatasetSink, SinkError};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Writes a dataset into a directory.
+#[derive(Debug)]
+pub struct NativeWriter {
+    root: PathBuf,
+    floors: Vec<String>,
+    scans: Vec<ScanEntry>,
+    db_images: Vec<DbImageEntry>,
+    queries: Vec<QueryEntry>,
+    candidates: Vec<Candidate>,
+}
+
+impl NativeWriter {
+    /// Prepares `dir` (created if needed) with its `scans/`, `db/` and `queries/` folders.
+    pub fn create(dir: &Path) -> Result<Self> {
+        for sub in ["", "scans", "db", "queries"] {
+            let p = dir.join(sub);
+            std::fs::create_dir_all(&p).map_err(|e| io_err(&p, e))?;
+        }
+        Ok(NativeWriter {
+            root: dir.to_path_buf(),
+            floors: vec![],
+            scans: vec![],
+            db_images: vec![],
+            queries: vec![],
+            candidates: vec![],
+        })
+    }
+
+    fn write_scan(&mut self, scan: &Scan) -> Result<()> {
+        let xyz = format!("scans/{}.xyz.npy", scan.name);
+        let rgb = format!("scans/{}.rgb.png", scan.name);
+        npy::write_f32(&self.root.join(&xyz), &scan.xyz.shape(), &scan.xyz.data)?;
+        write_rgb(&self.root.join(&rgb), &scan.rgb)?;
+        self.scans.push(ScanEntry {
+            name: scan.name.clone(),
+            floor: scan.floor.clone(),
+            rows: scan.xyz.height,
+            cols: scan.xyz.width,
+            world_from_scan: PoseJson::from_iso(&scan.world_from_scan),
+            xyz,
+            rgb,
+        });
+        Ok(())
+    }
+
+    fn write_db(&mut self, img: &DbImage) -> Result<()> {
+        let rgb = format!("db/{}.png", img.name);
+        let xyz = format!("db/{}.xyz.npy", img.name);
+        write_rgb(&self.root.join(&rgb), &img.rgb)?;
+        npy::write_f32(&self.root.join(&xyz), &img.xyz.shape(), &img.xyz.data)?;
+        let labels = match &img.labels {
+            Some(l) => {
+                let p = format!("db/{}.labels.png", img.name);
+                write_labels(&self.root.join(&p), l)?;
+                Some(p)
+            }
+            None => None,
+        };
+        self.db_images.push(DbImageEntry {
+            name: img.name.clone(),
+            scan: img.scan.clone(),
+            intrinsics: img.intrinsics,
+            camera_from_world: PoseJson::from_iso(&img.camera_from_world),
+            rgb,
+            xyz,
+            labels,
+        });
+        Ok(())
+    }
+
+    fn write_query(&mut self, q: &Query) -> Result<()> {
+        let rgb = format!("queries/{}.png", q.name);
+        write_rgb(&self.root.join(&rgb), &q.rgb)?;
+        let labels = match &q.labels {
+            Some(l) => {
+                let p = format!("queries/{}.labels.png", q.name);
+                write_labels(&self.root.join(&p), l)?;
+                Some(p)
+            }
+            None => None,
+        };
+        let normals = match &q.normals {
+            Some(n) => {
+                let p = format!("queries/{}.normals.npy", q.name);
+                npy::write_f32(&self.root.join(&p), &n.shape(), &n.data)?;
+                Some(p)
+            }
+            None => None,
+        };
+        self.queries.push(QueryEntry {
+            name: q.name.clone(),
+            split: q.split.as_str().to_string(),
+            intrinsics: q.intrinsics,
+            camera_from_world: q.gt_camera_from_world.as_ref().map(PoseJson::from_iso),
+            rgb,
+            labels,
+            normals,
+        });
+        Ok(())
+    }
+
+    /// Writes `dataset.json` and `candidates.txt`.
+    pub fn finish_files(&mut self) -> Result<()> {
+        self.scans.sort_by(|a, b| a.name.cmp(&b.name));
+        self.db_images.sort_by(|a, b| a.name.cmp(&b.name));
+        self.queries.sort_by(|a, b| a.name.cmp(&b.name));
+        // candidates grouped by query name, rank order kept within a query
+        self.candidates.sort_by(|a, b| a.query.cmp(&b.query).then(a.rank.cmp(&b.rank)));
+        let manifest = Manifest {
+            format: FORMAT_NAME.to_string(),
+            version: FORMAT_VERSION,
+            floors: self.floors.clone(),
+            scans: self.scans.clone(),
+            db_images: self.db_images.clone(),
+            queries: self.queries.clone(),
+            candidates: CANDIDATES_FILE.to_string(),
+        };
+        let path = self.root.join(MANIFEST_FILE);
+        let mut text = serde_json::to_string_pretty(&manifest)
+            .map_err(|source| DatasetError::Json { path: path.clone(), source })?;
+        text.push('\n');
+        std::fs::write(&path, text).map_err(|e| io_err(&path, e))?;
+        let path = self.root.join(CANDIDATES_FILE);
+        std::fs::write(&path, candidates_text(&self.candidates)).map_err(|e| io_err(&path, e))?;
+        Ok(())
+    }
+}
+
+/// The text of `candidates.txt` for candidates already in file order.
+pub fn candidates_text(candidates: &[Candidate]) -> String {
+    let mut s = String::from("# rightplace-native candidates v1: query db_image qw qx qy qz tx ty tz score\n");
+    s.push_str("# camera_from_world; line order = the localiser's rank order per query; NaN pose = failure\n");
+    for c in candidates {
+        let (q, t) = match &c.camera_from_world {
+            Some(p) => rp_core::pose::qt_from_iso(p),
+            None => ([f64::NAN; 4], [f64::NAN; 3]),
+        };
+        let _ = writeln!(
+            s,
+            "{} {} {} {} {} {} {} {} {} {}",
+            c.query, c.db_image, q[0], q[1], q[2], q[3], t[0], t[1], t[2], c.score
+        );
+    }
+    s
+}
+
+fn encoder(file: std::fs::File) -> PngEncoder<std::io::BufWriter<std::fs::File>> {
+    PngEncoder::new_with_quality(std::io::BufWriter::new(file), CompressionType::Default, FilterType::Adaptive)
+}
+
+fn write_rgb(path: &Path, g: &Grid<u8>) -> Result<()> {
+    let bad = || DatasetError::Format { path: path.to_path_buf(), message: "RGB grid must have 3 channels".into() };
+    if g.channels != 3 {
+        return Err(bad());
+    }
+    let img: ImageBuffer<Rgb<u8>, &[u8]> =
+        ImageBuffer::from_raw(g.width as u32, g.height as u32, g.data.as_slice()).ok_or_else(bad)?;
+    let file = std::fs::File::create(path).map_err(|e| io_err(path, e))?;
+    img.write_with_encoder(encoder(file)).map_err(|source| DatasetError::Image { path: path.to_path_buf(), source })
+}
+
+fn write_labels(path: &Path, g: &Grid<u16>) -> Result<()> {
+    let bad = || DatasetError::Format { path: path.to_path_buf(), message: "label grid must have 1 channel".into() };
+    if g.channels != 1 {
+        return Err(bad());
+    }
+    let img: ImageBuffer<Luma<u16>, &[u16]> =
+        ImageBuffer::from_raw(g.width as u32, g.height as u32, g.data.as_slice()).ok_or_else(bad)?;
+    let file = std::fs::File::create(path).map_err(|e| io_err(path, e))?;
+    img.write_with_encoder(encoder(file)).map_err(|source| DatasetError::Image { path: path.to_path_buf(), source })
+}
+
+impl DatasetSink for NativeWriter {
+    fn begin(&mut self, floors: &[String]) -> std::result::Result<(), SinkError> {
+        self.floors = floors.to_vec();
+        Ok(())
+    }
+    fn scan(&mut self, scan: Scan) -> std::result::Result<(), SinkError> {
+        Ok(self.write_scan(&scan)?)
+    }
+    fn db_image(&mut self, image: DbImage) -> std::result::Result<(), SinkError> {
+        Ok(self.write_db(&image)?)
+    }
+    fn query(&mut self, query: Query) -> std::result::Result<(), SinkError> {
+        Ok(self.write_query(&query)?)
+    }
+    fn candidates(&mut self, _query: &str, candidates: Vec<Candidate>) -> std::result::Result<(), SinkError> {
+        self.candidates.extend(candidates);
+        Ok(())
+    }
+    fn finish(&mut self) -> std::result::Result<(), SinkError> {
+        Ok(self.finish_files()?)
+    }
+}
+
+/// Writes an in-memory dataset to `dir`.
+pub fn write_dataset(dataset: &Dataset, dir: &Path) -> Result<()> {
+    let mut w = NativeWriter::create(dir)?;
+    w.floors = dataset.floors.clone();
+    for s in &dataset.scans {
+        w.write_scan(s)?;
+    }
+    for d in &dataset.db_images {
+        w.write_db(d)?;
+    }
+    for q in &dataset.queries {
+        w.write_query(q)?;
+    }
+    w.candidates = dataset.candidates.clone();
+    w.finish_files()
+}
