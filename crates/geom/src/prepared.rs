@@ -10,6 +10,16 @@ use crate::{GeomError, check_pose, xyz_channels};
 /// Scale of the signed 16-bit fixed-point normals (`n · NORMAL_SCALE`, rounded).
 pub const NORMAL_SCALE: f32 = i16::MAX as f32;
 
+/// What a render reads of a winning point (12 bytes).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct PointAttrs {
+    /// World-frame unit normal in fixed point; `[0, 0, 0]` where the scan has no normal.
+    pub normal: [i16; 3],
+    /// ADE20K label, 0 where the scan has none.
+    pub label: u16,
+    pub rgb: [u8; 3],
+}
+
 /// A rectangle of the scanner grid: its points are `start..end` of the prepared arrays, all inside
 /// the sphere of `radius` around `center` (world frame, metres).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -30,10 +40,8 @@ pub struct PreparedScan {
     cols: usize,
     block_size: usize,
     pub(crate) xyz_world: Vec<[f32; 3]>,
-    /// World-frame unit normals in fixed point; `[0, 0, 0]` where the scan has no normal.
-    pub(crate) normals_world: Vec<[i16; 3]>,
-    pub(crate) rgb: Vec<[u8; 3]>,
-    pub(crate) labels: Option<Vec<u16>>,
+    /// Per-point attributes, packed so a z-buffer winner costs one cache access.
+    pub(crate) attrs: Vec<PointAttrs>,
     pub(crate) blocks: Vec<Block>,
 }
 
@@ -90,9 +98,7 @@ impl PreparedScan {
             cols,
             block_size: bs,
             xyz_world: Vec::with_capacity(valid),
-            normals_world: Vec::with_capacity(valid),
-            rgb: Vec::with_capacity(valid),
-            labels: labels.map(|_| Vec::with_capacity(valid)),
+            attrs: Vec::with_capacity(valid),
             blocks: Vec::new(),
         };
         let mut block_points: Vec<Vector3<f64>> = Vec::with_capacity(bs.min(rows) * bs.min(cols));
@@ -111,11 +117,11 @@ impl PreparedScan {
                         block_points.push(pw);
                         out.xyz_world.push([pw.x as f32, pw.y as f32, pw.z as f32]);
                         let n = &normals.data[i * 3..i * 3 + 3];
-                        out.normals_world.push(quantize_normal(&rot, n));
-                        out.rgb.push([rgb.data[i * 3], rgb.data[i * 3 + 1], rgb.data[i * 3 + 2]]);
-                        if let (Some(dst), Some(src)) = (out.labels.as_mut(), labels) {
-                            dst.push(src[i]);
-                        }
+                        out.attrs.push(PointAttrs {
+                            normal: quantize_normal(&rot, n),
+                            label: labels.map_or(rp_core::ade20k::UNLABELLED, |l| l[i]),
+                            rgb: [rgb.data[i * 3], rgb.data[i * 3 + 1], rgb.data[i * 3 + 2]],
+                        });
                     }
                 }
                 if block_points.is_empty() {

@@ -317,7 +317,7 @@ fn project_scan(scan: &PreparedScan, first_id: u32, f: &Frustum, keys: &mut [u64
 /// Whether point `i` (at world position `p`) faces the camera closely enough.
 #[inline]
 fn faces_camera(scan: &PreparedScan, i: usize, p: &[f32; 3], f: &Frustum) -> bool {
-    let n = scan.normals_world[i];
+    let n = scan.attrs[i].normal;
     if n == [0, 0, 0] {
         return f.keep_without_normal;
     }
@@ -369,7 +369,8 @@ fn resolve(zb: &ZBuffer, scans: &[&PreparedScan], camera_from_world: &Iso3) -> R
         valid: Grid::filled(w, h, 1, false),
     };
     let m = camera_from_world.rotation.to_rotation_matrix();
-    let r: [f32; 9] = std::array::from_fn(|i| m[(i / 3, i % 3)] as f32);
+    // Dequantise with the rotation: a rotated fixed-point unit normal keeps its length (to 1e-4).
+    let r: [f32; 9] = std::array::from_fn(|i| m[(i / 3, i % 3)] as f32 / NORMAL_SCALE);
     for (i, &key) in zb.keys.iter().enumerate() {
         if key == EMPTY_KEY {
             continue;
@@ -381,16 +382,13 @@ fn resolve(zb: &ZBuffer, scans: &[&PreparedScan], camera_from_world: &Iso3) -> R
         out.depth.data[i] = f32::from_bits((key >> 32) as u32);
         out.valid.data[i] = true;
         out.source_scan.data[i] = s as u16;
-        out.rgb.data[i * 3..i * 3 + 3].copy_from_slice(&scan.rgb[j]);
-        if let Some(l) = &scan.labels {
-            out.labels.data[i] = l[j];
-        }
-        let n = scan.normals_world[j];
-        if n != [0, 0, 0] {
-            let n = [n[0] as f32, n[1] as f32, n[2] as f32];
+        let a = &scan.attrs[j];
+        out.rgb.data[i * 3..i * 3 + 3].copy_from_slice(&a.rgb);
+        out.labels.data[i] = a.label;
+        if a.normal != [0, 0, 0] {
+            let n = a.normal.map(|c| c as f32);
             let v: [f32; 3] = std::array::from_fn(|a| r[a * 3] * n[0] + r[a * 3 + 1] * n[1] + r[a * 3 + 2] * n[2]);
-            let inv = 1.0 / (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-            out.normals.data[i * 3..i * 3 + 3].copy_from_slice(&[v[0] * inv, v[1] * inv, v[2] * inv]);
+            out.normals.data[i * 3..i * 3 + 3].copy_from_slice(&v);
         }
     }
     out
