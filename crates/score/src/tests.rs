@@ -1,0 +1,181 @@
+//! Known-answer tests of the scores.
+
+use super::*;
+use rand::{Rng, SeedableRng};
+use rp_core::ade20k::{CHAIR, PERSON, TABLE, WALL};
+
+const W: usize = 96;
+const H: usize = 72;
+
+fn textured(seed: u64, shift: usize) -> Vec<f32> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let base: Vec<f32> = (0..(W + 16) * H).map(|_| rng.random::<f32>()).collect();
+    // Smooth blobs so dense SIFT sees structure, not pixel noise.
+    let mut img = vec![0.0f32; W * H];
+    for y in 0..H {
+        for x in 0..W {
+            let mut s = 0.0;
+            for dx in 0..4 {
+                s += base[y * (W + 16) + x + shift + dx];
+            }
+            img[y * W + x] = s / 4.0;
+        }
+    }
+    img
+}
+
+fn flat_normals(v: [f32; 3]) -> Grid<f32> {
+    Grid::from_vec(W, H, 3, (0..W * H).flat_map(|_| v).collect()).unwrap()
+}
+
+struct Fixture {
+    gray: Vec<f32>,
+    valid: Vec<bool>,
+    normals: Grid<f32>,
+    labels: Grid<u16>,
+}
+
+fn fixture(gray: Vec<f32>) -> Fixture {
+    Fixture {
+        gray,
+        valid: vec![true; W * H],
+        normals: flat_normals([0.0, 0.0, -1.0]),
+        labels: Grid::filled(W, H, 1, WALL),
+    }
+}
+
+fn view(f: &Fixture) -> RenderView<'_> {
+    RenderView { gray: &f.gray, valid: &f.valid, normals: &f.normals, labels: &f.labels }
+}
+
+fn score_of(scores: &[Score], m: Method) -> Score {
+    *scores.iter().find(|s| s.method == m).unwrap()
+}
+
+fn run(q: &QueryView<'_>, r: &RenderView<'_>) -> Vec<Score> {
+    let cfg = ScoreConfig::default();
+    score_candidate(q, r, None, &DsiftConfig::default(), &cfg, &SuperclassTable::builtin(), PscLevel::Superclass)
+        .unwrap()
+        .0
+}
+
+#[test]
+fn identical_render_beats_shifted_render() {
+    let photo = textured(1, 0);
+    let qn = flat_normals([0.0, 0.0, -1.0]);
+    let q = QueryView { width: W, height: H, gray: &photo, normals: Some(&qn), labels: None, keep: None };
+    let same = fixture(photo.clone());
+    let shifted = fixture(textured(1, 6));
+    let a = score_of(&run(&q, &view(&same)), Method::DensePV);
+    let b = score_of(&run(&q, &view(&shifted)), Method::DensePV);
+    assert!(a.value.unwrap() > 10.0 * b.value.unwrap(), "{a:?} vs {b:?}");
+    assert!((a.valid_fraction - 1.0).abs() < 1e-12);
+}
+
+#[test]
+fn dense_nv_of_identical_normals_is_one() {
+    let photo = textured(2, 0);
+    let qn = flat_normals([0.6, 0.0, -0.8]);
+    let q = QueryView { width: W, height: H, gray: &photo, normals: Some(&qn), labels: None, keep: None };
+    let mut f = fixture(photo.clone());
+    f.normals = qn.clone();
+    let s = run(&q, &view(&f));
+    assert!((score_of(&s, Method::DenseNV).value.unwrap() - 1.0).abs() < 1e-6);
+    // Perpendicular normals give 0 and DensePNV halves DensePV's similarities.
+    f.normals = flat_normals([0.0, 1.0, 0.0]);
+    let s2 = run(&q, &view(&f));
+    assert!(score_of(&s2, Method::DenseNV).value.unwrap().abs() < 1e-6);
+    let pv = score_of(&s, Method::DensePNV).value.unwrap();
+    let pv_half = score_of(&s2, Method::DensePNV).value.unwrap();
+    assert!((pv_half - pv / 2.0).abs() < 1e-6 * pv, "{pv} {pv_half}");
+}
+
+#[test]
+fn semantic_mask_removes_exactly_people_and_transient_pixels() {
+    let photo = textured(3, 0);
+    let table = SuperclassTable::builtin();
+    // Left third people, middle third chairs, right third table (stable) and wall.
+    let labels: Vec<u16> = (0..W * H)
+        .map(|i| match (i % W) * 3 / W {
+            0 => PERSON,
+            1 => CHAIR,
+            _ => {
+                if i / W < H / 2 {
+                    TABLE
+                } else {
+                    WALL
+                }
+            }
+        })
+        .collect();
+    let labels = Grid::from_vec(W, H, 1, labels).unwrap();
+    let keep_grid = rp_semantics::verification_mask(&labels, &table, rp_semantics::MaskVariant::C).unwrap();
+    let keep: Vec<bool> = keep_grid.data.iter().map(|&k| k == 1).collect();
+    let qn = flat_normals([0.0, 0.0, -1.0]);
+    let q =
+        QueryView { width: W, height: H, gray: &photo, normals: Some(&qn), labels: Some(&labels), keep: Some(&keep) };
+    let f = fixture(photo.clone());
+    let s = run(&q, &view(&f));
+    let kept_px = keep.iter().filter(|&&k| k).count() as f64 / (W * H) as f64;
+    assert!((score_of(&s, Method::DenseNVS).valid_fraction - kept_px).abs() < 1e-12);
+    assert!((score_of(&s, Method::DenseNV).valid_fraction - 1.0).abs() < 1e-12);
+    // On the descriptor grid: exactly the descriptors whose centre is kept.
+    let d = rp_dsift::dense_sift(&photo, W, H, &DsiftConfig::default());
+    let kept_desc = (0..d.len())
+        .filter(|&k| {
+            let (x, y) = d.centre(k);
+            keep[y * W + x]
+        })
+        .count();
+    let expect = kept_desc as f64 / d.len() as f64;
+    assert!((score_of(&s, Method::DensePVS).valid_fraction - expect).abs() < 1e-12);
+    assert!(expect > 0.2 && expect < 0.5, "{expect}");
+}
+
+#[test]
+fn psc_prefers_the_right_room() {
+    let photo = textured(4, 0);
+    let q_labels: Vec<u16> = (0..W * H).map(|i| if (i % W) < W / 2 { WALL } else { TABLE }).collect();
+    let q_labels = Grid::from_vec(W, H, 1, q_labels).unwrap();
+    let q = QueryView { width: W, height: H, gray: &photo, normals: None, labels: Some(&q_labels), keep: None };
+    let mut right = fixture(photo.clone());
+    right.labels = q_labels.clone();
+    // Another room: furniture where this room has wall, and a wall where it has a table.
+    let mut wrong = fixture(photo.clone());
+    wrong.labels =
+        Grid::from_vec(W, H, 1, (0..W * H).map(|i| if (i % W) < W / 3 { WALL } else { CHAIR }).collect()).unwrap();
+    let sr = score_of(&run(&q, &view(&right)), Method::PSC).value.unwrap();
+    let sw = score_of(&run(&q, &view(&wrong)), Method::PSC).value.unwrap();
+    assert!((sr - 1.0).abs() < 1e-12 && sw < 0.75, "{sr} {sw}");
+}
+
+#[test]
+fn holes_and_missing_inputs() {
+    let photo = textured(5, 0);
+    let q = QueryView { width: W, height: H, gray: &photo, normals: None, labels: None, keep: None };
+    let mut f = fixture(photo.clone());
+    f.valid = vec![false; W * H];
+    let s = run(&q, &view(&f));
+    assert!(s.iter().all(|s| s.value.is_none()), "{s:?}");
+    let short = vec![0.0f32; 10];
+    let bad = RenderView { gray: &short, ..view(&f) };
+    let e = score_candidate(
+        &q,
+        &bad,
+        None,
+        &DsiftConfig::default(),
+        &ScoreConfig::default(),
+        &SuperclassTable::builtin(),
+        PscLevel::Class,
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("render grey image has 10 values"), "{e}");
+}
+
+#[test]
+fn gray_matches_matlab_rgb2gray() {
+    let rgb = Grid::from_vec(2, 1, 3, vec![255, 255, 255, 10, 200, 30]).unwrap();
+    let g = rgb_to_gray(&rgb);
+    assert_eq!(g[0], 1.0);
+    assert_eq!(g[1], (0.2989f64 * 10.0 + 0.5870 * 200.0 + 0.1140 * 30.0).round() as f32 / 255.0);
+}
