@@ -857,6 +857,26 @@ pub fn read_all(path: impl AsRef<Path>) -> Result<Vec<(String, Value)>, MatError
     MatReader::open(path)?.read_all(&ReadOptions::default())
 }
 
+/// Read one variable and convert it with `f`; a [`crate::ValueError`] from `f` comes back as
+/// a [`MatError`] naming the file and the variable.
+///
+/// ```no_run
+/// let scores: Vec<f64> = rp_mat::read_variable_with("list.mat", "scores", &Default::default(), |v| {
+///     v.to_f64_vec()
+/// })?;
+/// # Ok::<(), rp_mat::MatError>(())
+/// ```
+pub fn read_variable_with<T>(
+    path: impl AsRef<Path>,
+    name: &str,
+    opts: &ReadOptions,
+    f: impl FnOnce(Value) -> Result<T, crate::ValueError>,
+) -> Result<T, MatError> {
+    let path = path.as_ref();
+    let v = MatReader::open(path)?.read_with(name, opts)?;
+    f(v).map_err(|e| e.in_variable(path, name))
+}
+
 /// Read a numeric (or logical) variable with its values converted to f32 while streaming:
 /// a double array never exists as f64 in memory. Returns the dims and the values.
 pub fn read_numeric_as_f32(path: impl AsRef<Path>, name: &str) -> Result<(Vec<usize>, Vec<f32>), MatError> {
@@ -878,4 +898,156 @@ pub fn read_cell_columns_as_f32(path: impl AsRef<Path>, name: &str) -> Result<Ve
         .enumerate()
         .map(|(i, c)| c.into_f32_vec().map_err(|e| e.in_variable(path, &format!("{name}{{{}}}", i + 1))))
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Cursor;
+
+    /// A little-endian data element (small format when it fits, as MATLAB writes).
+    fn el(ty: u32, payload: &[u8]) -> Vec<u8> {
+        let n = payload.len();
+        let mut v = Vec::new();
+        if n <= 4 {
+            v.extend_from_slice(&((n as u32) << 16 | ty).to_le_bytes());
+            v.extend_from_slice(payload);
+            v.resize(8, 0);
+        } else {
+            v.extend_from_slice(&ty.to_le_bytes());
+            v.extend_from_slice(&(n as u32).to_le_bytes());
+            v.extend_from_slice(payload);
+            v.resize(8 + (n as u64).div_ceil(8) as usize * 8, 0);
+        }
+        v
+    }
+
+    fn matrix(name: &str, class: u32, dims: &[i32], body: &[u8]) -> Vec<u8> {
+        let mut content = el(6, &[class.to_le_bytes(), [0; 4]].concat());
+        let d: Vec<u8> = dims.iter().flat_map(|d| d.to_le_bytes()).collect();
+        content.extend(el(5, &d));
+        content.extend(el(1, name.as_bytes()));
+        content.extend_from_slice(body);
+        let mut v = 14u32.to_le_bytes().to_vec();
+        v.extend_from_slice(&(content.len() as u32).to_le_bytes());
+        v.extend(content);
+        v
+    }
+
+    fn header(version: u16, text: &[u8]) -> Vec<u8> {
+        let mut h = vec![b' '; 128];
+        h[..text.len()].copy_from_slice(text);
+        h[116..124].fill(0);
+        h[124..126].copy_from_slice(&version.to_le_bytes());
+        h[126..128].copy_from_slice(b"IM");
+        h
+    }
+
+    fn file(parts: &[Vec<u8>]) -> Vec<u8> {
+        let mut f = header(VERSION_5, b"MATLAB 5.0 MAT-file, unit test");
+        for p in parts {
+            f.extend_from_slice(p);
+        }
+        f
+    }
+
+    fn open(bytes: Vec<u8>) -> Result<MatReader<Cursor<Vec<u8>>>, MatError> {
+        MatReader::new(Cursor::new(bytes), "unit.mat")
+    }
+
+    fn read_one(bytes: Vec<u8>, name: &str) -> Result<Value, MatError> {
+        open(bytes)?.read(name)
+    }
+
+    #[test]
+    fn detects_v73_and_bad_headers() {
+        let mut v73 = header(VERSION_73, b"MATLAB 7.3 MAT-file");
+        v73.resize(512, 0);
+        v73.extend_from_slice(&HDF5_SIGNATURE);
+        assert!(matches!(open(v73.clone()).err().unwrap().kind, ErrorKind::UnsupportedV73));
+        // Even with a misleading text and no indicator, the HDF5 signature at 512 gives it away.
+        v73[..10].copy_from_slice(b"something ");
+        v73[126..128].copy_from_slice(b"\0\0");
+        assert!(matches!(open(v73).err().unwrap().kind, ErrorKind::UnsupportedV73));
+        let mut plain_hdf5 = HDF5_SIGNATURE.to_vec();
+        plain_hdf5.resize(600, 0);
+        assert!(matches!(open(plain_hdf5).err().unwrap().kind, ErrorKind::UnsupportedV73));
+
+        let mut level4 = vec![0u8; 200];
+        level4[0] = 0;
+        let e = open(level4).err().unwrap();
+        assert!(matches!(e.kind, ErrorKind::BadHeader(_)), "{e}");
+        assert!(e.to_string().contains("unit.mat"));
+        let e = open(header(0x0300, b"MATLAB")).err().unwrap();
+        assert!(e.to_string().contains("0x0300"), "{e}");
+        assert!(matches!(open(vec![1, 2, 3]).err().unwrap().kind, ErrorKind::Truncated { .. }));
+        // A header alone is a valid file without variables.
+        assert!(open(file(&[])).unwrap().variables().unwrap().is_empty());
+    }
+
+    #[test]
+    fn reads_matlab_narrowed_storage_and_utf16() {
+        // MATLAB stores a double array of small integers as miINT16 (type 3).
+        let vals: Vec<u8> = [-300i16, 2, 7].iter().flat_map(|v| v.to_le_bytes()).collect();
+        let d = matrix("d", 6, &[1, 3], &el(3, &vals));
+        let txt: Vec<u8> = "naïve".encode_utf16().flat_map(|u| u.to_le_bytes()).collect();
+        let c = matrix("c", 4, &[1, 5], &el(17, &txt));
+        let f = file(&[d, c]);
+        let v = read_one(f.clone(), "d").unwrap();
+        assert_eq!(v.as_numeric().unwrap().data, NumericData::F64(vec![-300.0, 2.0, 7.0]));
+        assert_eq!(read_one(f.clone(), "c").unwrap().to_string_value().unwrap(), "naïve");
+        // And converted straight to f32.
+        let v = open(f).unwrap().read_with("d", &ReadOptions { doubles_as_f32: true }).unwrap();
+        assert_eq!(v.as_numeric().unwrap().data, NumericData::F32(vec![-300.0, 2.0, 7.0]));
+    }
+
+    #[test]
+    fn empty_cell_elements_and_fieldless_structs() {
+        // MATLAB writes an empty cell element as a miMATRIX tag with 0 bytes.
+        let mut body = 14u32.to_le_bytes().to_vec();
+        body.extend_from_slice(&0u32.to_le_bytes());
+        let c = matrix("c", 1, &[1, 1], &body);
+        let v = read_one(file(&[c]), "c").unwrap();
+        assert_eq!(v.cell(0).unwrap(), &Value::empty());
+        // A struct with no fields and a huge element count must not loop for ever.
+        let mut body = el(5, &1i32.to_le_bytes());
+        body.extend(el(1, &[]));
+        let s = matrix("s", 2, &[1 << 30, 1 << 30], &body);
+        let v = read_one(file(&[s]), "s").unwrap();
+        assert!(v.as_struct().unwrap().field_names.is_empty());
+    }
+
+    #[test]
+    fn deep_nesting_is_refused() {
+        let mut inner = matrix("", 6, &[0, 0], &el(9, &[]));
+        for _ in 0..(MAX_DEPTH + 5) {
+            inner = matrix("", 1, &[1, 1], &inner);
+        }
+        // Give the outermost a name (rebuild its header).
+        let top = matrix("deep", 1, &[1, 1], &inner);
+        let e = read_one(file(&[top]), "deep").unwrap_err();
+        assert!(e.to_string().contains("nesting"), "{e}");
+    }
+
+    #[test]
+    fn errors_name_the_problem() {
+        let d = matrix("d", 6, &[2, 2], &el(9, &1.0f64.to_le_bytes()));
+        let e = read_one(file(&[d]), "d").unwrap_err();
+        assert!(e.to_string().contains("does not hold the 4 values"), "{e}");
+        let sparse = matrix("sp", 5, &[3, 3], &[]);
+        let e = read_one(file(std::slice::from_ref(&sparse)), "sp").unwrap_err();
+        assert!(e.to_string().contains("unit.mat: variable `sp`: unsupported sparse"), "{e}");
+        let e = read_one(file(&[sparse]), "other").unwrap_err();
+        assert!(e.to_string().contains("`other` not found") && e.to_string().contains("`sp`"), "{e}");
+    }
+
+    #[test]
+    fn casts_saturate() {
+        assert_eq!(u8::from_i64(-5), 0);
+        assert_eq!(u8::from_i64(300), 255);
+        assert_eq!(i8::from_u64(u64::MAX), 127);
+        assert_eq!(u8::from_f64(f64::NAN), 0);
+        assert_eq!(i64::from_u64(u64::MAX), i64::MAX);
+        assert!(bool::from_f64(0.5));
+    }
 }

@@ -427,6 +427,8 @@ mod tests {
             ("b", Value::Logical(LogicalArray { dims: vec![1, 3], data: vec![true, false, true] })),
             ("c", Value::string("hello, wörld")),
             ("rows", Value::Char(CharArray::from_rows(&["ab", "cde"]))),
+            // A lone surrogate is not UTF-8-encodable: written as miUINT16 code units instead.
+            ("lone", Value::Char(CharArray { dims: vec![1, 2], data: vec![0xD800, 0x41] })),
             ("e", Value::empty()),
             ("nd", Value::Numeric(NumericArray::new(vec![2, 1, 2, 2], vec![1i16, 2, 3, 4, 5, 6, 7, 8]).unwrap())),
             ("ImgList", Value::Struct(img_list)),
