@@ -30,6 +30,18 @@ pub enum SelectionMetric {
     ValTop1,
 }
 
+/// Which implementation of the score network trains and scores.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Backend {
+    /// Hand-written f32 forward/backward (im2col + GEMM) and Adam (`crate::fast`). The default.
+    #[default]
+    Fast,
+    /// candle's conv2d with autograd and `AdamW` (`crate::model::ScoreNet`): the reference, ~40×
+    /// slower on CPU.
+    Candle,
+}
+
 /// Hyper-parameters of TrainPV training and of the score-regression network.
 ///
 /// `Default` gives the paper's values (§4 "Implementation details"): four 5×5
@@ -83,6 +95,15 @@ pub struct TrainConfig {
     pub min_reprojection_error_px: f64,
     /// Shuffle the training queries every epoch (seeded by `seed` and the epoch).
     pub shuffle: bool,
+    /// Implementation that trains and scores (`"fast"` default, or `"candle"`). Both read and
+    /// write the same weights.
+    pub backend: Backend,
+    /// Speed knob, not in the paper: average-pool every similarity map by this factor (blocks of
+    /// `map_pool × map_pool` pixels, partial blocks at the right/bottom edge averaged over the
+    /// pixels they have) before the network, in training and scoring alike. The work per map falls
+    /// by ≈ `map_pool²`. 1 = no pooling (default, the paper's setup). See
+    /// [`SimilarityMap::avg_pooled`](crate::SimilarityMap::avg_pooled).
+    pub map_pool: usize,
 }
 
 impl Default for TrainConfig {
@@ -106,6 +127,8 @@ impl Default for TrainConfig {
             selection_metric: SelectionMetric::ValLoss,
             min_reprojection_error_px: 1e-6,
             shuffle: true,
+            backend: Backend::Fast,
+            map_pool: 1,
         }
     }
 }
@@ -122,6 +145,9 @@ impl TrainConfig {
         }
         if self.channels == 0 {
             return bad("channels must be >= 1".into());
+        }
+        if self.map_pool == 0 {
+            return bad("map_pool must be >= 1 (1 = no pooling)".into());
         }
         if self.batch_queries == 0 {
             return bad("batch_queries must be >= 1".into());

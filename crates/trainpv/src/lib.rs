@@ -6,6 +6,7 @@
 
 pub mod config;
 pub mod error;
+pub mod fast;
 pub mod features;
 pub mod loss;
 pub mod model;
@@ -13,8 +14,9 @@ pub mod reproj;
 pub mod similarity;
 pub mod train;
 
-pub use config::{InvalidPixels, NetSpec, SelectionMetric, TrainConfig};
+pub use config::{Backend, InvalidPixels, NetSpec, SelectionMetric, TrainConfig};
 pub use error::{Result, TrainPvError};
+pub use fast::{Adam, FastLayer, FastNet, MapInput, QueryInput};
 pub use features::{DenseGrid, FeatureExtractor, PrecomputedDescriptors, ResNet18Conv4, similarity_from_features};
 pub use loss::{cross_entropy, cross_entropy_tensor, target_distribution, top1_correct};
 pub use model::{ScoreNet, maps_to_tensors};

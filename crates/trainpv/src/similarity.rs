@@ -44,6 +44,41 @@ impl SimilarityMap {
         Ok(())
     }
 
+    /// Average-pooled by `factor` (≥ 1): output pixel `(Y, X)` covers input rows
+    /// `Y·factor .. (Y+1)·factor` and columns likewise (clipped at the border, so the output is
+    /// `⌈h/factor⌉ × ⌈w/factor⌉`); its value is the mean of [`SimilarityMap::masked_values`] over the
+    /// pixels of the block (invalid pixels count as 0, as in the network's input), and it is valid
+    /// when any pixel of the block is. `factor` 1 returns a copy.
+    pub fn avg_pooled(&self, factor: usize) -> Result<Self> {
+        self.check()?;
+        if factor == 0 {
+            return Err(TrainPvError::Invalid("pooling factor must be >= 1".into()));
+        }
+        if factor == 1 {
+            return Ok(self.clone());
+        }
+        let (h, w) = (self.height, self.width);
+        let (ph, pw) = (h.div_ceil(factor), w.div_ceil(factor));
+        let v = self.masked_values();
+        let mut values = vec![0f32; ph * pw];
+        let mut valid = self.valid.as_ref().map(|_| vec![false; ph * pw]);
+        for by in 0..ph {
+            for bx in 0..pw {
+                let (y0, y1) = (by * factor, ((by + 1) * factor).min(h));
+                let (x0, x1) = (bx * factor, ((bx + 1) * factor).min(w));
+                let mut s = 0f64;
+                for y in y0..y1 {
+                    s += v[y * w + x0..y * w + x1].iter().map(|&a| f64::from(a)).sum::<f64>();
+                }
+                values[by * pw + bx] = (s / ((y1 - y0) * (x1 - x0)) as f64) as f32;
+                if let (Some(out), Some(inp)) = (valid.as_mut(), self.valid.as_ref()) {
+                    out[by * pw + bx] = (y0..y1).any(|y| inp[y * w + x0..y * w + x1].iter().any(|&b| b));
+                }
+            }
+        }
+        Self::new(ph, pw, values, valid)
+    }
+
     /// The values with invalid pixels set to 0, i.e. what the network sees.
     pub fn masked_values(&self) -> Vec<f32> {
         match &self.valid {

@@ -7,11 +7,13 @@ use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{SelectionMetric, TrainConfig};
-use crate::error::{Result, TrainPvError};
-use crate::loss::{cross_entropy_tensor, target_distribution, top1_correct};
+use crate::config::{Backend, SelectionMetric, TrainConfig};
+use crate::error::{Result, TrainPvError, shape_err};
+use crate::fast::{Adam, FastNet, MapInput, QueryInput};
+use crate::loss::{cross_entropy, cross_entropy_tensor, target_distribution, top1_correct};
 use crate::model::{ScoreNet, maps_to_tensors};
 use crate::similarity::SimilarityMap;
 
@@ -80,13 +82,40 @@ pub struct TrainedModel {
     pub best_epoch: usize,
     pub history: Vec<EpochReport>,
     net: ScoreNet,
+    fast: FastNet,
 }
 
+/// A query ready for training: pooled, zero-masked maps (host f32) and, for the candle backend,
+/// the same as tensors.
 struct Prepared {
+    height: usize,
+    width: usize,
+    values: Vec<Vec<f32>>,
+    valid: Vec<Option<Vec<f32>>>,
+    target: Vec<f64>,
+    reprojection_errors_px: Vec<f64>,
+    candle: Option<CandleQuery>,
+}
+
+struct CandleQuery {
     maps: Tensor,
     mask: Option<Tensor>,
     target: Tensor,
-    reprojection_errors_px: Vec<f64>,
+}
+
+impl Prepared {
+    fn inputs(&self) -> Vec<MapInput<'_>> {
+        self.values
+            .iter()
+            .zip(&self.valid)
+            .map(|(v, m)| MapInput { height: self.height, width: self.width, values: v, valid: m.as_deref() })
+            .collect()
+    }
+}
+
+/// The network input of one map: pooled by `cfg.map_pool`, invalid pixels zeroed, mask as 0/1.
+fn network_input(map: &SimilarityMap, cfg: &TrainConfig) -> Result<SimilarityMap> {
+    map.avg_pooled(cfg.map_pool)
 }
 
 fn prepare(set: &TrainSet, cfg: &TrainConfig, what: &str) -> Result<Vec<Prepared>> {
@@ -97,34 +126,179 @@ fn prepare(set: &TrainSet, cfg: &TrainConfig, what: &str) -> Result<Vec<Prepared
             if q.candidates.is_empty() {
                 return Err(TrainPvError::Invalid(format!("{what} query {qi} has no candidates")));
             }
-            let maps: Vec<&SimilarityMap> = q.candidates.iter().map(|c| &c.map).collect();
-            let (maps, mask) = maps_to_tensors(&maps, DType::F32)
-                .map_err(|e| TrainPvError::Invalid(format!("{what} query {qi}: {e}")))?;
+            let ctx = |e: TrainPvError| TrainPvError::Invalid(format!("{what} query {qi}: {e}"));
+            let maps =
+                q.candidates.iter().map(|c| network_input(&c.map, cfg)).collect::<Result<Vec<_>>>().map_err(ctx)?;
+            let (height, width) = (maps[0].height, maps[0].width);
+            if let Some((i, m)) = maps.iter().enumerate().find(|(_, m)| (m.height, m.width) != (height, width)) {
+                return Err(ctx(shape_err(
+                    &format!("similarity map {i} (maps of one query share a size)"),
+                    format!("{height}x{width}"),
+                    format!("{}x{}", m.height, m.width),
+                )));
+            }
             let r: Vec<f64> = q.candidates.iter().map(|c| c.reprojection_error_px).collect();
-            let p = target_distribution(&r, cfg.min_reprojection_error_px)
-                .map_err(|e| TrainPvError::Invalid(format!("{what} query {qi}: {e}")))?;
-            let target = Tensor::from_vec(p, r.len(), &Device::Cpu)?.to_dtype(DType::F32)?;
-            Ok(Prepared { maps, mask, target, reprojection_errors_px: r })
+            let p = target_distribution(&r, cfg.min_reprojection_error_px).map_err(ctx)?;
+            let candle = match cfg.backend {
+                Backend::Fast => None,
+                Backend::Candle => {
+                    let refs: Vec<&SimilarityMap> = maps.iter().collect();
+                    let (maps, mask) = maps_to_tensors(&refs, DType::F32).map_err(ctx)?;
+                    let target = Tensor::from_vec(p.clone(), r.len(), &Device::Cpu)?.to_dtype(DType::F32)?;
+                    Some(CandleQuery { maps, mask, target })
+                }
+            };
+            Ok(Prepared {
+                height,
+                width,
+                values: maps.iter().map(|m| m.masked_values()).collect(),
+                valid: maps
+                    .iter()
+                    .map(|m| m.valid.as_ref().map(|v| v.iter().map(|&b| if b { 1f32 } else { 0f32 }).collect()))
+                    .collect(),
+                target: p,
+                reprojection_errors_px: r,
+                candle,
+            })
         })
         .collect()
 }
 
-fn query_loss(net: &ScoreNet, q: &Prepared) -> Result<(Tensor, Tensor)> {
-    let scores = net.forward_masked(&q.maps, q.mask.as_ref())?;
-    let loss = cross_entropy_tensor(&scores, &q.target)?;
-    Ok((loss, scores))
+fn candle_query(q: &Prepared) -> Result<&CandleQuery> {
+    q.candle.as_ref().ok_or_else(|| TrainPvError::Invalid("query was prepared for the fast backend".into()))
 }
 
-/// Mean loss and top-1 accuracy of `net` on prepared queries (None when empty).
-fn evaluate_prepared(net: &ScoreNet, set: &[Prepared]) -> Result<Option<(f64, f64)>> {
+/// The network being trained, with its optimiser.
+enum Learner {
+    Candle { net: ScoreNet, opt: AdamW },
+    Fast { net: FastNet, opt: Adam },
+}
+
+/// Scores of one prepared query's candidates with either network.
+fn query_scores(fast: Option<&FastNet>, candle: Option<&ScoreNet>, q: &Prepared) -> Result<Vec<f32>> {
+    match (fast, candle) {
+        (Some(net), _) => q.inputs().par_iter().map(|m| net.score(m)).collect(),
+        (None, Some(net)) => {
+            let cq = candle_query(q)?;
+            Ok(net.forward_masked(&cq.maps, cq.mask.as_ref())?.detach().to_vec1()?)
+        }
+        (None, None) => Err(TrainPvError::Invalid("no network".into())),
+    }
+}
+
+impl Learner {
+    fn new(cfg: &TrainConfig) -> Result<Self> {
+        Ok(match cfg.backend {
+            Backend::Candle => {
+                let net = ScoreNet::new_seeded(cfg.net_spec(), cfg.seed, DType::F32)?;
+                let opt = AdamW::new(
+                    net.vars(),
+                    ParamsAdamW {
+                        lr: cfg.learning_rate,
+                        beta1: cfg.adam_beta1,
+                        beta2: cfg.adam_beta2,
+                        eps: cfg.adam_eps,
+                        weight_decay: cfg.weight_decay,
+                    },
+                )?;
+                Self::Candle { net, opt }
+            }
+            Backend::Fast => {
+                let net = FastNet::new_seeded(cfg.net_spec(), cfg.seed)?;
+                let opt = Adam::new(
+                    net.num_params(),
+                    cfg.learning_rate,
+                    cfg.adam_beta1,
+                    cfg.adam_beta2,
+                    cfg.adam_eps,
+                    cfg.weight_decay,
+                );
+                Self::Fast { net, opt }
+            }
+        })
+    }
+
+    fn scores(&self, q: &Prepared) -> Result<Vec<f32>> {
+        match self {
+            Self::Candle { net, .. } => query_scores(None, Some(net), q),
+            Self::Fast { net, .. } => query_scores(Some(net), None, q),
+        }
+    }
+
+    /// One optimiser step on the mean loss of `batch`; returns that mean loss.
+    fn step(&mut self, batch: &[&Prepared]) -> Result<f64> {
+        match self {
+            Self::Candle { net, opt } => {
+                let mut total: Option<Tensor> = None;
+                for q in batch {
+                    let cq = candle_query(q)?;
+                    let scores = net.forward_masked(&cq.maps, cq.mask.as_ref())?;
+                    let loss = cross_entropy_tensor(&scores, &cq.target)?;
+                    total = Some(match total {
+                        None => loss,
+                        Some(t) => (t + loss)?,
+                    });
+                }
+                let Some(total) = total else { return Ok(0.0) };
+                let mean = (total / batch.len() as f64)?;
+                let value = f64::from(mean.to_scalar::<f32>()?);
+                opt.backward_step(&mean)?;
+                Ok(value)
+            }
+            Self::Fast { net, opt } => {
+                let inputs: Vec<Vec<MapInput>> = batch.iter().map(|q| q.inputs()).collect();
+                let queries: Vec<QueryInput> =
+                    inputs.iter().zip(batch).map(|(maps, q)| QueryInput { maps, target: &q.target }).collect();
+                let (losses, grad) = net.loss_and_grad(&queries)?;
+                let mut params = net.params_flat();
+                opt.step(&mut params, &grad)?;
+                net.set_params_flat(&params)?;
+                Ok(losses.iter().sum::<f64>() / losses.len().max(1) as f64)
+            }
+        }
+    }
+
+    fn snapshot(&self) -> Result<Vec<(String, Tensor)>> {
+        match self {
+            Self::Candle { net, .. } => {
+                net.named_tensors().into_iter().map(|(n, t)| Ok((n, t.copy()?))).collect::<Result<Vec<_>>>()
+            }
+            Self::Fast { net, .. } => net.named_tensors(),
+        }
+    }
+
+    /// The trained weights as both networks.
+    fn into_nets(self, keep: Option<&[(String, Tensor)]>) -> Result<(ScoreNet, FastNet)> {
+        let (net, fast) = match self {
+            Self::Candle { net, .. } => {
+                if let Some(w) = keep {
+                    net.load_tensors(w)?;
+                }
+                let fast = FastNet::from_score_net(&net)?;
+                (net, fast)
+            }
+            Self::Fast { net, .. } => {
+                let net = match keep {
+                    Some(w) => FastNet::from_tensors(net.spec(), &w.iter().cloned().collect(), "snapshot")?,
+                    None => net,
+                };
+                (net.to_score_net()?, net)
+            }
+        };
+        Ok((net, fast))
+    }
+}
+
+/// Mean loss and top-1 accuracy from per-query scores (None when `set` is empty).
+fn evaluate_with(set: &[Prepared], scores: &dyn Fn(&Prepared) -> Result<Vec<f32>>) -> Result<Option<(f64, f64)>> {
     if set.is_empty() {
         return Ok(None);
     }
     let (mut loss_sum, mut hits) = (0.0, 0usize);
     for q in set {
-        let (loss, scores) = query_loss(net, q)?;
-        loss_sum += f64::from(loss.detach().to_scalar::<f32>()?);
-        let s: Vec<f32> = scores.detach().to_vec1()?;
+        let s = scores(q)?;
+        let s64: Vec<f64> = s.iter().map(|&v| f64::from(v)).collect();
+        loss_sum += cross_entropy(&s64, &q.target)?;
         hits += usize::from(top1_correct(&s, &q.reprojection_errors_px));
     }
     let n = set.len() as f64;
@@ -140,18 +314,21 @@ fn improves(metric: SelectionMetric, cand: (f64, f64), best: Option<(f64, f64)>)
     }
 }
 
-/// Trains a [`ScoreNet`] with Adam on the TrainPV cross-entropy.
+/// Trains the score network with Adam on the TrainPV cross-entropy, with
+/// `cfg.backend` (the fast path by default; candle is the reference).
 ///
 /// Each optimiser step takes `cfg.batch_queries` queries; its loss is the mean
-/// of their per-query losses `-Σ_i p_i log softmax(s)_i`. Validation: `val`
+/// of their per-query losses `-Σ_i p_i log softmax(s)_i`. Maps are first
+/// average-pooled by `cfg.map_pool`. Validation: `val`
 /// if it has queries; else, when `cfg.validation_fraction > 0`, a seeded
 /// random subset of `data` (at least one query, leaving at least one for
 /// training); else none. With validation the weights of the best epoch by
 /// `cfg.selection_metric` are kept (ties: the earlier epoch); without, those of
-/// the last epoch. `progress` is called after every epoch.
+/// the last epoch. `progress` is called after every epoch. Validation losses
+/// are computed on the host in f64 from the f32 scores.
 ///
-/// Deterministic: the same inputs and config give bit-identical weights
-/// (see the crate README for the thread-count findings).
+/// Deterministic: the same inputs and config give bit-identical weights on
+/// any thread count (see the crate README).
 pub fn train(
     data: &TrainSet,
     val: &TrainSet,
@@ -180,18 +357,7 @@ pub fn train(
         (prepare(&pick(&ti), cfg, "training")?, prepare(&pick(&vi), cfg, "validation")?)
     };
 
-    let net = ScoreNet::new_seeded(cfg.net_spec(), cfg.seed, DType::F32)?;
-    let mut opt = AdamW::new(
-        net.vars(),
-        ParamsAdamW {
-            lr: cfg.learning_rate,
-            beta1: cfg.adam_beta1,
-            beta2: cfg.adam_beta2,
-            eps: cfg.adam_eps,
-            weight_decay: cfg.weight_decay,
-        },
-    )?;
-
+    let mut learner = Learner::new(cfg)?;
     let mut history = Vec::with_capacity(cfg.epochs);
     let mut best: Option<(f64, f64)> = None;
     let mut best_epoch = 0;
@@ -205,21 +371,11 @@ pub fn train(
         }
         let mut loss_sum = 0.0;
         for batch in order.chunks(cfg.batch_queries) {
-            let mut total: Option<Tensor> = None;
-            for &qi in batch {
-                let (loss, _) = query_loss(&net, &train_set[qi])?;
-                total = Some(match total {
-                    None => loss,
-                    Some(t) => (t + loss)?,
-                });
-            }
-            let Some(total) = total else { continue };
-            let mean = (total / batch.len() as f64)?;
-            loss_sum += f64::from(mean.to_scalar::<f32>()?) * batch.len() as f64;
-            opt.backward_step(&mean)?;
+            let qs: Vec<&Prepared> = batch.iter().map(|&qi| &train_set[qi]).collect();
+            loss_sum += learner.step(&qs)? * batch.len() as f64;
         }
         let train_loss = loss_sum / train_set.len() as f64;
-        let eval = evaluate_prepared(&net, &val_set)?;
+        let eval = evaluate_with(&val_set, &|q| learner.scores(q))?;
         let is_best = match eval {
             Some(m) => improves(cfg.selection_metric, m, best),
             None => true,
@@ -227,18 +383,15 @@ pub fn train(
         if is_best {
             best = eval;
             best_epoch = epoch;
-            best_weights =
-                Some(net.named_tensors().into_iter().map(|(n, t)| Ok((n, t.copy()?))).collect::<Result<Vec<_>>>()?);
+            best_weights = Some(learner.snapshot()?);
         }
         let report =
             EpochReport { epoch, train_loss, val_loss: eval.map(|m| m.0), val_top1: eval.map(|m| m.1), is_best };
         progress(report.clone());
         history.push(report);
     }
-    if let Some(w) = &best_weights {
-        net.load_tensors(w)?;
-    }
-    Ok(TrainedModel { config: cfg.clone(), best_epoch, history, net })
+    let (net, fast) = learner.into_nets(best_weights.as_deref())?;
+    Ok(TrainedModel { config: cfg.clone(), best_epoch, history, net, fast })
 }
 
 /// Scores of `maps`, one per map; see [`TrainedModel::score`].
@@ -250,36 +403,69 @@ impl TrainedModel {
     /// A model with freshly initialised (untrained) weights from `cfg.seed`.
     pub fn untrained(cfg: &TrainConfig) -> Result<Self> {
         cfg.validate()?;
-        Ok(Self {
-            config: cfg.clone(),
-            best_epoch: 0,
-            history: Vec::new(),
-            net: ScoreNet::new_seeded(cfg.net_spec(), cfg.seed, DType::F32)?,
-        })
+        let net = ScoreNet::new_seeded(cfg.net_spec(), cfg.seed, DType::F32)?;
+        let fast = FastNet::from_score_net(&net)?;
+        Ok(Self { config: cfg.clone(), best_epoch: 0, history: Vec::new(), net, fast })
     }
 
-    /// The network.
+    /// The network as a candle [`ScoreNet`] (the reference implementation).
     pub fn net(&self) -> &ScoreNet {
         &self.net
     }
 
-    /// Scores of `maps` (higher = more likely the right pose), one per map.
-    /// Each map is scored on its own, so a score does not depend on the
-    /// other maps passed along; invalid pixels are handled per `config.invalid_pixels`.
-    pub fn score(&self, maps: &[SimilarityMap]) -> Result<Vec<f32>> {
-        maps.iter()
-            .map(|m| {
-                let (t, mask) = maps_to_tensors(&[m], DType::F32)?;
-                let s = self.net.forward_masked(&t, mask.as_ref())?.detach();
-                Ok(s.to_dtype(DType::F32)?.to_vec1::<f32>()?[0])
-            })
-            .collect()
+    /// The same weights as a [`FastNet`].
+    pub fn fast_net(&self) -> &FastNet {
+        &self.fast
     }
 
-    /// Mean loss and top-1 accuracy on `set` (None when `set` is empty).
+    /// This model with `backend` for scoring and evaluation (weights unchanged).
+    pub fn with_backend(mut self, backend: Backend) -> Self {
+        self.config.backend = backend;
+        self
+    }
+
+    /// Scores of `maps` (higher = more likely the right pose), one per map, with
+    /// `config.backend`, after pooling by `config.map_pool`.
+    /// Each map is scored on its own, so a score does not depend on the
+    /// other maps passed along; invalid pixels are handled per `config.invalid_pixels`.
+    /// The fast backend scores the maps in parallel (results in input order, bit-identical on any
+    /// thread count).
+    pub fn score(&self, maps: &[SimilarityMap]) -> Result<Vec<f32>> {
+        match self.config.backend {
+            Backend::Fast => maps
+                .par_iter()
+                .map(|m| {
+                    let m = network_input(m, &self.config)?;
+                    let valid: Option<Vec<f32>> =
+                        m.valid.as_ref().map(|v| v.iter().map(|&b| if b { 1f32 } else { 0f32 }).collect());
+                    let values = m.masked_values();
+                    self.fast.score(&MapInput {
+                        height: m.height,
+                        width: m.width,
+                        values: &values,
+                        valid: valid.as_deref(),
+                    })
+                })
+                .collect(),
+            Backend::Candle => maps
+                .iter()
+                .map(|m| {
+                    let m = network_input(m, &self.config)?;
+                    let (t, mask) = maps_to_tensors(&[&m], DType::F32)?;
+                    let s = self.net.forward_masked(&t, mask.as_ref())?.detach();
+                    Ok(s.to_dtype(DType::F32)?.to_vec1::<f32>()?[0])
+                })
+                .collect(),
+        }
+    }
+
+    /// Mean loss and top-1 accuracy on `set` (None when `set` is empty), with `config.backend`.
     pub fn evaluate(&self, set: &TrainSet) -> Result<Option<(f64, f64)>> {
         let prepared = prepare(set, &self.config, "evaluation")?;
-        evaluate_prepared(&self.net, &prepared)
+        match self.config.backend {
+            Backend::Fast => evaluate_with(&prepared, &|q| query_scores(Some(&self.fast), None, q)),
+            Backend::Candle => evaluate_with(&prepared, &|q| query_scores(None, Some(&self.net), q)),
+        }
     }
 
     /// Serialises the weights (f32) as safetensors. The safetensors metadata
@@ -330,6 +516,7 @@ impl TrainedModel {
         config.validate()?;
         let tensors = candle_core::safetensors::load_buffer(bytes, &Device::Cpu)?;
         let net = ScoreNet::from_tensors(config.net_spec(), &tensors, "serialized model", DType::F32)?;
-        Ok(Self { config, best_epoch, history, net })
+        let fast = FastNet::from_score_net(&net)?;
+        Ok(Self { config, best_epoch, history, net, fast })
     }
 }
