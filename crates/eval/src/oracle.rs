@@ -1,0 +1,60 @@
+//! The oracle of the paper's §5: per query, the best top-1 pose among several methods, chosen with
+//! the ground truth (an upper bound on what combining those methods could reach).
+
+use std::collections::HashMap;
+
+use crate::EvalError;
+use crate::metrics::{Chosen, GroundTruth, MethodChoice, check_ground_truth, errors_of, group_by_method};
+
+/// The members of the paper's oracle, as the caller is expected to name the methods.
+pub const PAPER_ORACLE_MEMBERS: [&str; 4] =
+    ["DensePV", "DensePV w/ scan-graph", "DensePV+S w/ scan-graph", "DensePNV w/ scan-graph"];
+
+/// Builds the choices of an oracle method called `name` from the top-1 poses of `members`.
+///
+/// "Smallest error" is lexicographic: the smallest position error wins; equal position errors are
+/// decided by the smaller orientation error, then by the order of `members` (earlier wins). Position
+/// comes first because the failures verification has to catch are wrong places, metres off, while the
+/// rotation bounds (5°, 10°) are loose for a pose at the right place; note that this rule can still
+/// prefer a pose 0.1 m / 30° off over one 0.2 m / 2° off.
+///
+/// The result has one entry per ground-truth query, sorted by name; `chosen` is `None` where no
+/// member chose a pose. The chosen pose keeps the member's rank and database image. Queries without
+/// ground truth get no entry (the oracle cannot judge them).
+pub fn oracle(
+    choices: &[MethodChoice],
+    gt: &GroundTruth,
+    members: &[&str],
+    name: &str,
+) -> Result<Vec<MethodChoice>, EvalError> {
+    check_ground_truth(gt)?;
+    if members.is_empty() {
+        return Err(EvalError::NoOracleMembers);
+    }
+    let groups = group_by_method(choices)?;
+    let mut member_choices: Vec<HashMap<&str, &Chosen>> = Vec::with_capacity(members.len());
+    for (i, member) in members.iter().enumerate() {
+        if members[..i].contains(member) {
+            return Err(EvalError::DuplicateMethod(member.to_string()));
+        }
+        let (_, list) =
+            groups.iter().find(|(m, _)| m == member).ok_or_else(|| EvalError::UnknownMethod(member.to_string()))?;
+        member_choices.push(list.iter().filter_map(|c| c.chosen.as_ref().map(|p| (c.query.as_str(), p))).collect());
+    }
+    Ok(gt
+        .iter()
+        .map(|(query, gt_pose)| {
+            let best = member_choices
+                .iter()
+                .filter_map(|by_query| by_query.get(query.as_str()).copied())
+                .map(|c| (errors_of(c, gt_pose), c))
+                // `min_by` keeps the first of equal elements, so earlier members win ties.
+                .min_by(|(a, _), (b, _)| {
+                    a.position_error_m
+                        .total_cmp(&b.position_error_m)
+                        .then(a.orientation_error_deg.total_cmp(&b.orientation_error_deg))
+                });
+            MethodChoice { method: name.to_string(), query: query.clone(), chosen: best.map(|(_, c)| c.clone()) }
+        })
+        .collect())
+}
