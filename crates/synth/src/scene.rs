@@ -75,7 +75,7 @@ pub struct Bvh {
 }
 
 impl Bvh {
-    /// Builds the hierarchy by median splits along the widest axis of the centroids.
+    /// Builds the hierarchy with binned surface-area-heuristic splits.
     pub fn build(prims: Vec<Prim>) -> Self {
         let bounds: Vec<_> = prims.iter().map(|p| p.shape.bounds()).collect();
         let mut order: Vec<u32> = (0..prims.len() as u32).collect();
@@ -84,6 +84,12 @@ impl Bvh {
             build_node(&bounds, &mut order, 0, prims.len(), 0, &mut nodes);
         }
         Bvh { prims, nodes, order }
+    }
+
+    #[inline]
+    fn entry(&self, node: u32, o: &[f64; 3], inv: &[f64; 3], t_max: f64) -> Option<f64> {
+        let n = &self.nodes[node as usize];
+        slab(o, inv, &n.min, &n.max, t_max).map(|(t, _)| t)
     }
 
     /// The nearest hit with `RAY_EPSILON < t < t_max`; `dir` need not be unit (t is in its units).
@@ -112,9 +118,27 @@ impl Bvh {
                     }
                 }
             } else if sp + 2 <= stack.len() {
-                stack[sp] = node.start;
-                stack[sp + 1] = node.start + 1;
-                sp += 2;
+                let (l, r) = (node.start, node.start + 1);
+                let tl = self.entry(l, &o, &inv, t_best);
+                let tr = self.entry(r, &o, &inv, t_best);
+                // push the farther child first so the nearer one is visited first
+                match (tl, tr) {
+                    (Some(a), Some(b)) => {
+                        let (near, far) = if a <= b { (l, r) } else { (r, l) };
+                        stack[sp] = far;
+                        stack[sp + 1] = near;
+                        sp += 2;
+                    }
+                    (Some(_), None) => {
+                        stack[sp] = l;
+                        sp += 1;
+                    }
+                    (None, Some(_)) => {
+                        stack[sp] = r;
+                        sp += 1;
+                    }
+                    (None, None) => {}
+                }
             }
         }
         let (t, pi, face) = best?;
@@ -153,13 +177,7 @@ fn build_node(
         nodes[node_index].count = (end - start) as u32;
         return;
     }
-    let axis = (0..3).max_by(|&a, &b| (cmax[a] - cmin[a]).total_cmp(&(cmax[b] - cmin[b]))).unwrap_or(0);
-    let centre = |i: u32| {
-        let (lo, hi) = &bounds[i as usize];
-        lo[axis] + hi[axis]
-    };
-    order[start..end].sort_by(|&a, &b| centre(a).total_cmp(&centre(b)).then(a.cmp(&b)));
-    let mid = (start + end) / 2;
+    let (_axis, mid) = sah_split(bounds, order, start, end, &cmin, &cmax);
     let left = nodes.len();
     nodes.push(Node { min: [0.0; 3], max: [0.0; 3], start: 0, count: 0 });
     nodes.push(Node { min: [0.0; 3], max: [0.0; 3], start: 0, count: 0 });
@@ -167,6 +185,77 @@ fn build_node(
     nodes[node_index].count = 0;
     build_node(bounds, order, start, mid, left, nodes);
     build_node(bounds, order, mid, end, left + 1, nodes);
+}
+
+/// Number of bins of the surface-area heuristic.
+const SAH_BINS: usize = 16;
+
+fn area(min: &[f64; 3], max: &[f64; 3]) -> f64 {
+    let d = [(max[0] - min[0]).max(0.0), (max[1] - min[1]).max(0.0), (max[2] - min[2]).max(0.0)];
+    d[0] * d[1] + d[1] * d[2] + d[2] * d[0]
+}
+
+/// Chooses a split by the binned surface-area heuristic, partitions `order[start..end]` and
+/// returns (axis, mid). Falls back to a median split when all centroids coincide.
+fn sah_split(
+    bounds: &[(Point3<f64>, Point3<f64>)],
+    order: &mut [u32],
+    start: usize,
+    end: usize,
+    cmin: &[f64; 3],
+    cmax: &[f64; 3],
+) -> (usize, usize) {
+    let centre = |i: u32, a: usize| {
+        let (lo, hi) = &bounds[i as usize];
+        0.5 * (lo[a] + hi[a])
+    };
+    let mut best: Option<(f64, usize, usize)> = None; // cost, axis, bin boundary
+    for a in 0..3 {
+        let ext = cmax[a] - cmin[a];
+        if ext <= 1e-12 {
+            continue;
+        }
+        let mut counts = [0usize; SAH_BINS];
+        let mut bmin = [[f64::INFINITY; 3]; SAH_BINS];
+        let mut bmax = [[f64::NEG_INFINITY; 3]; SAH_BINS];
+        for &i in &order[start..end] {
+            let b = (((centre(i, a) - cmin[a]) / ext * SAH_BINS as f64) as usize).min(SAH_BINS - 1);
+            counts[b] += 1;
+            let (lo, hi) = &bounds[i as usize];
+            for k in 0..3 {
+                bmin[b][k] = bmin[b][k].min(lo[k]);
+                bmax[b][k] = bmax[b][k].max(hi[k]);
+            }
+        }
+        for split in 1..SAH_BINS {
+            let (mut lmin, mut lmax, mut ln) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3], 0);
+            let (mut rmin, mut rmax, mut rn) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3], 0);
+            for b in 0..SAH_BINS {
+                let (mn, mx, n) =
+                    if b < split { (&mut lmin, &mut lmax, &mut ln) } else { (&mut rmin, &mut rmax, &mut rn) };
+                *n += counts[b];
+                for k in 0..3 {
+                    mn[k] = mn[k].min(bmin[b][k]);
+                    mx[k] = mx[k].max(bmax[b][k]);
+                }
+            }
+            if ln == 0 || rn == 0 {
+                continue;
+            }
+            let cost = ln as f64 * area(&lmin, &lmax) + rn as f64 * area(&rmin, &rmax);
+            if best.is_none_or(|b| cost < b.0) {
+                best = Some((cost, a, split));
+            }
+        }
+    }
+    let Some((_, axis, split)) = best else {
+        return (0, (start + end) / 2);
+    };
+    let ext = cmax[axis] - cmin[axis];
+    let bin = |i: u32| (((centre(i, axis) - cmin[axis]) / ext * SAH_BINS as f64) as usize).min(SAH_BINS - 1);
+    order[start..end].sort_by(|&a, &b| bin(a).cmp(&bin(b)).then(a.cmp(&b)));
+    let mid = start + order[start..end].iter().filter(|&&i| bin(i) < split).count();
+    (axis, mid)
 }
 
 /// Entry parameter of a ray into a box, if it enters before `t_max`; also the entry axis.
