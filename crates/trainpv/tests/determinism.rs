@@ -5,7 +5,7 @@ mod common;
 
 use std::process::Command;
 
-use rp_trainpv::{TrainConfig, TrainSet, train};
+use rp_trainpv::{Backend, TrainConfig, TrainSet, train};
 
 const CHILD_OUT: &str = "TRAINPV_DETERMINISM_OUT";
 
@@ -15,12 +15,27 @@ const CHILD_OUT: &str = "TRAINPV_DETERMINISM_OUT";
 fn determinism_child() {
     let Ok(path) = std::env::var(CHILD_OUT) else { return };
     let data = common::synthetic_set(4, 11);
-    let cfg = TrainConfig { epochs: 2, learning_rate: 1e-3, channels: 32, ..TrainConfig::default() };
-    let model = train(&data, &TrainSet::default(), &cfg, &mut |_| {}).unwrap();
-    let mut bytes = model.to_safetensors_bytes().unwrap();
-    let maps: Vec<_> = data.queries[0].candidates.iter().map(|c| c.map.clone()).collect();
-    for s in model.score(&maps).unwrap() {
-        bytes.extend_from_slice(&s.to_le_bytes());
+    let mut bytes = Vec::new();
+    // Both backends; the fast one also with batches of 2 queries (12 candidates per step) and
+    // validation, so gradient reduction over many candidates and parallel scoring are covered.
+    for (backend, batch_queries, validation_fraction) in
+        [(Backend::Candle, 1, 0.0), (Backend::Fast, 1, 0.0), (Backend::Fast, 2, 0.25)]
+    {
+        let cfg = TrainConfig {
+            epochs: 2,
+            learning_rate: 1e-3,
+            channels: 32,
+            backend,
+            batch_queries,
+            validation_fraction,
+            ..TrainConfig::default()
+        };
+        let model = train(&data, &TrainSet::default(), &cfg, &mut |_| {}).unwrap();
+        bytes.extend(model.to_safetensors_bytes().unwrap());
+        let maps: Vec<_> = data.queries[0].candidates.iter().map(|c| c.map.clone()).collect();
+        for s in model.score(&maps).unwrap() {
+            bytes.extend_from_slice(&s.to_le_bytes());
+        }
     }
     std::fs::write(path, bytes).unwrap();
 }

@@ -3,7 +3,7 @@
 mod common;
 
 use common::{N_CAND, synthetic_set};
-use rp_trainpv::{TrainConfig, TrainSet, TrainedModel, train};
+use rp_trainpv::{Backend, TrainConfig, TrainSet, TrainedModel, train};
 
 fn quick_config() -> TrainConfig {
     TrainConfig { epochs: 12, learning_rate: 2e-3, channels: 8, batch_queries: 2, seed: 3, ..TrainConfig::default() }
@@ -11,9 +11,18 @@ fn quick_config() -> TrainConfig {
 
 #[test]
 fn training_lowers_loss_and_ranks_better_than_chance() {
+    lowers_loss_and_ranks(Backend::Fast);
+}
+
+#[test]
+fn candle_training_lowers_loss_and_ranks_better_than_chance() {
+    lowers_loss_and_ranks(Backend::Candle);
+}
+
+fn lowers_loss_and_ranks(backend: Backend) {
     let train_set = synthetic_set(40, 1);
     let val_set = synthetic_set(20, 2);
-    let cfg = quick_config();
+    let cfg = TrainConfig { backend, ..quick_config() };
     let before = TrainedModel::untrained(&cfg).unwrap().evaluate(&val_set).unwrap().unwrap();
     let mut reports = Vec::new();
     let model = train(&train_set, &val_set, &cfg, &mut |r| reports.push(r)).unwrap();
@@ -42,8 +51,14 @@ fn training_lowers_loss_and_ranks_better_than_chance() {
 
 #[test]
 fn same_seed_gives_bit_identical_weights_and_roundtrips() {
+    for backend in [Backend::Fast, Backend::Candle] {
+        identical_weights_and_roundtrip(backend);
+    }
+}
+
+fn identical_weights_and_roundtrip(backend: Backend) {
     let data = synthetic_set(6, 5);
-    let cfg = TrainConfig { epochs: 2, validation_fraction: 0.34, ..quick_config() };
+    let cfg = TrainConfig { epochs: 2, validation_fraction: 0.34, backend, ..quick_config() };
     let a = train(&data, &TrainSet::default(), &cfg, &mut |_| {}).unwrap();
     let b = train(&data, &TrainSet::default(), &cfg, &mut |_| {}).unwrap();
     let bytes = a.to_safetensors_bytes().unwrap();
