@@ -1,0 +1,79 @@
+//! The shipped `pipeline.toml` parses, spells out every field, and bad files give one-line errors
+//! naming file, line and key.
+
+use super::*;
+
+const SHIPPED: &str = include_str!("../../../pipeline.toml");
+
+fn shipped() -> PipelineConfig {
+    PipelineConfig::parse(SHIPPED, Path::new("pipeline.toml")).unwrap()
+}
+
+/// Dotted paths of every leaf of a TOML value.
+fn leaves(prefix: &str, v: &toml::Value, out: &mut Vec<String>) {
+    match v {
+        toml::Value::Table(t) => {
+            for (k, x) in t {
+                leaves(&if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") }, x, out);
+            }
+        }
+        _ => out.push(prefix.to_string()),
+    }
+}
+
+#[test]
+fn shipped_file_parses_and_names_every_field() {
+    let cfg = shipped();
+    assert!(cfg.synth.contains_key("tiny") && cfg.synth.contains_key("demo") && cfg.synth.contains_key("inloc"));
+    // Every field the structs serialise must be written in the file: nothing hides in a default.
+    let written: toml::Value = toml::from_str(SHIPPED).unwrap();
+    let full = toml::Value::try_from(&cfg).unwrap();
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    leaves("", &written, &mut a);
+    leaves("", &full, &mut b);
+    a.sort();
+    b.sort();
+    let missing: Vec<&String> = b.iter().filter(|k| !a.contains(k)).collect();
+    assert!(missing.is_empty(), "pipeline.toml does not spell out: {missing:?}");
+}
+
+#[test]
+fn synth_presets_match_the_generator_crate() {
+    let cfg = shipped();
+    for name in ["tiny", "demo", "inloc"] {
+        assert_eq!(
+            cfg.synth[name],
+            SynthConfig::preset(name).unwrap(),
+            "preset {name} differs from crates/synth/presets.toml"
+        );
+    }
+}
+
+#[test]
+fn unknown_key_names_file_line_and_key() {
+    let text = SHIPPED.replacen("[normals]\n", "[normals]\nwindw_size = 5\n", 1);
+    let e = PipelineConfig::parse(&text, Path::new("my/pipeline.toml")).unwrap_err();
+    let msg = e.to_string();
+    let line = text.lines().position(|l| l.starts_with("windw_size")).unwrap() + 1;
+    assert!(msg.starts_with(&format!("my/pipeline.toml:{line}:")), "{msg}");
+    assert!(msg.contains("[normals]") && msg.contains("windw_size"), "{msg}");
+    assert!(!msg.contains('\n'), "one line: {msg}");
+}
+
+#[test]
+fn wrong_type_names_the_key() {
+    let text = SHIPPED.replacen("threads = 0", "threads = \"many\"", 1);
+    let msg = PipelineConfig::parse(&text, Path::new("p.toml")).unwrap_err().to_string();
+    assert!(msg.starts_with("p.toml:") && msg.contains("[run]") && msg.contains("threads"), "{msg}");
+}
+
+#[test]
+fn missing_file_and_bad_preset() {
+    let e = PipelineConfig::load(Path::new("/nonexistent/pipeline.toml")).unwrap_err();
+    assert!(e.to_string().starts_with("/nonexistent/pipeline.toml: cannot read"), "{e}");
+    let text = SHIPPED.replacen("preset = \"demo\"", "preset = \"huge\"", 1);
+    let msg = PipelineConfig::parse(&text, Path::new("p.toml")).unwrap_err().to_string();
+    assert!(msg.contains("names no [synth.huge]"), "{msg}");
+    let msg = PipelineConfig::parse("this is not toml", Path::new("p.toml")).unwrap_err().to_string();
+    assert!(msg.starts_with("p.toml:1:"), "{msg}");
+}
