@@ -268,7 +268,7 @@ fn nan_pose_is_a_recorded_failure_not_an_error() {
     let (_d, root) = scratch();
     edit_candidates(&root, |l| l.push("test_0000 F1_000_yaw000_pitch+00 NaN NaN NaN NaN NaN NaN NaN 3".into()));
     let ds = NativeDataset::open(&root).unwrap();
-    let last = ds.candidates().iter().filter(|c| c.query == "test_0000").last().unwrap();
+    let last = ds.candidates().iter().rfind(|c| c.query == "test_0000").unwrap();
     assert_eq!(last.db_image, "F1_000_yaw000_pitch+00");
     assert!(last.camera_from_world.is_none());
     assert_eq!(last.score, 3.0);

@@ -259,7 +259,7 @@ impl<'a> Builder<'a> {
 
     /// A piece of furniture; transient ones may move or vanish by query time.
     fn object(&mut self, zone: usize, class: u16, label: &str, parts: Vec<(Part, u32)>, mobility: Mobility) -> u32 {
-        let key = self.cfg.seed ^ 0x0B1E_C7;
+        let key = self.cfg.seed ^ 0x000B_1EC7;
         let next = self.objects.len() as u64;
         let u = |i: u64| unit(hash(key, &[next, i]));
         let ch = &self.cfg.changes;
@@ -459,6 +459,7 @@ impl<'a> Builder<'a> {
         self.object(zone, ade20k::CHAIR, "chair", parts, Mobility::Floor);
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn cardboard_box(&mut self, zone: usize, x: f64, y: f64, z: f64, s: f64, colour: Rgb, mobility: Mobility) {
         let m = self.plain(colour, 0.12);
         let parts = vec![(Part::Box([x - s / 2.0, y - s / 2.0, z], [x + s / 2.0, y + s / 2.0, z + s * 0.8]), m)];

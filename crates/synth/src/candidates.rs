@@ -24,6 +24,7 @@ pub struct DbMeta {
 }
 
 /// Candidates for one query, in rank order, with their kinds.
+#[allow(clippy::too_many_arguments)]
 pub fn simulate(
     cfg: &CandidateConfig,
     building: &Building,
