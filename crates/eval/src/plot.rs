@@ -135,8 +135,14 @@ pub fn panels_plot(panels: &[Panel], size: (u32, u32)) -> Result<Vec<u8>, PlotEr
     {
         let root = BitMapBackend::with_buffer(&mut buf, (width, height)).into_drawing_area();
         root.fill(&WHITE).map_err(draw_err)?;
-        for (panel, area) in panels.iter().zip(root.split_evenly((panels.len(), 1))) {
-            draw_panel(&area, panel)?;
+        let areas = root.split_evenly((panels.len(), 1));
+        // One legend width for all panels, so that stacked plot areas line up.
+        let mut legend_w = 0;
+        for (panel, area) in panels.iter().zip(&areas) {
+            legend_w = legend_w.max(legend_layout(area, panel)?.2);
+        }
+        for (panel, area) in panels.iter().zip(&areas) {
+            draw_panel(area, panel, legend_w)?;
         }
         root.present().map_err(draw_err)?;
     }
@@ -173,19 +179,26 @@ fn tick_label(v: f64, step_hint: f64) -> String {
     if s.starts_with('-') && s[1..].chars().all(|c| c == '0' || c == '.') { s[1..].to_string() } else { s }
 }
 
-fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, panel: &Panel) -> Result<(), PlotError> {
+/// Legend entry height, font size and width (0 without named series) of a panel's legend; entries
+/// and font shrink when many series must fit beside the plot.
+fn legend_layout(area: &DrawingArea<BitMapBackend<'_>, Shift>, panel: &Panel) -> Result<(u32, u32, u32), PlotError> {
     let (w, h) = area.dim_in_pixel();
-    let named: Vec<&Series> = panel.series.iter().filter(|s| !s.name.is_empty()).collect();
-    // Legend entry height and font shrink when many series must fit beside the plot.
-    let legend_rows = named.len().max(1) as u32;
-    let line_h = ((h.saturating_sub(60)) / legend_rows).clamp(LEGEND_MIN_PX + 3, LEGEND_MAX_PX + 6);
+    let named = panel.series.iter().filter(|s| !s.name.is_empty());
+    let legend_rows = named.clone().count().max(1) as u32;
+    let line_h = (h.saturating_sub(60) / legend_rows).clamp(LEGEND_MIN_PX + 3, LEGEND_MAX_PX + 6);
     let legend_px = (line_h - 5).clamp(LEGEND_MIN_PX, LEGEND_MAX_PX);
-    let legend_font = font(legend_px);
-    let mut text_w = 0u32;
-    for s in &named {
-        text_w = text_w.max(area.estimate_text_size(&s.name, &legend_font).map_err(draw_err)?.0);
+    let mut text_w = None;
+    for s in named {
+        let tw = area.estimate_text_size(&s.name, &font(legend_px)).map_err(draw_err)?.0;
+        text_w = Some(text_w.unwrap_or(0).max(tw));
     }
-    let legend_w = if named.is_empty() { 0 } else { (text_w + LEGEND_SAMPLE.2 as u32 + 12).min(w * 9 / 20) };
+    let legend_w = text_w.map_or(0, |tw| (tw + LEGEND_SAMPLE.2 as u32 + 12).min(w * 9 / 20));
+    Ok((line_h, legend_px, legend_w))
+}
+
+fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, panel: &Panel, legend_w: u32) -> Result<(), PlotError> {
+    let (w, _) = area.dim_in_pixel();
+    let (line_h, legend_px, own_legend_w) = legend_layout(area, panel)?;
     let (chart_area, legend_area) = area.split_horizontally(w - legend_w);
 
     let x_range =
@@ -213,7 +226,8 @@ fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, panel: &Panel) -> Re
         .x_desc(panel.x_label.as_str())
         .y_desc(panel.y_label.as_str())
         .bold_line_style(RGBColor(215, 215, 215))
-        .light_line_style(RGBColor(240, 240, 240))
+        .light_line_style(RGBColor(242, 242, 242))
+        .max_light_lines(4)
         .axis_style(BLACK.stroke_width(1))
         .draw()
         .map_err(draw_err)?;
@@ -245,8 +259,8 @@ fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, panel: &Panel) -> Re
         }
     }
 
-    if !named.is_empty() {
-        draw_legend(&legend_area, &panel.series, line_h, &legend_font)?;
+    if own_legend_w > 0 {
+        draw_legend(&legend_area, &panel.series, line_h, &font(legend_px))?;
     }
     Ok(())
 }
