@@ -2,6 +2,10 @@
 //! *transient*, *stable*, *fixed* and *outdoor*, and the verification masks that leave out query
 //! pixels where appearance and geometry are not expected to match the scans.
 
+mod transfer;
+
+pub use transfer::{LabelledView, transfer_labels_to_scan};
+
 use std::path::Path;
 
 use rp_core::Grid;
