@@ -58,3 +58,28 @@ pub fn oracle(
         })
         .collect())
 }
+
+/// Percentage of ground-truth queries for which `method`'s pose is better than `reference`'s, with
+/// "better" as in [`oracle`] (smaller position error, then smaller orientation error) and any pose
+/// better than none. The paper reports DenseNV+S beating its oracle on about 9 % of the queries.
+pub fn percent_better(evaluation: &crate::Evaluation, method: &str, reference: &str) -> Result<f64, EvalError> {
+    let find = |name: &str| evaluation.method(name).ok_or_else(|| EvalError::UnknownMethod(name.to_string()));
+    let (m, r) = (find(method)?, find(reference)?);
+    // Both list every ground-truth query in the same (sorted) order.
+    let better = m
+        .queries
+        .iter()
+        .zip(&r.queries)
+        .filter(|(a, b)| match (&a.chosen, &b.chosen) {
+            (Some(a), Some(b)) => {
+                a.position_error_m
+                    .total_cmp(&b.position_error_m)
+                    .then(a.orientation_error_deg.total_cmp(&b.orientation_error_deg))
+                    == std::cmp::Ordering::Less
+            }
+            (Some(_), None) => true,
+            _ => false,
+        })
+        .count();
+    Ok(crate::metrics::percent(better, m.queries.len()))
+}

@@ -153,6 +153,12 @@ fn oracle_picks_the_better_pose() {
     same[1].chosen.as_mut().unwrap().rank = 7;
     assert_eq!(oracle(&same, &gt, &["B", "A"], "O").unwrap()[0].chosen.as_ref().unwrap().rank, 7);
 
+    // C beats the oracle only on q2 (where no member chose); A beats B on q0 and nowhere else.
+    assert_eq!(percent_better(&e, "C", "Oracle").unwrap(), 100.0 / 3.0);
+    assert_eq!(percent_better(&e, "A", "B").unwrap(), 100.0 / 3.0);
+    assert_eq!(percent_better(&e, "Oracle", "Oracle").unwrap(), 0.0);
+    assert_eq!(percent_better(&e, "X", "A"), Err(EvalError::UnknownMethod("X".into())));
+
     assert_eq!(oracle(&choices, &gt, &[], "O"), Err(EvalError::NoOracleMembers));
     assert_eq!(oracle(&choices, &gt, &["A", "Z"], "O"), Err(EvalError::UnknownMethod("Z".into())));
     assert_eq!(oracle(&choices, &gt, &["A", "A"], "O"), Err(EvalError::DuplicateMethod("A".into())));
