@@ -53,6 +53,7 @@ pub struct Panel {
     pub x_label: String,
     pub y_label: String,
     pub series: Vec<Series>,
+    /// Fixed axis ranges; lines are not clipped to them, so they should hold the data.
     pub x_range: Option<(f64, f64)>,
     pub y_range: Option<(f64, f64)>,
 }
