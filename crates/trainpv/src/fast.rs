@@ -149,6 +149,18 @@ fn conv2d(input: &[f32], cin: usize, h: usize, w: usize, k: usize, weight: &[f32
         let nc = (y1 - y0) * w;
         col.resize(kk * nc, 0.0);
         im2col(input, cin, h, w, k, y0, y1, col);
+        if cout == 1 {
+            // A 1-row GEMM would pad to the 8-row micro-kernel: accumulate the rows of `col` instead.
+            // SAFETY: columns y0·w .. y0·w + nc of the single output plane, disjoint across bands.
+            let dst = unsafe { std::slice::from_raw_parts_mut(optr.get().add(y0 * w), nc) };
+            dst.fill(0.0);
+            for (&wr, row) in weight.iter().zip(col.chunks_exact(nc)) {
+                for (d, &c) in dst.iter_mut().zip(row) {
+                    *d += wr * c;
+                }
+            }
+            return;
+        }
         // SAFETY: A is cout × kk (row stride kk), B is kk × nc (row stride nc), C is the cout × nc
         // block of `out` starting at column y0·w with row stride n; all in bounds (asserted above),
         // and bands write disjoint columns.
@@ -195,6 +207,14 @@ fn conv2d_weight_grad(
         let nc = (y1 - y0) * w;
         col.resize(kk * nc, 0.0);
         im2col(input, cin, h, w, k, y0, y1, col);
+        if cout == 1 {
+            // 1-row case: one dot product per row of `col` (see `conv2d`).
+            let g = &dz[y0 * w..y0 * w + nc];
+            for (d, row) in dw.iter_mut().zip(col.chunks_exact(nc)) {
+                *d += dot(g, row);
+            }
+            continue;
+        }
         // SAFETY: A is the cout × nc block of dz at column y0·w (row stride n); B = colᵀ is nc × kk
         // (row stride 1, column stride nc); C = dw is cout × kk; all in bounds (asserted above).
         unsafe {
@@ -216,6 +236,19 @@ fn conv2d_weight_grad(
             );
         }
     }
+}
+
+/// `Σ a_i b_i` in f32 with 8 interleaved partial sums (vectorisable), combined in a fixed order.
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0f32; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let tail: f32 = ca.remainder().iter().zip(cb.remainder()).map(|(x, y)| x * y).sum();
+    for (x, y) in ca.zip(cb) {
+        for l in 0..8 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7])) + tail
 }
 
 /// Mean of `x` (or masked mean `Σ x·v / max(Σ v, 1)`), accumulated in f64.
