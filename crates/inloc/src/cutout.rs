@@ -223,7 +223,7 @@ pub fn check_reprojection(
     max_rms_px: f64,
 ) -> Result<()> {
     let (rms, behind, n) = reprojection_residual(xyz, camera_from_scan, k);
-    if behind > MAX_BEHIND_FRACTION || !(rms <= max_rms_px) {
+    if behind > MAX_BEHIND_FRACTION || rms.is_nan() || rms > max_rms_px {
         return Err(InlocError::Cutout {
             path: path.to_path_buf(),
             message: format!(

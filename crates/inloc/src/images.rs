@@ -71,7 +71,7 @@ pub fn write_png_rgb(path: &Path, g: &Grid<u8>) -> Result<()> {
 
 pub fn write_png_labels(path: &Path, g: &Grid<u16>) -> Result<()> {
     check(path, g.channels == 1 && g.data.len() == g.pixels())?;
-    let bytes: Vec<u8> = g.data.iter().flat_map(|v| v.to_be_bytes()).collect();
+    let bytes: Vec<u8> = g.data.iter().flat_map(|v| v.to_ne_bytes()).collect();
     PngEncoder::new_with_quality(create(path)?, CompressionType::Default, FilterType::Adaptive)
         .write_image(&bytes, g.width as u32, g.height as u32, ExtendedColorType::L16)
         .map_err(|source| InlocError::Image { path: path.into(), source })

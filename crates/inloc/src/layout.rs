@@ -271,8 +271,7 @@ mod tests {
         let text = alignment_text("s", &w);
         let back = parse_alignment(Path::new("a.txt"), &text).unwrap();
         assert!((back.to_homogeneous() - w.to_homogeneous()).abs().max() < 1e-12);
-        let bad = text.replacen("\n0 0 0 1\n", "\n0 0 0 1\n", 1);
-        let mut lines: Vec<String> = bad.lines().map(String::from).collect();
+        let mut lines: Vec<String> = text.lines().map(String::from).collect();
         lines[7] = "2 0 0 0".into();
         let e = parse_alignment(Path::new("a.txt"), &lines.join("\n")).unwrap_err();
         assert!(matches!(e, InlocError::NotRigid { .. }) && e.to_string().contains("a.txt"), "{e}");

@@ -543,6 +543,7 @@ mod tests {
     fn reads_scipy_fixtures() {
         // rp-mat's fixtures: `A` written by scipy (double and single columns).
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../mat/tests/fixtures");
+        #[allow(clippy::needless_range_loop)] // i indexes seven parallel columns
         for f in ["ptx_v6.mat", "ptx_v7.mat", "ptx_col_single_v6.mat", "ptx_col_single_v7.mat"] {
             let p = dir.join(f);
             let cols = rp_mat::read_cell_columns_as_f32(&p, "A").unwrap();
