@@ -373,3 +373,16 @@ fn missing_alignment_and_mat_are_refused() {
     let e = InlocDataset::open(&root2, &opts()).unwrap_err();
     assert_names(&e, m.file_name().unwrap().to_str().unwrap());
 }
+
+#[test]
+fn cutout_convention_and_names_match_the_generator() {
+    for (yaw, pitch) in [(0.0, 0.0), (30.0, -30.0), (330.0, 30.0), (120.0, 12.5)] {
+        let a = rp_inloc::cutout_camera_from_scan(yaw, pitch);
+        let b = rp_synth::capture::cutout_camera_from_scan(f64::to_radians(yaw), f64::to_radians(pitch));
+        assert!(a.rotation.angle_to(&b.rotation) < 1e-12 && b.translation.vector.norm() < 1e-12);
+        assert_eq!(
+            rp_inloc::layout::db_image_name("F1_000", yaw, pitch),
+            rp_synth::db_image_name("F1_000", yaw, pitch)
+        );
+    }
+}
