@@ -511,6 +511,14 @@ impl Store {
         self.load(&head.fingerprint, name)
     }
 
+    /// Loads an untyped artifact of the head of `(stage, item)`.
+    pub fn load_head_raw(&self, stage: &str, item: &str, name: &str) -> Result<RawArray> {
+        let head = self
+            .head(stage, item)?
+            .ok_or_else(|| StoreError::Missing(format!("stage {stage} has no item '{item}'; run {stage} first")))?;
+        self.load_raw(&head.fingerprint, name)
+    }
+
     /// Checks every blob of an item; the first problem found, naming the artifact and path.
     pub fn verify_item(&self, fingerprint: &str) -> Result<()> {
         for a in self.artifacts(fingerprint)? {

@@ -1,0 +1,122 @@
+//! rp-inspect: Looks into a cache: stages, runs, items, artifacts, lineage, why a stage would rerun, PNG export, gc.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// Looks into a rightplace cache.
+#[derive(Parser)]
+#[command(version)]
+struct Cli {
+    #[command(flatten)]
+    common: rightplace::Common,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// One line per stage: items, last run, what it computed.
+    Stages,
+    /// Recent runs and why their items were computed.
+    Runs {
+        /// Only this stage.
+        stage: Option<String>,
+        #[arg(long, default_value_t = 10)]
+        limit: usize,
+    },
+    /// Items (heads) of a stage.
+    Items {
+        stage: String,
+        /// Only keys starting with this.
+        #[arg(default_value = "")]
+        prefix: String,
+    },
+    /// Metadata, artifacts and lineage of one item.
+    Show { stage: String, item: String },
+    /// What a stage would recompute with the current config, and why (computes nothing).
+    Why {
+        /// Stages to plan (default: all, in order).
+        stages: Vec<String>,
+    },
+    /// Exports an image-like artifact as PNG.
+    Export {
+        stage: String,
+        item: String,
+        artifact: String,
+        #[arg(long, short)]
+        out: PathBuf,
+    },
+    /// A candidate render beside its query: photo | render | depth | normals | labels.
+    Compare {
+        query: String,
+        rank: i64,
+        #[arg(long, default_value = "graph")]
+        mode: String,
+        #[arg(long, short)]
+        out: PathBuf,
+    },
+    /// Removes blobs no index row refers to (and, with --items, items no head needs).
+    Gc {
+        #[arg(long)]
+        items: bool,
+    },
+    /// Verifies every blob of the cache and the index's references.
+    Check,
+    /// Runs a read-only SQL query against the index.
+    Sql { query: String },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    rightplace::main_with("rp-inspect", || {
+        let cfg = cli.common.config()?;
+        let store = cli.common.existing_store(&cfg)?;
+        let ctx = rp_pipeline::Ctx::new(&store, &cfg, cli.common.config.clone());
+        use rp_pipeline::inspect;
+        match &cli.command {
+            Command::Stages => print!("{}", inspect::stages(&store)?),
+            Command::Runs { stage, limit } => print!("{}", inspect::runs(&store, stage.as_deref(), *limit)?),
+            Command::Items { stage, prefix } => print!("{}", inspect::items(&store, stage, prefix)?),
+            Command::Show { stage, item } => print!("{}", inspect::show(&store, stage, item)?),
+            Command::Why { stages } => {
+                let all: Vec<String> = rp_pipeline::stage::ALL.iter().map(|s| s.to_string()).collect();
+                for s in if stages.is_empty() { &all } else { stages } {
+                    print!("{}", inspect::why(&ctx, s)?);
+                }
+            }
+            Command::Export { stage, item, artifact, out } => {
+                inspect::export(&store, stage, item, artifact, out)?;
+                eprintln!("wrote {}", out.display());
+            }
+            Command::Compare { query, rank, mode, out } => {
+                inspect::compare(&store, query, *rank, mode, out)?;
+                eprintln!("wrote {}", out.display());
+            }
+            Command::Gc { items } => {
+                let r = store.gc(*items)?;
+                println!(
+                    "removed {} items, {} blobs ({} bytes), {} temporary files",
+                    r.items_removed, r.blobs_removed, r.bytes_removed, r.temp_files_removed
+                );
+            }
+            Command::Check => {
+                let problems = store.check_consistency()?;
+                for p in &problems {
+                    println!("{p}");
+                }
+                anyhow::ensure!(problems.is_empty(), "{} problems found", problems.len());
+                println!("cache is consistent");
+            }
+            Command::Sql { query } => {
+                let (cols, rows) = store.query_strings(query)?;
+                println!("{}", cols.join("\t"));
+                for r in rows {
+                    println!("{}", r.join("\t"));
+                }
+            }
+        }
+        Ok(())
+    })
+}

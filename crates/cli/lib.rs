@@ -1,0 +1,70 @@
+//! What every rightplace binary shares: the common flags (`--config`, `--cache`, `--threads`),
+//! opening the config and the store, and printing an error once, as one line, with a non-zero
+//! exit. Each binary in `bin/` is a thin front of one `rp-pipeline` function.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::Args;
+use rp_config::PipelineConfig;
+use rp_store::Store;
+
+/// Flags every stage binary takes.
+#[derive(Args, Debug, Clone)]
+pub struct Common {
+    /// The pipeline configuration.
+    #[arg(long, default_value = "pipeline.toml", env = "RP_CONFIG")]
+    pub config: PathBuf,
+    /// The cache folder (artifact store).
+    #[arg(long, default_value = "cache", env = "RP_CACHE")]
+    pub cache: PathBuf,
+    /// Worker threads (overrides [run] threads; 0 = all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+impl Common {
+    /// Reads the config, applying command-line overrides.
+    pub fn config(&self) -> anyhow::Result<PipelineConfig> {
+        let mut cfg = PipelineConfig::load(&self.config)?;
+        if let Some(t) = self.threads {
+            cfg.run.threads = t;
+        }
+        Ok(cfg)
+    }
+
+    /// Opens (creating if needed) the store.
+    pub fn store(&self, cfg: &PipelineConfig) -> anyhow::Result<Store> {
+        Ok(Store::open(&self.cache, &cfg.store)?)
+    }
+
+    /// Opens an existing store (for inspection).
+    pub fn existing_store(&self, cfg: &PipelineConfig) -> anyhow::Result<Store> {
+        Ok(Store::open_existing(&self.cache, &cfg.store)?)
+    }
+}
+
+/// Runs a binary's body: errors are printed once as `<binary>: error: <chain>` and give exit 1.
+pub fn main_with(name: &str, body: impl FnOnce() -> anyhow::Result<()>) -> ExitCode {
+    match body() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            let msg = format!("{e:#}").replace('\n', " ");
+            eprintln!("{name}: error: {msg}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Runs one stage binary: load config and store, run the stage, print its report.
+pub fn stage_main(name: &str, common: &Common, stage: &str) -> ExitCode {
+    main_with(name, || {
+        let cfg = common.config()?;
+        let store = common.store(&cfg)?;
+        let ctx = rp_pipeline::Ctx::new(&store, &cfg, common.config.clone());
+        let report = rp_pipeline::run_stage(&ctx, stage).with_context(|| format!("stage {stage}"))?;
+        rp_pipeline::report(&report);
+        Ok(())
+    })
+}

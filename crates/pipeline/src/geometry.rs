@@ -1,0 +1,271 @@
+//! The geometry stages: `normals` (per-point scan normals, database normal maps), `scangraph`
+//! (image-scan graph edges) and `render` (every candidate, single-scan and scan-graph modes).
+
+use std::collections::{BTreeMap, HashMap};
+use std::sync::{Arc, Mutex, OnceLock};
+
+use anyhow::Context;
+use rp_core::Grid;
+use rp_geom::{DbView, PreparedScan, RenderConfig};
+use rp_runner::{ItemCtx, Outcome, Output, WorkItem};
+use rp_store::records::{EdgeRow, RenderRow};
+
+use crate::catalog::{CandInfo, Catalog};
+use crate::codec::{encode_depth_mm, encode_normals_u8, load_grid};
+use crate::import::{candidates_key, db_key, query_key, scan_key};
+use crate::{Ctx, check_upstream, stage, stage_spec};
+
+pub const NORMALS_CODE_VERSION: u32 = 1;
+pub const SCANGRAPH_CODE_VERSION: u32 = 1;
+pub const RENDER_CODE_VERSION: u32 = 1;
+
+/// Render modes as stored: artifact prefixes and the `mode` column.
+pub const MODE_SINGLE: &str = "single";
+pub const MODE_GRAPH: &str = "graph";
+
+enum NormalsItem {
+    Scan,
+    Db { camera_from_scan: rp_core::Iso3 },
+}
+
+/// Runs the normal-baking stage.
+pub fn normals(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
+    let spec = stage_spec(ctx.cfg, stage::NORMALS)?;
+    let cat = Catalog::load(ctx.store)?;
+    let mut items = Vec::new();
+    for name in cat.scans.keys() {
+        items.push(WorkItem::new(scan_key(name), NormalsItem::Scan).input(stage::IMPORT, scan_key(name)));
+    }
+    for (name, d) in &cat.dbs {
+        let scan = cat.scans.get(&d.row.scan).with_context(|| format!("database image {name} names unknown scan {}", d.row.scan))?;
+        let camera_from_scan = d.camera_from_world * scan.world_from_scan;
+        items.push(
+            WorkItem::new(db_key(name), NormalsItem::Db { camera_from_scan })
+                .input(stage::IMPORT, db_key(name)),
+        );
+    }
+    let cfg = &ctx.cfg.normals;
+    let skip = ctx.skip_bad_items();
+    let r = crate::exec(ctx, &spec, &items, |item, ictx| {
+        let key = ictx.key;
+        match item {
+            NormalsItem::Scan => {
+                let xyz: Grid<f32> = load_grid(ictx, stage::IMPORT, key, "xyz")?;
+                if !xyz.data.iter().any(|v| v.is_finite()) {
+                    let why = "scan has no valid point".to_string();
+                    return if skip { Ok(Outcome::Skip(why)) } else { anyhow::bail!(why) };
+                }
+                let n = rp_geom::bake_scan_normals(&xyz, cfg)?;
+                Ok(Outcome::Done(Output::new().grid("normals", &n)))
+            }
+            NormalsItem::Db { camera_from_scan } => {
+                let xyz: Grid<f32> = load_grid(ictx, stage::IMPORT, key, "xyz")?;
+                let n = rp_geom::bake_image_normals(&xyz, camera_from_scan, cfg)?;
+                Ok(Outcome::Done(Output::new().grid("normals", &n)))
+            }
+        }
+    })?;
+    Ok(r)
+}
+
+/// Prepared scans shared by the items of one stage run, each loaded once.
+#[derive(Default)]
+pub struct ScanCache {
+    slots: Mutex<HashMap<String, Arc<OnceLock<Arc<PreparedScan>>>>>,
+}
+
+impl ScanCache {
+    /// The prepared scan `name`, loading its points, normals and (optionally) labels through the
+    /// item's declared inputs on first use.
+    pub fn get(
+        &self,
+        ctx: &ItemCtx<'_>,
+        cat: &Catalog,
+        name: &str,
+        with_labels: bool,
+        cfg: &RenderConfig,
+    ) -> anyhow::Result<Arc<PreparedScan>> {
+        let slot = self.slots.lock().unwrap().entry(name.to_string()).or_default().clone();
+        if let Some(s) = slot.get() {
+            return Ok(s.clone());
+        }
+        let info = cat.scans.get(name).with_context(|| format!("unknown scan {name}"))?;
+        let key = scan_key(name);
+        let xyz: Grid<f32> = load_grid(ctx, stage::IMPORT, &key, "xyz")?;
+        let rgb: Grid<u8> = load_grid(ctx, stage::IMPORT, &key, "rgb")?;
+        let normals: Grid<f32> = load_grid(ctx, stage::NORMALS, &key, "normals")?;
+        let labels: Option<Grid<u16>> =
+            if with_labels { Some(load_grid(ctx, stage::SEMANTICS, &key, "labels")?) } else { None };
+        let prepared = PreparedScan::new(&xyz, &rgb, &normals, labels.as_ref().map(|l| l.data.as_slice()), &info.world_from_scan, cfg)
+            .with_context(|| format!("scan {name}"))?;
+        let arc = Arc::new(prepared);
+        let _ = slot.set(arc.clone());
+        Ok(slot.get().cloned().unwrap_or(arc))
+    }
+}
+
+/// The scans considered for a database image: its k nearest by centre.
+fn nearest_for(cat: &Catalog, db: &str, k: usize) -> anyhow::Result<Vec<String>> {
+    let names: Vec<&String> = cat.scans.keys().collect();
+    let centers: Vec<nalgebra::Point3<f64>> = cat.scans.values().map(|s| s.world_from_scan.translation.vector.into()).collect();
+    let d = &cat.dbs[db];
+    let c = rp_core::pose::camera_center(&d.camera_from_world);
+    let idx = rp_geom::nearest_scans(&c, &centers, k)?;
+    Ok(idx.into_iter().map(|i| names[i].clone()).collect())
+}
+
+/// Runs the image-scan graph stage.
+pub fn scangraph(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
+    check_upstream(ctx, stage::SCANGRAPH)?;
+    let spec = stage_spec(ctx.cfg, stage::SCANGRAPH)?;
+    let cat = Catalog::load(ctx.store)?;
+    let cfg = &ctx.cfg.scangraph;
+    let skipped_scans: std::collections::BTreeSet<String> = skipped_items(ctx, stage::NORMALS, "scan/")?;
+    let mut items = Vec::new();
+    for (name, d) in &cat.dbs {
+        let near: Vec<String> =
+            nearest_for(&cat, name, cfg.nearest_scans)?.into_iter().filter(|s| !skipped_scans.contains(s)).collect();
+        let mut w = WorkItem::new(db_key(name), near.clone()).input(stage::IMPORT, db_key(name));
+        for s in &near {
+            w = w.input(stage::IMPORT, scan_key(s)).input(stage::NORMALS, scan_key(s));
+        }
+        let _ = d;
+        items.push(w);
+    }
+    let cache = ScanCache::default();
+    let prep_cfg = RenderConfig::default();
+    let r = crate::exec(ctx, &spec, &items, |near, ictx| {
+        let name = ictx.key.strip_prefix("db/").unwrap_or(ictx.key);
+        let d = &cat.dbs[name];
+        let own = &cat.scans[&d.row.scan];
+        let xyz: Grid<f32> = load_grid(ictx, stage::IMPORT, ictx.key, "xyz")?;
+        let depth = rp_geom::db_depth_map(&xyz, &(d.camera_from_world * own.world_from_scan))?;
+        let view = DbView { intrinsics: d.intrinsics, camera_from_world: d.camera_from_world, depth: &depth };
+        let mut rows = Vec::with_capacity(near.len());
+        for s in near {
+            let prepared = cache.get(ictx, &cat, s, false, &prep_cfg)?;
+            let overlap = rp_geom::scan_overlap(&view, &prepared, cfg)?;
+            rows.push(EdgeRow {
+                db_image: name.to_string(),
+                scan: s.clone(),
+                overlap,
+                is_edge: i64::from(overlap > cfg.min_overlap),
+            });
+        }
+        Ok(Outcome::Done(Output::new().records(rows)))
+    })?;
+    Ok(r)
+}
+
+/// Item keys of a stage whose head is a recorded skip, with `prefix` removed.
+fn skipped_items(ctx: &Ctx<'_>, stage_name: &str, prefix: &str) -> anyhow::Result<std::collections::BTreeSet<String>> {
+    let mut out = std::collections::BTreeSet::new();
+    for h in ctx.store.heads(stage_name)? {
+        if let Some(i) = ctx.store.item(&h.fingerprint)? {
+            if i.status == "skipped" {
+                out.insert(h.item.strip_prefix(prefix).unwrap_or(&h.item).to_string());
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Scans linked to each database image in the current graph, in name order.
+pub fn graph_links(ctx: &Ctx<'_>) -> anyhow::Result<BTreeMap<String, Vec<String>>> {
+    let mut links: BTreeMap<String, Vec<String>> = BTreeMap::new();
+    for e in ctx.store.current_records::<EdgeRow>(stage::SCANGRAPH)? {
+        if e.is_edge == 1 {
+            links.entry(e.db_image).or_default().push(e.scan);
+        }
+    }
+    for v in links.values_mut() {
+        v.sort();
+        v.dedup();
+    }
+    Ok(links)
+}
+
+/// Item key of a candidate render.
+pub fn render_key(query: &str, rank: i64) -> String {
+    format!("{query}/{rank:02}")
+}
+
+struct RenderItem {
+    cand: CandInfo,
+    own_scan: String,
+    /// Own scan first, then the linked ones.
+    graph_scans: Vec<String>,
+}
+
+/// Runs the candidate rendering stage.
+pub fn render(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
+    check_upstream(ctx, stage::RENDER)?;
+    let spec = stage_spec(ctx.cfg, stage::RENDER)?;
+    let cat = Catalog::load(ctx.store)?;
+    let links = graph_links(ctx)?;
+    let rcfg = &ctx.cfg.render;
+    let mut items = Vec::new();
+    for (q, cands) in &cat.candidates {
+        for c in cands {
+            let db = cat.dbs.get(&c.row.db_image).with_context(|| format!("candidate of {q} names unknown database image {}", c.row.db_image))?;
+            let own_scan = db.row.scan.clone();
+            let mut graph_scans = vec![own_scan.clone()];
+            if rcfg.scan_graph {
+                graph_scans.extend(links.get(&c.row.db_image).into_iter().flatten().filter(|s| **s != own_scan).cloned());
+            }
+            let mut w = WorkItem::new(render_key(q, c.row.rank), RenderItem { cand: c.clone(), own_scan, graph_scans: graph_scans.clone() })
+                .input(stage::IMPORT, candidates_key(q))
+                .input(stage::IMPORT, query_key(q));
+            if rcfg.scan_graph {
+                w = w.input(stage::SCANGRAPH, db_key(&c.row.db_image));
+            }
+            for s in &graph_scans {
+                w = w.input(stage::IMPORT, scan_key(s)).input(stage::NORMALS, scan_key(s)).input(stage::SEMANTICS, scan_key(s));
+            }
+            items.push(w);
+        }
+    }
+    let cache = ScanCache::default();
+    let skip = ctx.skip_bad_items();
+    let r = crate::exec(ctx, &spec, &items, |it, ictx| {
+        let Some(pose) = it.cand.camera_from_world else {
+            let why = "the localiser gave no pose (NaN)".to_string();
+            return if skip { Ok(Outcome::Skip(why)) } else { anyhow::bail!("{why}") };
+        };
+        if let Err(e) = rp_geom::check_pose(&pose) {
+            let why = format!("candidate pose is not rigid: {e}");
+            return if skip { Ok(Outcome::Skip(why)) } else { anyhow::bail!("{why}") };
+        }
+        let k = cat.queries.get(&it.cand.row.query).with_context(|| format!("unknown query {}", it.cand.row.query))?.intrinsics;
+        let mut out = Output::new();
+        let mut modes: Vec<(&str, Vec<&String>)> = Vec::new();
+        if rcfg.single_scan {
+            modes.push((MODE_SINGLE, vec![&it.own_scan]));
+        }
+        if rcfg.scan_graph {
+            modes.push((MODE_GRAPH, it.graph_scans.iter().collect()));
+        }
+        for (mode, scans) in modes {
+            let prepared: Vec<Arc<PreparedScan>> =
+                scans.iter().map(|s| cache.get(ictx, &cat, s, true, &rcfg.renderer)).collect::<anyhow::Result<_>>()?;
+            let refs: Vec<&PreparedScan> = prepared.iter().map(|p| p.as_ref()).collect();
+            let r = rp_geom::render(&refs, &pose, &k, &rcfg.renderer)?;
+            let valid = r.valid_pixels();
+            out = out
+                .grid(&format!("{mode}.rgb"), &r.rgb)
+                .grid(&format!("{mode}.depth_mm"), &encode_depth_mm(&r.depth))
+                .grid(&format!("{mode}.normals"), &encode_normals_u8(&r.normals))
+                .grid(&format!("{mode}.labels"), &r.labels)
+                .record(RenderRow {
+                    query: it.cand.row.query.clone(),
+                    rank: it.cand.row.rank,
+                    db_image: it.cand.row.db_image.clone(),
+                    mode: mode.to_string(),
+                    scans: scans.len() as i64,
+                    valid_fraction: valid as f64 / (k.width * k.height).max(1) as f64,
+                });
+        }
+        Ok(Outcome::Done(out))
+    })?;
+    Ok(r)
+}

@@ -1,0 +1,255 @@
+//! `import`: puts a dataset (native folder or InLoc layout) into the store, one item per scan,
+//! database image, query and per-query candidate list. The whole dataset is validated before
+//! anything is written, so a damaged dataset imports nothing.
+
+use std::path::Path;
+
+use anyhow::Context;
+use rp_core::dataset::{Candidate, DbImage, Query, Scan};
+use rp_runner::{Outcome, Output, WorkItem};
+use rp_store::records::{CandidateRow, DbImageRow, QueryRow, ScanRow};
+
+use crate::codec::pose_cols;
+use crate::{Ctx, stage, stage_spec};
+
+pub const CODE_VERSION: u32 = 1;
+
+/// A dataset the import stage can read, entity by entity.
+pub trait Source: Sync {
+    /// Checks every file without keeping it; the first problem names the file.
+    fn validate(&self) -> anyhow::Result<()>;
+    /// Names of scans, database images and queries, each with bytes that change whenever the
+    /// entity's content does (hashes of its files and its metadata).
+    fn scans(&self) -> anyhow::Result<Vec<(String, Vec<u8>)>>;
+    fn db_images(&self) -> anyhow::Result<Vec<(String, Vec<u8>)>>;
+    fn queries(&self) -> anyhow::Result<Vec<(String, Vec<u8>)>>;
+    fn load_scan(&self, i: usize) -> anyhow::Result<Scan>;
+    fn load_db_image(&self, i: usize) -> anyhow::Result<DbImage>;
+    fn load_query(&self, i: usize) -> anyhow::Result<Query>;
+    /// All candidates, grouped by query, in rank order within a query.
+    fn candidates(&self) -> Vec<Candidate>;
+}
+
+fn hash_file(path: &Path) -> anyhow::Result<[u8; 32]> {
+    let mut h = blake3::Hasher::new();
+    let mut f = std::fs::File::open(path).with_context(|| format!("{}", path.display()))?;
+    std::io::copy(&mut f, &mut h).with_context(|| format!("{}", path.display()))?;
+    Ok(*h.finalize().as_bytes())
+}
+
+fn entity_bytes(meta: &impl serde::Serialize, root: &Path, files: &[&str]) -> anyhow::Result<Vec<u8>> {
+    let mut out = serde_json::to_vec(meta)?;
+    for f in files {
+        out.extend_from_slice(&hash_file(&root.join(f))?);
+    }
+    Ok(out)
+}
+
+impl Source for rp_dataset::NativeDataset {
+    fn validate(&self) -> anyhow::Result<()> {
+        self.validate_all()?;
+        Ok(())
+    }
+    fn scans(&self) -> anyhow::Result<Vec<(String, Vec<u8>)>> {
+        self.manifest()
+            .scans
+            .iter()
+            .map(|e| Ok((e.name.clone(), entity_bytes(e, self.root(), &[&e.xyz, &e.rgb])?)))
+            .collect()
+    }
+    fn db_images(&self) -> anyhow::Result<Vec<(String, Vec<u8>)>> {
+        self.manifest()
+            .db_images
+            .iter()
+            .map(|e| {
+                let mut files = vec![e.rgb.as_str(), e.xyz.as_str()];
+                files.extend(e.labels.as_deref());
+                Ok((e.name.clone(), entity_bytes(e, self.root(), &files)?))
+            })
+            .collect()
+    }
+    fn queries(&self) -> anyhow::Result<Vec<(String, Vec<u8>)>> {
+        self.manifest()
+            .queries
+            .iter()
+            .map(|e| {
+                let mut files = vec![e.rgb.as_str()];
+                files.extend(e.labels.as_deref());
+                files.extend(e.normals.as_deref());
+                Ok((e.name.clone(), entity_bytes(e, self.root(), &files)?))
+            })
+            .collect()
+    }
+    fn load_scan(&self, i: usize) -> anyhow::Result<Scan> {
+        Ok(rp_dataset::NativeDataset::load_scan(self, i)?)
+    }
+    fn load_db_image(&self, i: usize) -> anyhow::Result<DbImage> {
+        Ok(rp_dataset::NativeDataset::load_db_image(self, i)?)
+    }
+    fn load_query(&self, i: usize) -> anyhow::Result<Query> {
+        Ok(rp_dataset::NativeDataset::load_query(self, i)?)
+    }
+    fn candidates(&self) -> Vec<Candidate> {
+        rp_dataset::NativeDataset::candidates(self).to_vec()
+    }
+}
+
+/// Opens the dataset named by the config (or `path_override`).
+pub fn open_source(ctx: &Ctx<'_>, path_override: Option<&Path>) -> anyhow::Result<Box<dyn Source>> {
+    let path = path_override.map(Path::to_path_buf).unwrap_or_else(|| ctx.cfg.dataset.path.clone().into());
+    match ctx.cfg.dataset.format {
+        rp_config::DatasetFormat::Native => Ok(Box::new(rp_dataset::NativeDataset::open(&path)?)),
+        rp_config::DatasetFormat::Inloc => anyhow::bail!(
+            "{}: the InLoc layout importer is not wired into the import stage yet; export to the native format first",
+            path.display()
+        ),
+    }
+}
+
+enum Entity {
+    Scan(usize),
+    Db(usize),
+    Query(usize),
+    Candidates(Vec<Candidate>),
+}
+
+/// Item key of a scan, database image, query or candidate list.
+pub fn scan_key(name: &str) -> String {
+    format!("scan/{name}")
+}
+pub fn db_key(name: &str) -> String {
+    format!("db/{name}")
+}
+pub fn query_key(name: &str) -> String {
+    format!("query/{name}")
+}
+pub fn candidates_key(query: &str) -> String {
+    format!("cand/{query}")
+}
+
+/// Runs the import stage.
+pub fn run(ctx: &Ctx<'_>, source: &dyn Source) -> anyhow::Result<rp_runner::RunReport> {
+    source.validate()?;
+    let spec = stage_spec(ctx.cfg, stage::IMPORT)?;
+    let mut items = Vec::new();
+    for (i, (name, bytes)) in source.scans()?.into_iter().enumerate() {
+        items.push(WorkItem::new(scan_key(&name), Entity::Scan(i)).extra("content", bytes));
+    }
+    for (i, (name, bytes)) in source.db_images()?.into_iter().enumerate() {
+        items.push(WorkItem::new(db_key(&name), Entity::Db(i)).extra("content", bytes));
+    }
+    let queries = source.queries()?;
+    for (i, (name, bytes)) in queries.iter().enumerate() {
+        items.push(WorkItem::new(query_key(name), Entity::Query(i)).extra("content", bytes.clone()));
+    }
+    let mut by_query: std::collections::BTreeMap<String, Vec<Candidate>> = Default::default();
+    for c in source.candidates() {
+        by_query.entry(c.query.clone()).or_default().push(c);
+    }
+    for (q, cands) in by_query {
+        let text: String = cands
+            .iter()
+            .map(|c| format!("{} {} {:?} {:?}\n", c.rank, c.db_image, c.camera_from_world.as_ref().map(pose_cols), c.score.to_bits()))
+            .collect();
+        items.push(WorkItem::new(candidates_key(&q), Entity::Candidates(cands)).extra("content", text.into_bytes()));
+    }
+    let r = crate::exec(ctx, &spec, &items, |entity, _| {
+        Ok(Outcome::Done(match entity {
+            Entity::Scan(i) => {
+                let s = source.load_scan(*i)?;
+                let p = pose_cols(&s.world_from_scan);
+                Output::new().grid("xyz", &s.xyz).grid("rgb", &s.rgb).record(ScanRow {
+                    valid_points: s.valid_points() as i64,
+                    name: s.name,
+                    floor: s.floor,
+                    rows: s.xyz.height as i64,
+                    cols: s.xyz.width as i64,
+                    qw: p[0],
+                    qx: p[1],
+                    qy: p[2],
+                    qz: p[3],
+                    tx: p[4],
+                    ty: p[5],
+                    tz: p[6],
+                })
+            }
+            Entity::Db(i) => {
+                let d = source.load_db_image(*i)?;
+                let p = pose_cols(&d.camera_from_world);
+                let k = d.intrinsics;
+                let mut out = Output::new().grid("rgb", &d.rgb).grid("xyz", &d.xyz);
+                if let Some(l) = &d.labels {
+                    out = out.grid("labels", l);
+                }
+                out.record(DbImageRow {
+                    name: d.name,
+                    scan: d.scan,
+                    width: k.width as i64,
+                    height: k.height as i64,
+                    fx: k.fx,
+                    fy: k.fy,
+                    cx: k.cx,
+                    cy: k.cy,
+                    qw: p[0],
+                    qx: p[1],
+                    qy: p[2],
+                    qz: p[3],
+                    tx: p[4],
+                    ty: p[5],
+                    tz: p[6],
+                    has_labels: i64::from(d.labels.is_some()),
+                })
+            }
+            Entity::Query(i) => {
+                let q = source.load_query(*i)?;
+                let p = q.gt_camera_from_world.as_ref().map(pose_cols);
+                let g = |j: usize| p.map(|p| p[j]);
+                let k = q.intrinsics;
+                let mut out = Output::new().grid("rgb", &q.rgb);
+                if let Some(l) = &q.labels {
+                    out = out.grid("labels", l);
+                }
+                if let Some(n) = &q.normals {
+                    out = out.grid("normals", n);
+                }
+                out.record(QueryRow {
+                    name: q.name,
+                    split: q.split.as_str().to_string(),
+                    width: k.width as i64,
+                    height: k.height as i64,
+                    fx: k.fx,
+                    fy: k.fy,
+                    cx: k.cx,
+                    cy: k.cy,
+                    qw: g(0),
+                    qx: g(1),
+                    qy: g(2),
+                    qz: g(3),
+                    tx: g(4),
+                    ty: g(5),
+                    tz: g(6),
+                    has_labels: i64::from(q.labels.is_some()),
+                    has_normals: i64::from(q.normals.is_some()),
+                })
+            }
+            Entity::Candidates(cands) => Output::new().records(cands.iter().map(|c| {
+                let p = c.camera_from_world.as_ref().map(pose_cols);
+                let g = |j: usize| p.map(|p| p[j]);
+                CandidateRow {
+                    query: c.query.clone(),
+                    rank: c.rank as i64,
+                    db_image: c.db_image.clone(),
+                    qw: g(0),
+                    qx: g(1),
+                    qy: g(2),
+                    qz: g(3),
+                    tx: g(4),
+                    ty: g(5),
+                    tz: g(6),
+                    score: c.score,
+                }
+            })),
+        }))
+    })?;
+    Ok(r)
+}

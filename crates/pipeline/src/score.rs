@@ -1,0 +1,112 @@
+//! `score`: every verification method on every candidate render of a query, one item per query,
+//! scores committed to the `scores` table (DensePE, the localiser's own score, included so that
+//! every method ranks from the same table).
+
+use rp_core::Grid;
+use rp_runner::{Outcome, Output, WorkItem};
+use rp_score::{QueryDescriptors, QueryView, RenderView};
+use rp_store::records::ScoreRow;
+
+use crate::catalog::Catalog;
+use crate::codec::{decode_normals_u8, load_grid, mask_bools};
+use crate::geometry::{MODE_GRAPH, MODE_SINGLE, render_key};
+use crate::import::{candidates_key, query_key};
+use crate::semantics::mask_name;
+use crate::{Ctx, check_upstream, stage, stage_spec};
+
+pub const CODE_VERSION: u32 = 1;
+
+/// Name of the localiser's own ranking.
+pub const DENSE_PE: &str = "DensePE";
+
+/// Runs the scoring stage.
+pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
+    check_upstream(ctx, stage::SCORE)?;
+    let spec = stage_spec(ctx.cfg, stage::SCORE)?;
+    let cat = Catalog::load(ctx.store)?;
+    let (table, _) = crate::semantics::table(ctx)?;
+    let mut items = Vec::new();
+    for (q, cands) in &cat.candidates {
+        let info = cat.queries.get(q).ok_or_else(|| anyhow::anyhow!("candidates name unknown query {q}"))?;
+        let mut w = WorkItem::new(q.clone(), q.clone()).input(stage::IMPORT, query_key(q)).input(stage::IMPORT, candidates_key(q));
+        if info.row.has_labels == 1 {
+            w = w.input(stage::SEMANTICS, query_key(q));
+        }
+        for c in cands {
+            w = w.input(stage::RENDER, render_key(q, c.row.rank));
+        }
+        items.push(w);
+    }
+    let modes: Vec<&str> = [(ctx.cfg.render.single_scan, MODE_SINGLE), (ctx.cfg.render.scan_graph, MODE_GRAPH)]
+        .into_iter()
+        .filter_map(|(on, m)| on.then_some(m))
+        .collect();
+    let dsift = &ctx.cfg.features;
+    let scfg = &ctx.cfg.score;
+    let level = ctx.cfg.semantics.psc_level;
+    let variant = ctx.cfg.semantics.mask_variant;
+    let r = crate::exec(ctx, &spec, &items, |q, ictx| {
+        let info = &cat.queries[q];
+        let qk = query_key(q);
+        let rgb: Grid<u8> = load_grid(ictx, stage::IMPORT, &qk, "rgb")?;
+        let gray = rp_score::rgb_to_gray(&rgb);
+        let labels: Option<Grid<u16>> = (info.row.has_labels == 1).then(|| load_grid(ictx, stage::IMPORT, &qk, "labels")).transpose()?;
+        let normals: Option<Grid<f32>> =
+            (info.row.has_normals == 1).then(|| load_grid(ictx, stage::IMPORT, &qk, "normals")).transpose()?;
+        let keep: Option<Vec<bool>> = (info.row.has_labels == 1)
+            .then(|| load_grid::<u8>(ictx, stage::SEMANTICS, &qk, mask_name(variant)).map(|m| mask_bools(&m)))
+            .transpose()?;
+        let qv = QueryView {
+            width: rgb.width,
+            height: rgb.height,
+            gray: &gray,
+            normals: normals.as_ref(),
+            labels: labels.as_ref(),
+            keep: keep.as_deref(),
+        };
+        let once =
+            if scfg.query_descriptors == QueryDescriptors::PerQuery { Some(rp_score::query_descriptors_once(&qv, dsift)?) } else { None };
+        let mut out = Output::new();
+        let mut rows = Vec::new();
+        for c in &cat.candidates[q] {
+            let base = |method: &str, mode: &str, value: Option<f64>, valid_fraction: f64| ScoreRow {
+                query: q.clone(),
+                rank: c.row.rank,
+                db_image: c.row.db_image.clone(),
+                method: method.to_string(),
+                mode: mode.to_string(),
+                value,
+                valid_fraction,
+            };
+            rows.push(base(DENSE_PE, MODE_SINGLE, c.camera_from_world.map(|_| c.row.score), 1.0));
+            let rk = render_key(q, c.row.rank);
+            let rendered = ictx.store.artifacts(ictx.input_fingerprint(stage::RENDER, &rk)?)?;
+            for mode in &modes {
+                if !rendered.iter().any(|a| a.name == format!("{mode}.rgb")) {
+                    // A skipped render (no pose): no method can score it.
+                    for m in rp_score::Method::ALL {
+                        rows.push(base(m.name(), mode, None, 0.0));
+                    }
+                    continue;
+                }
+                let rrgb: Grid<u8> = load_grid(ictx, stage::RENDER, &rk, &format!("{mode}.rgb"))?;
+                let depth: Grid<u16> = load_grid(ictx, stage::RENDER, &rk, &format!("{mode}.depth_mm"))?;
+                let rn = decode_normals_u8(&load_grid(ictx, stage::RENDER, &rk, &format!("{mode}.normals"))?);
+                let rl: Grid<u16> = load_grid(ictx, stage::RENDER, &rk, &format!("{mode}.labels"))?;
+                let rgray = rp_score::rgb_to_gray(&rrgb);
+                let valid: Vec<bool> = depth.data.iter().map(|&d| d > 0).collect();
+                let rv = RenderView { gray: &rgray, valid: &valid, normals: &rn, labels: &rl };
+                let (scores, maps) = rp_score::score_candidate(&qv, &rv, once.as_ref(), dsift, scfg, &table, level)?;
+                for s in scores {
+                    rows.push(base(s.method.name(), mode, s.value, s.valid_fraction));
+                }
+                if let Some(m) = maps {
+                    let p = format!("{:02}.{mode}", c.row.rank);
+                    out = out.grid(&format!("{p}.sd"), &m.descriptor).grid(&format!("{p}.cosine"), &m.cosine).grid(&format!("{p}.sn"), &m.normal);
+                }
+            }
+        }
+        Ok(Outcome::Done(out.records(rows)))
+    })?;
+    Ok(r)
+}
