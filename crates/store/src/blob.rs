@@ -169,8 +169,8 @@ pub fn blob_path(blob_dir: &Path, hash_hex: &str) -> PathBuf {
 }
 
 /// Writes a blob into `blob_dir` (if not already there) through a temporary file in `tmp_dir`,
-/// synced and then renamed into place. Returns the hex hash.
-pub fn write_blob(blob_dir: &Path, tmp_dir: &Path, raw: &RawArray, level: i32) -> Result<String, StoreError> {
+/// synced when `sync` is set, and then renamed into place. Returns the hex hash.
+pub fn write_blob(blob_dir: &Path, tmp_dir: &Path, raw: &RawArray, level: i32, sync: bool) -> Result<String, StoreError> {
     if raw.shape.len() > MAX_DIMS {
         return Err(StoreError::Invalid(format!("blob has {} dimensions, at most {MAX_DIMS}", raw.shape.len())));
     }
@@ -207,12 +207,14 @@ pub fn write_blob(blob_dir: &Path, tmp_dir: &Path, raw: &RawArray, level: i32) -
     let write = |f: &mut File| -> std::io::Result<()> {
         f.write_all(&header)?;
         f.write_all(&compressed)?;
-        f.sync_all()
+        if sync { f.sync_all() } else { Ok(()) }
     };
     write(&mut tmp.1).map_err(|e| StoreError::io(&tmp.0, e))?;
     drop(tmp.1);
     fs::rename(&tmp.0, &path).map_err(|e| StoreError::io(&path, e))?;
-    sync_dir(parent);
+    if sync {
+        sync_dir(parent);
+    }
     Ok(hex)
 }
 
@@ -330,7 +332,7 @@ mod tests {
         let raw = RawArray::from_array(&Array::new(vec![2, 3], vec![1.0f32; 6]).unwrap());
         let tmp = dir.path().join("tmp");
         fs::create_dir_all(&tmp).unwrap();
-        let hex = write_blob(dir.path(), &tmp, &raw, 3).unwrap();
+        let hex = write_blob(dir.path(), &tmp, &raw, 3, true).unwrap();
         let path = blob_path(dir.path(), &hex);
         let full = fs::read(&path).unwrap();
         for cut in [0, 5, 11, 30, full.len() - 1] {

@@ -4,7 +4,7 @@
 //! - `index.sqlite` — runs, items (one per fingerprint), their artifacts and lineage, the head
 //!   item of every `(stage, item)` and the typed record tables (see [`records`]);
 //! - `blobs/ab/cdef…` — content-addressed, zstd-compressed arrays (see [`blob`]);
-//! - `tmp/` — blobs being written; renamed into `blobs/` only when complete and synced.
+//! - `tmp/` — blobs being written; renamed into `blobs/` only when complete (and synced, if configured).
 //!
 //! An item becomes visible only when its index rows commit, in one transaction, after every blob
 //! it names is in place: a killed process leaves at most unreferenced blobs and temp files, which
@@ -75,11 +75,15 @@ pub struct StoreOptions {
     pub busy_timeout_ms: u64,
     /// Re-verify the checksums of a cached item's blobs before reusing it.
     pub verify_cached: bool,
+    /// fsync every blob before it is renamed into place. Only power loss needs it: a killed
+    /// process never leaves a half-written blob visible either way, and a blob damaged by a
+    /// crash of the machine fails its checksum and is recomputed.
+    pub sync_blobs: bool,
 }
 
 impl Default for StoreOptions {
     fn default() -> Self {
-        StoreOptions { zstd_level: 3, busy_timeout_ms: 60_000, verify_cached: true }
+        StoreOptions { zstd_level: 3, busy_timeout_ms: 60_000, verify_cached: true, sync_blobs: false }
     }
 }
 
@@ -284,7 +288,7 @@ impl Store {
 
     /// Writes a blob (no index row yet) and returns its hash.
     pub fn put_blob(&self, raw: &RawArray) -> Result<String> {
-        blob::write_blob(&self.blob_dir, &self.tmp_dir, raw, self.options.zstd_level)
+        blob::write_blob(&self.blob_dir, &self.tmp_dir, raw, self.options.zstd_level, self.options.sync_blobs)
     }
 
     /// Reads and verifies a blob by hash.
