@@ -1,0 +1,50 @@
+# rightplace: `make demo` runs every stage on the built-in dataset and prints the table;
+# `make test` runs the checks CI runs. Make only orders the stages: the store decides what is
+# up to date, so a second `make demo` recomputes nothing.
+
+PRESET   ?= demo
+CONFIG   ?= pipeline.toml
+CACHE    ?= cache/$(PRESET)
+DATASET  ?= out/$(PRESET)/dataset
+OUT      ?= out/$(PRESET)
+BIN      := target/release
+STAGES   := normals semantics scangraph render score
+RP_FLAGS := --config $(CONFIG) --cache $(CACHE)
+
+.PHONY: demo tiny build dataset import stages eval test lint fmt bench clean why
+
+demo: build dataset import stages eval
+
+tiny:
+	$(MAKE) demo PRESET=tiny
+
+build:
+	cargo build --release --bins
+
+dataset: build
+	$(BIN)/rp-synth --config $(CONFIG) --preset $(PRESET) --out $(DATASET)
+
+import: dataset
+	$(BIN)/rp-import $(RP_FLAGS) --dataset $(DATASET)
+
+stages: import
+	@for s in $(STAGES); do $(BIN)/rp-$$s $(RP_FLAGS) || exit 1; done
+
+eval: stages
+	$(BIN)/rp-eval $(RP_FLAGS) --out $(OUT)
+
+why: build
+	$(BIN)/rp-inspect $(RP_FLAGS) why
+
+lint:
+	cargo fmt --all -- --check
+	cargo clippy --workspace --all-targets -- -D warnings
+
+test: lint
+	cargo nextest run --workspace --no-fail-fast
+
+bench:
+	cargo bench -p rp-dsift -p rp-geom -p rp-trainpv -p rp-mat
+
+clean:
+	rm -rf cache out
