@@ -50,20 +50,28 @@ fn main() -> ExitCode {
         let store = Store::open(&cli.cache, &StoreOptions::default())?;
         let spec = StageSpec::new(&cli.stage, 1, &serde_json::json!({ "floats": cli.floats, "seed": cli.seed }))?;
         let items: Vec<WorkItem<usize>> = (0..cli.items).map(|i| WorkItem::new(format!("item{i:05}"), i)).collect();
-        let report = rp_runner::run(&store, &spec, &items, &RunOptions { threads: Some(cli.threads), progress: false }, |&i, _| {
-            let v = values(cli.seed, i, cli.floats);
-            let sum: f64 = v.iter().map(|&x| x as f64).sum();
-            let row = ScoreRow {
-                query: format!("item{i:05}"),
-                rank: i as i64,
-                db_image: "selftest".into(),
-                method: "sum".into(),
-                mode: "single".into(),
-                value: Some(sum),
-                valid_fraction: 1.0,
-            };
-            Ok(Outcome::Done(Output::new().array("values", &Array::new(vec![v.len()], v).expect("1-d")).record(row)))
-        })?;
+        let report = rp_runner::run(
+            &store,
+            &spec,
+            &items,
+            &RunOptions { threads: Some(cli.threads), progress: false },
+            |&i, _| {
+                let v = values(cli.seed, i, cli.floats);
+                let sum: f64 = v.iter().map(|&x| x as f64).sum();
+                let row = ScoreRow {
+                    query: format!("item{i:05}"),
+                    rank: i as i64,
+                    db_image: "selftest".into(),
+                    method: "sum".into(),
+                    mode: "single".into(),
+                    value: Some(sum),
+                    valid_fraction: 1.0,
+                };
+                Ok(Outcome::Done(
+                    Output::new().array("values", &Array::new(vec![v.len()], v).expect("1-d")).record(row),
+                ))
+            },
+        )?;
         eprintln!("{}", report.summary());
         Ok(())
     })

@@ -38,13 +38,20 @@ fn main() -> ExitCode {
         let preset = cfg.preset(&name).map_err(anyhow::Error::msg).with_context(|| cli.config.display().to_string())?;
         let out = cli.out.clone().unwrap_or_else(|| cfg.dataset.path.clone().into());
         let stamp = rp_store::canonical_json(preset)?;
-        if !cli.force && std::fs::read_to_string(out.join(STAMP)).is_ok_and(|s| s == stamp) && out.join("dataset.json").exists() {
+        if !cli.force
+            && std::fs::read_to_string(out.join(STAMP)).is_ok_and(|s| s == stamp)
+            && out.join("dataset.json").exists()
+        {
             eprintln!("rp-synth: {} is up to date (preset {name})", out.display());
             return Ok(());
         }
         let parent = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
         std::fs::create_dir_all(parent).with_context(|| format!("{}: cannot create", parent.display()))?;
-        let tmp = parent.join(format!(".{}.tmp-{}", out.file_name().and_then(|n| n.to_str()).unwrap_or("dataset"), std::process::id()));
+        let tmp = parent.join(format!(
+            ".{}.tmp-{}",
+            out.file_name().and_then(|n| n.to_str()).unwrap_or("dataset"),
+            std::process::id()
+        ));
         let _ = std::fs::remove_dir_all(&tmp);
         let t0 = std::time::Instant::now();
         let summary = rp_dataset::generate_to_dir(preset, &tmp).with_context(|| format!("generating preset {name}"))?;

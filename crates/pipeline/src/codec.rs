@@ -31,13 +31,23 @@ pub fn intrinsics(width: i64, height: i64, fx: f64, fy: f64, cx: f64, cy: f64) -
 }
 
 /// Loads a grid artifact of a declared input.
-pub fn load_grid<T: Element>(ctx: &rp_runner::ItemCtx<'_>, stage: &str, item: &str, name: &str) -> anyhow::Result<Grid<T>> {
+pub fn load_grid<T: Element>(
+    ctx: &rp_runner::ItemCtx<'_>,
+    stage: &str,
+    item: &str,
+    name: &str,
+) -> anyhow::Result<Grid<T>> {
     let a = ctx.load::<T>(stage, item, name)?;
     grid_from_array(a).with_context(|| format!("artifact '{name}' of {stage}/{item}"))
 }
 
 /// Loads a grid artifact of a head.
-pub fn load_head_grid<T: Element>(store: &rp_store::Store, stage: &str, item: &str, name: &str) -> anyhow::Result<Grid<T>> {
+pub fn load_head_grid<T: Element>(
+    store: &rp_store::Store,
+    stage: &str,
+    item: &str,
+    name: &str,
+) -> anyhow::Result<Grid<T>> {
     let a = store.load_head::<T>(stage, item, name)?;
     grid_from_array(a).with_context(|| format!("artifact '{name}' of {stage}/{item}"))
 }

@@ -76,7 +76,10 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
     anyhow::ensure!(!test.is_empty(), "no test query with a reference pose and candidates to evaluate");
     let mut w = WorkItem::new(ITEM, ());
     for q in &test {
-        w = w.input(stage::SCORE, q.as_str()).input(stage::IMPORT, query_key(q)).input(stage::IMPORT, candidates_key(q));
+        w = w
+            .input(stage::SCORE, q.as_str())
+            .input(stage::IMPORT, query_key(q))
+            .input(stage::IMPORT, candidates_key(q));
     }
     let items = vec![w];
     let ecfg = &ctx.cfg.eval;
@@ -87,7 +90,8 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
             scores.extend(ictx.records::<ScoreRow>(stage::SCORE, q)?);
         }
         let best = top1(&scores);
-        let gt: GroundTruth = test.iter().map(|q| ((*q).clone(), cat.queries[*q].gt_camera_from_world.unwrap())).collect();
+        let gt: GroundTruth =
+            test.iter().map(|q| ((*q).clone(), cat.queries[*q].gt_camera_from_world.unwrap())).collect();
         let mut choices = Vec::new();
         for (m, mode, _) in &rows_spec {
             let id = method_id(m, mode);
@@ -108,12 +112,24 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
             rows_spec.iter().map(|(m, mode, section)| RowSpec::new(&method_id(m, mode), section).label(m)).collect();
         rows.push(RowSpec::new("Oracle", "oracle").label("Oracle (upper bound)").oracle(true));
         let table = rp_eval::build_table(&evaluation, &rows)?;
-        let names: Vec<String> = rows_spec.iter().map(|(m, mode, _)| method_id(m, mode)).chain(["Oracle".to_string()]).collect();
+        let names: Vec<String> =
+            rows_spec.iter().map(|(m, mode, _)| method_id(m, mode)).chain(["Oracle".to_string()]).collect();
         let name_refs: Vec<&str> = names.iter().map(String::as_str).collect();
-        let curves = rp_eval::accuracy_curves(&evaluation, &name_refs, ecfg.curve_max_rotation_deg, ecfg.curve_max_distance_m, CURVE_STEPS)?;
+        let curves = rp_eval::accuracy_curves(
+            &evaluation,
+            &name_refs,
+            ecfg.curve_max_rotation_deg,
+            ecfg.curve_max_distance_m,
+            CURVE_STEPS,
+        )?;
         let png = rp_eval::accuracy_plot(&curves, ecfg.curve_max_rotation_deg)?;
-        let sub_choices: Vec<MethodChoice> = choices.iter().filter(|c| c.method == ecfg.submission_method).cloned().collect();
-        anyhow::ensure!(!sub_choices.is_empty(), "[eval] submission_method '{}' is not a method of the table", ecfg.submission_method);
+        let sub_choices: Vec<MethodChoice> =
+            choices.iter().filter(|c| c.method == ecfg.submission_method).cloned().collect();
+        anyhow::ensure!(
+            !sub_choices.is_empty(),
+            "[eval] submission_method '{}' is not a method of the table",
+            ecfg.submission_method
+        );
         let submission = rp_eval::submission(&sub_choices)?;
 
         let mut out = Output::new();

@@ -149,7 +149,15 @@ pub fn run(ctx: &Ctx<'_>, source: &dyn Source) -> anyhow::Result<rp_runner::RunR
     for (q, cands) in by_query {
         let text: String = cands
             .iter()
-            .map(|c| format!("{} {} {:?} {:?}\n", c.rank, c.db_image, c.camera_from_world.as_ref().map(pose_cols), c.score.to_bits()))
+            .map(|c| {
+                format!(
+                    "{} {} {:?} {:?}\n",
+                    c.rank,
+                    c.db_image,
+                    c.camera_from_world.as_ref().map(pose_cols),
+                    c.score.to_bits()
+                )
+            })
             .collect();
         items.push(WorkItem::new(candidates_key(&q), Entity::Candidates(cands)).extra("content", text.into_bytes()));
     }

@@ -14,7 +14,10 @@ use crate::{Ctx, stage};
 
 /// One line per stage: heads, last run and its outcome.
 pub fn stages(store: &Store) -> anyhow::Result<String> {
-    let mut s = format!("{:<10} {:>7}  {:<9} {:>8} {:>8} {:>8}  last run\n", "stage", "items", "status", "computed", "cached", "skipped");
+    let mut s = format!(
+        "{:<10} {:>7}  {:<9} {:>8} {:>8} {:>8}  last run\n",
+        "stage", "items", "status", "computed", "cached", "skipped"
+    );
     let have: std::collections::BTreeMap<String, usize> = store.stages()?.into_iter().collect();
     for name in stage::ALL {
         let last = store.runs(Some(name), 1)?.into_iter().next();
@@ -107,7 +110,15 @@ pub fn show(store: &Store, stage_name: &str, item: &str) -> anyhow::Result<Strin
     writeln!(s, "  config hash  {} (code version {})", head.config_hash, head.code_version)?;
     writeln!(s, "  artifacts:")?;
     for a in store.artifacts(&head.fingerprint)? {
-        writeln!(s, "    {:<22} {:<4} {:<16} {:>10} bytes  {}", a.name, a.dtype, format!("{:?}", a.shape), a.bytes, store.blob_path(&a.blob).display())?;
+        writeln!(
+            s,
+            "    {:<22} {:<4} {:<16} {:>10} bytes  {}",
+            a.name,
+            a.dtype,
+            format!("{:?}", a.shape),
+            a.bytes,
+            store.blob_path(&a.blob).display()
+        )?;
     }
     writeln!(s, "  inputs:")?;
     for (st, it, fp) in store.lineage(&head.fingerprint)? {
@@ -176,7 +187,8 @@ fn hsl(h: f64, s: f64, l: f64) -> [u8; 3] {
 
 /// A perceptual-ish colour map (dark blue → yellow) for depth; NaN black.
 fn depth_colour(t: f64) -> [u8; 3] {
-    const STOPS: [[f64; 3]; 5] = [[68.0, 1.0, 84.0], [59.0, 82.0, 139.0], [33.0, 145.0, 140.0], [94.0, 201.0, 98.0], [253.0, 231.0, 37.0]];
+    const STOPS: [[f64; 3]; 5] =
+        [[68.0, 1.0, 84.0], [59.0, 82.0, 139.0], [33.0, 145.0, 140.0], [94.0, 201.0, 98.0], [253.0, 231.0, 37.0]];
     let t = t.clamp(0.0, 1.0) * (STOPS.len() - 1) as f64;
     let i = (t as usize).min(STOPS.len() - 2);
     let f = t - i as f64;
@@ -204,7 +216,11 @@ fn kind_of(name: &str, raw: &RawArray) -> &'static str {
 
 /// Converts an image-like artifact into RGB pixels.
 pub fn to_rgb(name: &str, raw: RawArray) -> anyhow::Result<Grid<u8>> {
-    anyhow::ensure!(raw.shape.len() == 2 || raw.shape.len() == 3, "artifact '{name}' has shape {:?}, not an image", raw.shape);
+    anyhow::ensure!(
+        raw.shape.len() == 2 || raw.shape.len() == 3,
+        "artifact '{name}' has shape {:?}, not an image",
+        raw.shape
+    );
     let (h, w) = (raw.shape[0], raw.shape[1]);
     let kind = kind_of(name, &raw);
     let mut out = Grid::filled(w, h, 3, 0u8);
@@ -225,7 +241,9 @@ pub fn to_rgb(name: &str, raw: RawArray) -> anyhow::Result<Grid<u8>> {
         }
         "labels" => {
             let ids: Vec<u32> = match raw.dtype {
-                DType::U16 => raw.into_array::<u16>().map_err(anyhow::Error::msg)?.data.into_iter().map(u32::from).collect(),
+                DType::U16 => {
+                    raw.into_array::<u16>().map_err(anyhow::Error::msg)?.data.into_iter().map(u32::from).collect()
+                }
                 _ => raw.bytes.iter().map(|&v| v as u32).collect(),
             };
             for (i, id) in ids.into_iter().enumerate() {
@@ -239,7 +257,13 @@ pub fn to_rgb(name: &str, raw: RawArray) -> anyhow::Result<Grid<u8>> {
         }
         "depth" | "range" | "scalar" => {
             let vals: Vec<f32> = match kind {
-                "depth" => raw.into_array::<u16>().map_err(anyhow::Error::msg)?.data.iter().map(|&d| if d == 0 { f32::NAN } else { d as f32 / 1000.0 }).collect(),
+                "depth" => raw
+                    .into_array::<u16>()
+                    .map_err(anyhow::Error::msg)?
+                    .data
+                    .iter()
+                    .map(|&d| if d == 0 { f32::NAN } else { d as f32 / 1000.0 })
+                    .collect(),
                 "range" => raw
                     .into_array::<f32>()
                     .map_err(anyhow::Error::msg)?

@@ -124,7 +124,12 @@ pub fn report(r: &RunReport) {
 }
 
 /// Runs (or, in plan mode, plans) a stage's items through the runner.
-pub fn exec<T, F>(ctx: &Ctx<'_>, spec: &StageSpec, items: &[rp_runner::WorkItem<T>], compute: F) -> anyhow::Result<RunReport>
+pub fn exec<T, F>(
+    ctx: &Ctx<'_>,
+    spec: &StageSpec,
+    items: &[rp_runner::WorkItem<T>],
+    compute: F,
+) -> anyhow::Result<RunReport>
 where
     T: Sync,
     F: Fn(&T, &rp_runner::ItemCtx<'_>) -> anyhow::Result<rp_runner::Outcome> + Sync,

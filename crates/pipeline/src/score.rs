@@ -28,7 +28,9 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
     let mut items = Vec::new();
     for (q, cands) in &cat.candidates {
         let info = cat.queries.get(q).ok_or_else(|| anyhow::anyhow!("candidates name unknown query {q}"))?;
-        let mut w = WorkItem::new(q.clone(), q.clone()).input(stage::IMPORT, query_key(q)).input(stage::IMPORT, candidates_key(q));
+        let mut w = WorkItem::new(q.clone(), q.clone())
+            .input(stage::IMPORT, query_key(q))
+            .input(stage::IMPORT, candidates_key(q));
         if info.row.has_labels == 1 {
             w = w.input(stage::SEMANTICS, query_key(q));
         }
@@ -50,7 +52,8 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
         let qk = query_key(q);
         let rgb: Grid<u8> = load_grid(ictx, stage::IMPORT, &qk, "rgb")?;
         let gray = rp_score::rgb_to_gray(&rgb);
-        let labels: Option<Grid<u16>> = (info.row.has_labels == 1).then(|| load_grid(ictx, stage::IMPORT, &qk, "labels")).transpose()?;
+        let labels: Option<Grid<u16>> =
+            (info.row.has_labels == 1).then(|| load_grid(ictx, stage::IMPORT, &qk, "labels")).transpose()?;
         let normals: Option<Grid<f32>> =
             (info.row.has_normals == 1).then(|| load_grid(ictx, stage::IMPORT, &qk, "normals")).transpose()?;
         let keep: Option<Vec<bool>> = (info.row.has_labels == 1)
@@ -64,8 +67,11 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
             labels: labels.as_ref(),
             keep: keep.as_deref(),
         };
-        let once =
-            if scfg.query_descriptors == QueryDescriptors::PerQuery { Some(rp_score::query_descriptors_once(&qv, dsift)?) } else { None };
+        let once = if scfg.query_descriptors == QueryDescriptors::PerQuery {
+            Some(rp_score::query_descriptors_once(&qv, dsift)?)
+        } else {
+            None
+        };
         let mut out = Output::new();
         let mut rows = Vec::new();
         for c in &cat.candidates[q] {
@@ -102,7 +108,10 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
                 }
                 if let Some(m) = maps {
                     let p = format!("{:02}.{mode}", c.row.rank);
-                    out = out.grid(&format!("{p}.sd"), &m.descriptor).grid(&format!("{p}.cosine"), &m.cosine).grid(&format!("{p}.sn"), &m.normal);
+                    out = out
+                        .grid(&format!("{p}.sd"), &m.descriptor)
+                        .grid(&format!("{p}.cosine"), &m.cosine)
+                        .grid(&format!("{p}.sn"), &m.normal);
                 }
             }
         }

@@ -36,7 +36,8 @@ enum Item {
 /// Loads the superclass table named by the config.
 pub fn table(ctx: &Ctx<'_>) -> anyhow::Result<(SuperclassTable, Vec<u8>)> {
     let path = std::path::Path::new(&ctx.cfg.semantics.superclass_csv);
-    let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read the superclass mapping", path.display()))?;
+    let bytes =
+        std::fs::read(path).with_context(|| format!("{}: cannot read the superclass mapping", path.display()))?;
     Ok((SuperclassTable::from_file(path)?, bytes))
 }
 
@@ -48,16 +49,23 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
     let mut items = Vec::new();
     for (q, info) in &cat.queries {
         if info.row.has_labels == 1 {
-            items.push(WorkItem::new(query_key(q), Item::Query).input(stage::IMPORT, query_key(q)).extra("superclasses", csv.clone()));
+            items.push(
+                WorkItem::new(query_key(q), Item::Query)
+                    .input(stage::IMPORT, query_key(q))
+                    .extra("superclasses", csv.clone()),
+            );
         }
     }
     for (d, info) in &cat.dbs {
         if info.row.has_labels == 1 {
-            items.push(WorkItem::new(db_key(d), Item::Db).input(stage::IMPORT, db_key(d)).extra("superclasses", csv.clone()));
+            items.push(
+                WorkItem::new(db_key(d), Item::Db).input(stage::IMPORT, db_key(d)).extra("superclasses", csv.clone()),
+            );
         }
     }
     for s in cat.scans.keys() {
-        let dbs: Vec<String> = cat.dbs_of_scan(s).into_iter().filter(|d| d.row.has_labels == 1).map(|d| d.row.name.clone()).collect();
+        let dbs: Vec<String> =
+            cat.dbs_of_scan(s).into_iter().filter(|d| d.row.has_labels == 1).map(|d| d.row.name.clone()).collect();
         let mut w = WorkItem::new(scan_key(s), Item::Scan(dbs.clone())).input(stage::IMPORT, scan_key(s));
         for d in &dbs {
             w = w.input(stage::IMPORT, db_key(d));

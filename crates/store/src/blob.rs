@@ -170,7 +170,13 @@ pub fn blob_path(blob_dir: &Path, hash_hex: &str) -> PathBuf {
 
 /// Writes a blob into `blob_dir` (if not already there) through a temporary file in `tmp_dir`,
 /// synced when `sync` is set, and then renamed into place. Returns the hex hash.
-pub fn write_blob(blob_dir: &Path, tmp_dir: &Path, raw: &RawArray, level: i32, sync: bool) -> Result<String, StoreError> {
+pub fn write_blob(
+    blob_dir: &Path,
+    tmp_dir: &Path,
+    raw: &RawArray,
+    level: i32,
+    sync: bool,
+) -> Result<String, StoreError> {
     if raw.shape.len() > MAX_DIMS {
         return Err(StoreError::Invalid(format!("blob has {} dimensions, at most {MAX_DIMS}", raw.shape.len())));
     }
