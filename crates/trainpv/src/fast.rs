@@ -1,6 +1,6 @@
 //! Fast CPU path of the ScoreNet: hand-written f32 forward and backward (im2col + `matrixmultiply` GEMM), Adam.
 //!
-//! Same network, same maths as the candle [`ScoreNet`](crate::model::ScoreNet) (which stays the
+//! Same network, same maths as the candle [`ScoreNet`] (which stays the
 //! reference): `layers` k×k convolutions with stride 1, zero padding k/2 and bias, each followed by
 //! a ReLU (the last optionally not), then the (optionally masked) mean over all pixels. The loss is
 //! the TrainPV cross-entropy; its gradient `softmax(s) − p` is propagated back through the net by hand.

@@ -3,6 +3,10 @@
 //! A pure library: arrays in, arrays out. The only file access is
 //! [`ResNet18Conv4::from_safetensors_file`]; trained models (de)serialise to
 //! bytes with [`TrainedModel::to_safetensors_bytes`] / [`TrainedModel::from_safetensors_bytes`].
+//!
+//! The score network trains and scores on the hand-written f32 path of [`fast`] by default
+//! ([`TrainConfig::backend`]); the candle [`ScoreNet`] is the reference it is tested against, and both
+//! read and write the same weights.
 
 pub mod config;
 pub mod error;

@@ -137,3 +137,27 @@ pub fn cosine_similarity_map(
     }
     Ok(out)
 }
+
+#[cfg(test)]
+mod pool_tests {
+    use super::*;
+
+    #[test]
+    fn avg_pooled_uses_masked_values_and_clips_partial_blocks() {
+        // 3×3, factor 2 → 2×2 blocks of 4, 2, 2 and 1 pixels.
+        let v = vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0];
+        let valid = vec![true, false, true, true, true, false, false, false, false];
+        let m = SimilarityMap::new(3, 3, v.clone(), Some(valid)).unwrap();
+        let p = m.avg_pooled(2).unwrap();
+        assert_eq!((p.height, p.width), (2, 2));
+        // Block (0,0): 1, 0 (invalid), 4, 5 → 2.5; (0,1): 3, 0 → 1.5; (1,0): 0, 0 → 0; (1,1): 0.
+        assert_eq!(p.values, vec![2.5, 1.5, 0.0, 0.0]);
+        assert_eq!(p.valid, Some(vec![true, true, false, false]));
+        let plain = SimilarityMap::new(3, 3, v, None).unwrap();
+        assert_eq!(plain.avg_pooled(2).unwrap().values, vec![3.0, 4.5, 7.5, 9.0]);
+        assert_eq!(plain.avg_pooled(1).unwrap(), plain);
+        assert!(plain.avg_pooled(0).is_err());
+        let one = plain.avg_pooled(5).unwrap();
+        assert_eq!((one.height, one.width, one.values[0]), (1, 1, 5.0));
+    }
+}
