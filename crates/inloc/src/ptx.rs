@@ -181,6 +181,103 @@ fn decode(ty: u32, b: &[u8], big: bool) -> f64 {
     }
 }
 
+/// Scanner columns transposed at a time (a tile of `TILE_COLS × rows` values stays in cache).
+const TILE_COLS: usize = 32;
+
+/// Stores the values of one cell (column `k` of `A`) into the xyz or rgb grid.
+struct ColumnSink<'a> {
+    grid: GridShape,
+    k: usize,
+    xyz: &'a mut [f32],
+    rgb: &'a mut [u8],
+    /// File index of the next value.
+    next: usize,
+    /// Column-major only: values of whole scanner columns not yet written.
+    tile: Vec<f32>,
+    /// Values per full tile; 0 = not tiled.
+    tile_len: usize,
+    tile_first_col: usize,
+}
+
+impl<'a> ColumnSink<'a> {
+    fn new(grid: GridShape, k: usize, xyz: &'a mut [f32], rgb: &'a mut [u8]) -> Self {
+        let tiled = grid.order == PointOrder::ColumnMajor && grid.rows > 1 && grid.cols > 1 && k != 3;
+        let tile_len = if tiled { TILE_COLS * grid.rows } else { 0 };
+        ColumnSink { grid, k, xyz, rgb, next: 0, tile: Vec::with_capacity(tile_len), tile_len, tile_first_col: 0 }
+    }
+
+    #[inline]
+    fn value(k: usize, v: f64) -> f32 {
+        if k < 3 {
+            v as f32
+        } else if v.is_nan() {
+            0.0
+        } else {
+            v.round().clamp(0.0, 255.0) as f32
+        }
+    }
+
+    #[inline]
+    fn store(&mut self, p: usize, v: f32) {
+        // Indices are in range: the grid holds exactly n points and n values are pushed.
+        match self.k {
+            0..=2 => {
+                if let Some(d) = self.xyz.get_mut(p * 3 + self.k) {
+                    *d = v;
+                }
+            }
+            3 => {}
+            _ => {
+                if let Some(d) = self.rgb.get_mut(p * 3 + self.k - 4) {
+                    *d = v as u8;
+                }
+            }
+        }
+    }
+
+    #[inline]
+    fn push(&mut self, v: f64) {
+        if self.k == 3 {
+            return;
+        }
+        let v = Self::value(self.k, v);
+        if self.tile_len == 0 {
+            let (rows, cols) = (self.grid.rows, self.grid.cols);
+            let p = match self.grid.order {
+                PointOrder::RowMajor => self.next,
+                PointOrder::ColumnMajor => (self.next % rows) * cols + self.next / rows,
+            };
+            self.store(p, v);
+        } else {
+            self.tile.push(v);
+            if self.tile.len() == self.tile_len {
+                self.flush();
+            }
+        }
+        self.next += 1;
+    }
+
+    fn flush(&mut self) {
+        let (rows, cols) = (self.grid.rows, self.grid.cols);
+        let ncols = self.tile.len() / rows;
+        let tile = std::mem::take(&mut self.tile);
+        for r in 0..rows {
+            for b in 0..ncols {
+                self.store(r * cols + self.tile_first_col + b, tile[b * rows + r]);
+            }
+        }
+        self.tile_first_col += ncols;
+        self.tile = tile;
+        self.tile.clear();
+    }
+
+    fn finish(mut self) {
+        if !self.tile.is_empty() {
+            self.flush();
+        }
+    }
+}
+
 /// Reads variable `variable` (InLoc: `A`) of a `*.ptx.mat` into xyz/rgb grids of `shape`
 /// (`None`: one row of N points). NaN or (0, 0, 0) coordinates become NaN (no return).
 pub fn read_ptx(path: &Path, variable: &str, shape: Option<GridShape>) -> Result<PtxScan> {
@@ -279,22 +376,16 @@ pub fn read_ptx(path: &Path, variable: &str, shape: Option<GridShape>) -> Result
                 k + 1
             )));
         }
-        let (rows, cols) = (grid.rows, grid.cols);
-        let dest = |i: usize| match grid.order {
-            PointOrder::RowMajor => i,
-            PointOrder::ColumnMajor => (i % rows) * cols + i / rows,
-        };
-        let mut store = |i: usize, v: f64| match k {
-            0..=2 => xyz[dest(i) * 3 + k] = v as f32,
-            3 => {}
-            _ => rgb[dest(i) * 3 + k - 4] = if v.is_nan() { 0 } else { v.round().clamp(0.0, 255.0) as u8 },
-        };
+        // Values arrive in file order; column-major files are transposed through a tile of
+        // whole scanner columns so that the writes into the row-major grid stay sequential.
+        let mut sink = ColumnSink::new(grid, k, &mut xyz, &mut rgb);
         if small {
             let mut b = [0u8; 4];
             s.read_exact(&mut b)?;
-            for (i, c) in b[..dbytes as usize].chunks_exact(size).enumerate() {
-                store(i, decode(dty, c, big));
+            for c in b[..dbytes as usize].chunks_exact(size) {
+                sink.push(decode(dty, c, big));
             }
+            sink.finish();
             continue;
         }
         let per_chunk = CHUNK_BYTES / size;
@@ -303,18 +394,20 @@ pub fn read_ptx(path: &Path, variable: &str, shape: Option<GridShape>) -> Result
             let m = per_chunk.min(n - i);
             let bytes = &mut buf[..m * size];
             s.read_exact(bytes)?;
-            if dty == MI_DOUBLE && !big && k < 3 {
-                for (j, c) in bytes.chunks_exact(8).enumerate() {
-                    let v = f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]);
-                    store(i + j, v);
+            if k == 3 {
+                // intensity: not part of a Scan record
+            } else if dty == MI_DOUBLE && !big {
+                for c in bytes.chunks_exact(8) {
+                    sink.push(f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]));
                 }
-            } else if k != 3 {
-                for (j, c) in bytes.chunks_exact(size).enumerate() {
-                    store(i + j, decode(dty, c, big));
+            } else {
+                for c in bytes.chunks_exact(size) {
+                    sink.push(decode(dty, c, big));
                 }
             }
             i += m;
         }
+        sink.finish();
         let padded = pad8(dbytes as u64) - dbytes as u64;
         if k + 1 < PTX_COLUMNS {
             s.skip(padded)?;
@@ -501,22 +594,22 @@ mod tests {
     #[test]
     fn round_trip_orders_and_compression() {
         let dir = tempfile::tempdir().unwrap();
-        let (xyz, rgb) = grids(5, 7);
-        for level in [None, Some(1), Some(6)] {
+        for (rows, cols, level) in [(5, 7, None), (5, 7, Some(1)), (5, 7, Some(6)), (3, 70, None), (1, 9, None)] {
+            let (xyz, rgb) = grids(rows, cols);
             for order in [PointOrder::ColumnMajor, PointOrder::RowMajor] {
                 let p = dir.path().join("s.ptx.mat");
                 write_ptx(&p, "A", &xyz, &rgb, &PtxWriteOptions { compression_level: level, order }).unwrap();
-                let back = read_ptx(&p, "A", Some(GridShape { rows: 5, cols: 7, order })).unwrap();
+                let back = read_ptx(&p, "A", Some(GridShape { rows, cols, order })).unwrap();
                 assert_eq!(back.rgb, rgb);
                 assert_eq!(back.xyz.shape(), xyz.shape());
                 for (a, b) in back.xyz.data.iter().zip(&xyz.data) {
                     assert!(a == b || (a.is_nan() && b.is_nan()));
                 }
                 // Read by rp-mat too: the file is a valid MAT file.
-                let cols = rp_mat::read_cell_columns_as_f32(&p, "A").unwrap();
-                assert_eq!(cols.len(), 7);
+                let columns = rp_mat::read_cell_columns_as_f32(&p, "A").unwrap();
+                assert_eq!(columns.len(), 7);
                 let flat = read_ptx(&p, "A", None).unwrap();
-                assert_eq!((flat.xyz.height, flat.xyz.width), (1, 35));
+                assert_eq!((flat.xyz.height, flat.xyz.width), (1, rows * cols));
             }
         }
     }
