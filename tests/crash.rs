@@ -85,7 +85,12 @@ fn check_store(cache: &Path, context: &str) -> usize {
         assert_eq!(rows[0].query, it.item, "{context}");
     }
     let heads = store.heads(STAGE).unwrap();
-    assert!(heads.len() <= ITEMS && heads.len() == items.len(), "{context}: {} heads, {} items", heads.len(), items.len());
+    assert!(
+        heads.len() <= ITEMS && heads.len() == items.len(),
+        "{context}: {} heads, {} items",
+        heads.len(),
+        items.len()
+    );
     heads.len()
 }
 

@@ -54,7 +54,14 @@ impl Out {
 
     /// Panics (showing the output) unless the binary exited 0.
     pub fn assert_ok(&self) -> &Self {
-        assert!(self.success(), "{} failed ({:?}):\nstdout:\n{}\nstderr:\n{}", self.what, self.code, self.stdout, self.stderr);
+        assert!(
+            self.success(),
+            "{} failed ({:?}):\nstdout:\n{}\nstderr:\n{}",
+            self.what,
+            self.code,
+            self.stdout,
+            self.stderr
+        );
         self
     }
 
@@ -177,7 +184,8 @@ pub fn copy_dir(src: &Path, dst: &Path) {
         if e.file_type().unwrap().is_dir() {
             copy_dir(&e.path(), &to);
         } else {
-            std::fs::copy(e.path(), &to).unwrap_or_else(|err| panic!("{} -> {}: {err}", e.path().display(), to.display()));
+            std::fs::copy(e.path(), &to)
+                .unwrap_or_else(|err| panic!("{} -> {}: {err}", e.path().display(), to.display()));
         }
     }
 }
@@ -231,7 +239,11 @@ pub fn png_info(path: &Path) -> (u32, u32, u8) {
         assert_eq!(crc32(&b[off + 4..off + 8 + len]), crc, "{}: bad CRC of chunk {kind}", path.display());
         if kind == "IHDR" {
             let d = &b[off + 8..off + 8 + len];
-            ihdr = Some((u32::from_be_bytes(d[0..4].try_into().unwrap()), u32::from_be_bytes(d[4..8].try_into().unwrap()), d[9]));
+            ihdr = Some((
+                u32::from_be_bytes(d[0..4].try_into().unwrap()),
+                u32::from_be_bytes(d[4..8].try_into().unwrap()),
+                d[9],
+            ));
         }
         chunks.push(kind);
         off += 12 + len;

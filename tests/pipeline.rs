@@ -1,0 +1,473 @@
+//! The whole pipeline on the tiny preset through the binaries, as a user runs it: outputs,
+//! reruns that compute nothing, incremental reruns after a config edit, determinism across
+//! thread counts, and the inspection commands.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use common::{CONFIG, Out, png_info, stage, summary, tiny_dataset};
+
+/// `(binary, stage name)` in pipeline order.
+const STAGES: [(&str, &str); 7] = [
+    ("rp-import", "import"),
+    ("rp-normals", "normals"),
+    ("rp-semantics", "semantics"),
+    ("rp-scangraph", "scangraph"),
+    ("rp-render", "render"),
+    ("rp-score", "score"),
+    ("rp-eval", "eval"),
+];
+
+const SCORES_SQL: &str = "SELECT query, rank, db_image, method, mode, value, valid_fraction FROM current_scores ORDER BY query, rank, method, mode";
+
+/// Runs every stage in order; import reads the tiny dataset, eval writes into `out`.
+fn run_all(config: &Path, cache: &Path, out: &Path, threads: Option<usize>) -> Vec<(&'static str, Out)> {
+    let ds = tiny_dataset().display().to_string();
+    let out_s = out.display().to_string();
+    let t = threads.map(|t| t.to_string());
+    STAGES
+        .iter()
+        .map(|(bin, name)| {
+            let mut extra: Vec<&str> = Vec::new();
+            if let Some(t) = &t {
+                extra.extend(["--threads", t.as_str()]);
+            }
+            match *name {
+                "import" => extra.extend(["--dataset", ds.as_str()]),
+                "eval" => extra.extend(["--out", out_s.as_str()]),
+                _ => {}
+            }
+            let o = stage(bin, config, cache, &extra);
+            o.assert_ok();
+            (*name, o)
+        })
+        .collect()
+}
+
+fn inspect(cache: &Path, args: &[&str]) -> Out {
+    stage("rp-inspect", Path::new(CONFIG), cache, args)
+}
+
+fn scores(cache: &Path) -> String {
+    let o = inspect(cache, &["sql", SCORES_SQL]);
+    o.assert_ok();
+    o.stdout
+}
+
+/// The pipeline run once with `--threads 2` into a cache every test may read (never write).
+struct Baseline {
+    cache: PathBuf,
+    out: PathBuf,
+    runs: Vec<(&'static str, Out)>,
+    table: String,
+    scores: String,
+}
+
+fn baseline() -> &'static Baseline {
+    static B: OnceLock<Baseline> = OnceLock::new();
+    B.get_or_init(|| {
+        let dir = common::process_dir("pipeline");
+        let (cache, out) = (dir.join("cache"), dir.join("out"));
+        let runs = run_all(Path::new(CONFIG), &cache, &out, Some(2));
+        let table = runs.last().unwrap().1.stdout.clone();
+        let scores = scores(&cache);
+        Baseline { cache, out, runs, table, scores }
+    })
+}
+
+fn manifest() -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(tiny_dataset().join("dataset.json")).unwrap()).unwrap()
+}
+
+fn test_queries() -> Vec<String> {
+    manifest()["queries"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|q| q["split"] == "test")
+        .map(|q| q["name"].as_str().unwrap().to_string())
+        .collect()
+}
+
+fn candidate_lines() -> usize {
+    std::fs::read_to_string(tiny_dataset().join("candidates.txt"))
+        .unwrap()
+        .lines()
+        .filter(|l| !l.trim().is_empty() && !l.starts_with('#'))
+        .count()
+}
+
+#[test]
+fn every_stage_runs_and_eval_writes_its_files() {
+    let b = baseline();
+    let m = manifest();
+    let n = |k: &str| m[k].as_array().unwrap().len();
+    let (scans, dbs, queries) = (n("scans"), n("db_images"), n("queries"));
+    for (name, o) in &b.runs {
+        let s = summary(&o.stderr, name);
+        assert!(s.items > 0 && s.computed > 0, "{name}: {}", o.stderr);
+        assert_eq!(s.cached, 0, "{name} in a fresh cache: {}", o.stderr);
+        assert_eq!(s.computed + s.skipped, s.items, "{name}: {}", o.stderr);
+        assert!(s.reasons.contains("new item"), "{name}: {}", o.stderr);
+    }
+    let items = |name: &str| summary(&b.runs.iter().find(|(n, _)| *n == name).unwrap().1.stderr, name).items;
+    assert_eq!(items("import"), scans + dbs + queries + queries, "one item per scan, db image, query, candidate list");
+    assert_eq!(items("normals"), scans + dbs);
+    assert_eq!(items("render"), candidate_lines());
+    assert_eq!(items("score"), queries);
+    assert_eq!(items("eval"), 1);
+
+    for f in ["table.txt", "table.md", "table.csv", "curves.png", "errors.csv", "submission.txt"] {
+        let p = b.out.join(f);
+        assert!(p.is_file() && std::fs::metadata(&p).unwrap().len() > 0, "{} missing or empty", p.display());
+    }
+    let txt = std::fs::read_to_string(b.out.join("table.txt")).unwrap();
+    assert_eq!(b.table.trim_end(), txt.trim_end(), "printed table differs from table.txt");
+    for method in ["DensePE", "DensePV", "PSC", "DensePV+S", "DenseNV", "DensePNV+S", "Oracle"] {
+        assert!(txt.contains(method), "table.txt lacks {method}:\n{txt}");
+    }
+    let md = std::fs::read_to_string(b.out.join("table.md")).unwrap();
+    assert!(md.lines().filter(|l| l.starts_with('|')).count() >= 10, "table.md:\n{md}");
+    let csv = std::fs::read_to_string(b.out.join("table.csv")).unwrap();
+    let widths: Vec<usize> = csv.lines().map(|l| l.split(',').count()).collect();
+    assert!(widths.len() >= 10 && widths.iter().all(|w| *w == widths[0] && *w >= 5), "table.csv:\n{csv}");
+
+    let (w, h, _) = png_info(&b.out.join("curves.png"));
+    assert!(w >= 200 && h >= 150, "curves.png is {w}x{h}");
+
+    let tests = test_queries();
+    assert!(!tests.is_empty());
+    let errors = std::fs::read_to_string(b.out.join("errors.csv")).unwrap();
+    let mut lines = errors.lines();
+    assert_eq!(lines.next(), Some("method,query,rank,db_image,position_error_m,orientation_error_deg"));
+    let rows: Vec<&str> = lines.collect();
+    // 15 table rows + the oracle, one line per test query each.
+    assert_eq!(rows.len(), 16 * tests.len(), "errors.csv:\n{errors}");
+
+    let sub = std::fs::read_to_string(b.out.join("submission.txt")).unwrap();
+    let sub_lines: Vec<&str> = sub.lines().collect();
+    assert_eq!(sub_lines.len(), tests.len(), "submission.txt:\n{sub}");
+    let mut named: Vec<String> = Vec::new();
+    for l in &sub_lines {
+        let fields: Vec<&str> = l.split_whitespace().collect();
+        assert_eq!(fields.len(), 8, "submission line '{l}'");
+        for f in &fields[1..] {
+            f.parse::<f64>().unwrap_or_else(|_| panic!("submission field '{f}' in '{l}'"));
+        }
+        let q: Vec<f64> = fields[1..5].iter().map(|f| f.parse().unwrap()).collect();
+        let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+        assert!((norm - 1.0).abs() < 1e-6, "quaternion of '{l}' is not unit");
+        named.push(fields[0].to_string());
+    }
+    named.sort();
+    let mut want = tests.clone();
+    want.sort();
+    assert_eq!(named, want);
+}
+
+#[test]
+fn a_second_run_computes_nothing_and_prints_the_same_table() {
+    let b = baseline();
+    let dir = tempfile::tempdir().unwrap();
+    let cache = dir.path().join("cache");
+    common::copy_dir(&b.cache, &cache);
+    let runs = run_all(Path::new(CONFIG), &cache, &dir.path().join("out"), None);
+    for (name, o) in &runs {
+        let s = summary(&o.stderr, name);
+        assert_eq!(s.computed, 0, "{name} recomputed: {}", o.stderr);
+        let first = summary(&b.runs.iter().find(|(n, _)| n == name).unwrap().1.stderr, name);
+        assert_eq!(
+            (s.items, s.cached, s.skipped),
+            (first.items, first.computed, first.skipped),
+            "{name}: {}",
+            o.stderr
+        );
+    }
+    assert_eq!(runs.last().unwrap().1.stdout, b.table, "second run printed another table");
+    for f in ["table.txt", "table.md", "table.csv", "curves.png", "errors.csv", "submission.txt"] {
+        assert_eq!(
+            std::fs::read(dir.path().join("out").join(f)).unwrap(),
+            std::fs::read(b.out.join(f)).unwrap(),
+            "{f} differs on the second run"
+        );
+    }
+}
+
+/// A copy of pipeline.toml with one [normals] number changed.
+fn edited_config(dir: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(CONFIG).unwrap();
+    let old = "max_neighbor_distance_m = 0.1\n";
+    assert_eq!(text.matches(old).count(), 1, "pipeline.toml no longer has '{old}'");
+    let path = dir.join("pipeline-edited.toml");
+    std::fs::write(&path, text.replace(old, "max_neighbor_distance_m = 0.12\n")).unwrap();
+    path
+}
+
+#[test]
+fn editing_a_normals_number_reruns_normals_and_what_depends_on_it() {
+    let b = baseline();
+    let dir = tempfile::tempdir().unwrap();
+    let cache = dir.path().join("cache");
+    common::copy_dir(&b.cache, &cache);
+    let edited = edited_config(dir.path());
+
+    // Before rerunning, `why` names the change (and computes nothing).
+    let why = stage("rp-inspect", &edited, &cache, &["why", "normals", "semantics"]);
+    why.assert_ok();
+    let normals_line =
+        why.stdout.lines().find(|l| l.contains("would be computed")).unwrap_or_else(|| panic!("{}", why.stdout));
+    assert!(normals_line.contains("config changed: max_neighbor_distance_m"), "{}", why.stdout);
+    let semantics_line = why.stdout.lines().find(|l| l.starts_with("semantics:")).unwrap();
+    assert!(semantics_line.contains("nothing to recompute"), "{}", why.stdout);
+    let n = summary(&b.runs[1].1.stderr, "normals").items;
+    assert!(why.stdout.contains(&format!("{n} would be computed")), "{}", why.stdout);
+    let still = stage("rp-inspect", &edited, &cache, &["why", "normals"]);
+    assert_eq!(
+        still.stdout,
+        why.stdout.lines().take_while(|l| !l.starts_with("semantics:")).map(|l| format!("{l}\n")).collect::<String>(),
+        "why changed the cache"
+    );
+
+    // A downstream stage refuses to run on stale upstream output, naming what to do.
+    let early = stage("rp-scangraph", &edited, &cache, &[]);
+    early.assert_failed();
+    assert!(early.stderr.contains("normals") && early.stderr.contains("max_neighbor_distance_m"), "{}", early.stderr);
+
+    let runs = run_all(&edited, &cache, &dir.path().join("out"), None);
+    let get = |name: &str| &runs.iter().find(|(n, _)| *n == name).unwrap().1;
+    for name in ["import", "semantics"] {
+        let s = summary(&get(name).stderr, name);
+        assert_eq!(s.computed, 0, "{name}: {}", get(name).stderr);
+    }
+    let s = summary(&get("normals").stderr, "normals");
+    assert_eq!(s.computed, s.items, "{}", get("normals").stderr);
+    assert!(s.reasons.contains("config changed: max_neighbor_distance_m"), "{}", get("normals").stderr);
+    for name in ["scangraph", "render", "score", "eval"] {
+        let s = summary(&get(name).stderr, name);
+        assert!(s.computed > 0, "{name}: {}", get(name).stderr);
+        assert!(s.reasons.contains("input changed"), "{name}: {}", get(name).stderr);
+    }
+    let sg = summary(&get("scangraph").stderr, "scangraph");
+    assert!(sg.reasons.contains("input changed: normals"), "{}", get("scangraph").stderr);
+    // Nothing left to do with the edited config; the stores still agree with themselves.
+    let why = stage("rp-inspect", &edited, &cache, &["why", "normals", "scangraph", "render", "score", "eval"]);
+    why.assert_ok();
+    assert_eq!(why.stdout.matches("nothing to recompute").count(), 5, "{}", why.stdout);
+
+    // The runs record why.
+    let runs_out = inspect(&cache, &["runs", "normals", "--limit", "1"]);
+    runs_out.assert_ok();
+    assert!(
+        runs_out.stdout.contains("computed: config changed: max_neighbor_distance_m: 0.1 → 0.12"),
+        "{}",
+        runs_out.stdout
+    );
+
+    // gc: unreferenced blobs none; with --items the superseded normals (and what only they fed) go.
+    let gc = inspect(&cache, &["gc"]);
+    gc.assert_ok();
+    assert!(gc.stdout.starts_with("removed 0 items, 0 blobs"), "{}", gc.stdout);
+    let gc = inspect(&cache, &["gc", "--items"]);
+    gc.assert_ok();
+    let removed: usize = gc.stdout.split_whitespace().nth(1).unwrap().parse().unwrap();
+    assert!(removed >= n, "gc --items removed {removed} items: {}", gc.stdout);
+    let check = inspect(&cache, &["check"]);
+    check.assert_ok();
+    assert!(check.stdout.contains("cache is consistent"), "{}", check.stdout);
+    let again = stage("rp-normals", &edited, &cache, &[]);
+    again.assert_ok();
+    assert_eq!(summary(&again.stderr, "normals").computed, 0, "{}", again.stderr);
+    // The original config again: the old normals were collected, so they are computed afresh.
+    let back = stage("rp-normals", Path::new(CONFIG), &cache, &[]);
+    back.assert_ok();
+    let s = summary(&back.stderr, "normals");
+    assert_eq!(s.computed, s.items, "{}", back.stderr);
+    assert!(s.reasons.contains("config changed: max_neighbor_distance_m"), "{}", back.stderr);
+
+    // A damaged blob: check names it and fails; the next run recomputes exactly that item.
+    let show = inspect(&cache, &["show", "normals", "scan/F1_000"]);
+    show.assert_ok();
+    let blob = show
+        .stdout
+        .lines()
+        .find(|l| l.trim_start().starts_with("normals "))
+        .and_then(|l| l.split_whitespace().last())
+        .map(PathBuf::from)
+        .unwrap_or_else(|| panic!("{}", show.stdout));
+    let mut bytes = std::fs::read(&blob).unwrap();
+    let last = bytes.len() - 1;
+    bytes[last] ^= 0xFF;
+    std::fs::write(&blob, &bytes).unwrap();
+    let check = inspect(&cache, &["check"]);
+    check.assert_failed();
+    assert!(
+        check.stdout.contains(&blob.display().to_string()[blob.display().to_string().len() - 20..]),
+        "{}",
+        check.stdout
+    );
+    let redo = stage("rp-normals", Path::new(CONFIG), &cache, &[]);
+    redo.assert_ok();
+    let s = summary(&redo.stderr, "normals");
+    assert_eq!(s.computed, 1, "{}", redo.stderr);
+    assert!(s.reasons.contains("cached output corrupt"), "{}", redo.stderr);
+    inspect(&cache, &["check"]).assert_ok();
+}
+
+/// Bug (see the report): `rp-inspect why` plans each stage against the current heads, so after
+/// a [normals] edit it says the downstream stages have nothing to recompute, though the rerun
+/// recomputes them.
+#[test]
+#[ignore = "rp-pipeline bug: `rp-inspect why` does not propagate upstream changes to downstream stages (see report)"]
+fn why_predicts_the_downstream_recomputation() {
+    let b = baseline();
+    let dir = tempfile::tempdir().unwrap();
+    let cache = dir.path().join("cache");
+    common::copy_dir(&b.cache, &cache);
+    let edited = edited_config(dir.path());
+    let why = stage("rp-inspect", &edited, &cache, &["why", "normals", "scangraph", "render", "score", "eval"]);
+    why.assert_ok();
+    for name in ["scangraph", "render", "score", "eval"] {
+        let line = why.stdout.lines().find(|l| l.starts_with(&format!("{name}:"))).unwrap();
+        assert!(!line.contains("nothing to recompute"), "why says {name} is up to date:\n{}", why.stdout);
+    }
+}
+
+#[test]
+fn one_thread_gives_the_same_table_and_scores_as_two() {
+    let b = baseline();
+    let dir = tempfile::tempdir().unwrap();
+    let cache = dir.path().join("cache");
+    let runs = run_all(Path::new(CONFIG), &cache, &dir.path().join("out"), Some(1));
+    assert_eq!(runs.last().unwrap().1.stdout, b.table, "--threads 1 printed another table");
+    let one = scores(&cache);
+    assert!(one.lines().count() > 100, "too few score rows:\n{one}");
+    assert_eq!(one, b.scores, "scores differ between --threads 1 and --threads 2");
+    for f in ["errors.csv", "submission.txt", "table.csv"] {
+        assert_eq!(
+            std::fs::read(dir.path().join("out").join(f)).unwrap(),
+            std::fs::read(b.out.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+    // The runs recorded the thread count they used.
+    let (_, rows) = rp_store::Store::open(&cache, &rp_store::StoreOptions::default())
+        .unwrap()
+        .query_strings("SELECT DISTINCT threads FROM runs")
+        .unwrap();
+    assert_eq!(rows, vec![vec!["1".to_string()]]);
+}
+
+#[test]
+fn inspect_commands_work_on_the_result() {
+    let b = baseline();
+    let cache = &b.cache;
+    let dir = tempfile::tempdir().unwrap();
+
+    let st = inspect(cache, &["stages"]);
+    st.assert_ok();
+    for (_, name) in STAGES {
+        let line = st
+            .stdout
+            .lines()
+            .find(|l| l.split_whitespace().next() == Some(name))
+            .unwrap_or_else(|| panic!("{}", st.stdout));
+        let f: Vec<&str> = line.split_whitespace().collect();
+        assert!(f[1].parse::<usize>().unwrap() > 0 && f[2] == "ok", "stages line '{line}'");
+    }
+
+    let runs = inspect(cache, &["runs", "render"]);
+    runs.assert_ok();
+    assert!(runs.stdout.contains(" render v") && runs.stdout.contains("computed: new item"), "{}", runs.stdout);
+    assert!(
+        runs.stdout.contains("skipped: new item") || !runs.stdout.contains(" skipped, 0 failed"),
+        "{}",
+        runs.stdout
+    );
+
+    let items = inspect(cache, &["items", "render"]);
+    items.assert_ok();
+    assert_eq!(items.stdout.lines().count(), candidate_lines(), "{}", items.stdout);
+    let only = inspect(cache, &["items", "render", "test_0000/"]);
+    only.assert_ok();
+    let m = manifest();
+    let per_query = m["candidates"].as_array().map(|c| c.iter().filter(|c| c["query"] == "test_0000").count());
+    let n0 = only.stdout.lines().count();
+    assert!(n0 > 0 && only.stdout.lines().all(|l| l.starts_with("test_0000/")), "{}", only.stdout);
+    if let Some(k) = per_query.filter(|k| *k > 0) {
+        assert_eq!(n0, k);
+    }
+
+    let show = inspect(cache, &["show", "render", "test_0000/00"]);
+    show.assert_ok();
+    for part in ["fingerprint", "graph.rgb", "single.depth_mm", "inputs:", "import/query/test_0000", "scangraph/db/"] {
+        assert!(show.stdout.contains(part), "show lacks '{part}':\n{}", show.stdout);
+    }
+    let missing = inspect(cache, &["show", "render", "no_such/00"]);
+    missing.assert_failed();
+    assert!(missing.stderr.contains("no_such/00"), "{}", missing.stderr);
+
+    let (qw, qh) = common::query_size(tiny_dataset(), "test_0000");
+    let exports: [(&str, &str, &str, (u32, u32)); 3] = [
+        ("render", "test_0000/00", "graph.rgb", (qw, qh)),
+        ("semantics", "query/test_0000", "mask_c", (qw, qh)),
+        ("normals", "scan/F1_000", "normals", scan_size("F1_000")),
+    ];
+    for (st, item, art, size) in exports {
+        let png = dir.path().join(format!("{}.png", art.replace('.', "_")));
+        let o = inspect(cache, &["export", st, item, art, "--out", &png.display().to_string()]);
+        o.assert_ok();
+        let (w, h, colour) = png_info(&png);
+        assert_eq!((w, h), size, "{st}/{item} {art}");
+        assert_eq!(colour, 2, "{st}/{item} {art}: expected an RGB PNG");
+    }
+    let bad = inspect(
+        cache,
+        &[
+            "export",
+            "render",
+            "test_0000/00",
+            "no_such_artifact",
+            "--out",
+            &dir.path().join("x.png").display().to_string(),
+        ],
+    );
+    bad.assert_failed();
+    assert!(bad.stderr.contains("no_such_artifact") && !dir.path().join("x.png").exists(), "{}", bad.stderr);
+
+    let cmp = dir.path().join("compare.png");
+    let o = inspect(cache, &["compare", "test_0000", "0", "--out", &cmp.display().to_string()]);
+    o.assert_ok();
+    let (w, h, _) = png_info(&cmp);
+    assert_eq!((w, h), (5 * qw + 4 * 4, qh), "compare = photo | rgb | depth | normals | labels");
+
+    let check = inspect(cache, &["check"]);
+    check.assert_ok();
+    assert!(check.stdout.contains("cache is consistent"), "{}", check.stdout);
+
+    // gc on a copy (the baseline is shared): nothing is unreferenced in a fresh cache.
+    let copy = dir.path().join("cache");
+    common::copy_dir(cache, &copy);
+    let gc = inspect(&copy, &["gc"]);
+    gc.assert_ok();
+    assert!(gc.stdout.starts_with("removed 0 items, 0 blobs (0 bytes)"), "{}", gc.stdout);
+    let gc = inspect(&copy, &["gc", "--items"]);
+    gc.assert_ok();
+    assert!(gc.stdout.starts_with("removed 0 items, 0 blobs (0 bytes)"), "{}", gc.stdout);
+
+    // sql refuses writes.
+    let w = inspect(cache, &["sql", "DELETE FROM heads"]);
+    w.assert_failed();
+    let (_, rows) = rp_store::Store::open(cache, &rp_store::StoreOptions::default())
+        .unwrap()
+        .query_strings("SELECT COUNT(*) FROM heads")
+        .unwrap();
+    assert_ne!(rows[0][0], "0");
+}
+
+fn scan_size(name: &str) -> (u32, u32) {
+    let m = manifest();
+    let s = m["scans"].as_array().unwrap().iter().find(|s| s["name"] == name).unwrap();
+    (s["cols"].as_u64().unwrap() as u32, s["rows"].as_u64().unwrap() as u32)
+}
