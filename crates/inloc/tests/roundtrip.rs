@@ -17,10 +17,20 @@ struct Fixture {
     inloc: PathBuf,
 }
 
-/// Generated once per test run under the target directory (a static is never dropped, so a
-/// temporary directory would leak).
+/// Generated once per test process under the target directory, in a folder of its own (nextest
+/// runs each test in its own process, concurrently); folders of finished processes are removed
+/// first (a static is never dropped, so a temporary directory would leak).
 static TINY: LazyLock<Fixture> = LazyLock::new(|| {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("rp-inloc-roundtrip");
+    let base = Path::new(env!("CARGO_TARGET_TMPDIR")).join("rp-inloc-roundtrip");
+    if let Ok(entries) = std::fs::read_dir(&base) {
+        for e in entries.flatten() {
+            let pid = e.file_name().to_string_lossy().parse::<u32>().ok();
+            if pid.is_some_and(|p| !Path::new(&format!("/proc/{p}")).exists()) {
+                let _ = std::fs::remove_dir_all(e.path());
+            }
+        }
+    }
+    let dir = base.join(std::process::id().to_string());
     let _ = std::fs::remove_dir_all(&dir);
     let native = dir.join("native");
     let inloc = dir.join("inloc");
