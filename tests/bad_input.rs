@@ -1,0 +1,258 @@
+//! Bad input: every case is one clear error line on stderr naming the file, a non-zero exit, and
+//! nothing written.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use common::{CONFIG, Out, run, stage};
+use rp_store::{Store, StoreOptions};
+
+/// Asserts a failure with exactly one stderr line, of the form `<bin>: error: …`, containing every
+/// `needle`.
+fn assert_one_line_error(out: &Out, bin: &str, needles: &[&str]) {
+    out.assert_failed();
+    let lines: Vec<&str> = out.stderr.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert_eq!(lines.len(), 1, "{}: expected one error line, got:\n{}", out.what, out.stderr);
+    assert!(lines[0].starts_with(&format!("{bin}: error: ")), "{}: {}", out.what, lines[0]);
+    for n in needles {
+        assert!(lines[0].contains(n), "{}: error does not name '{n}': {}", out.what, lines[0]);
+    }
+    assert!(out.stdout.trim().is_empty(), "{}: printed on stdout: {}", out.what, out.stdout);
+}
+
+fn s(p: &Path) -> String {
+    p.display().to_string()
+}
+
+#[test]
+fn missing_config() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("nowhere").join("pipeline.toml");
+    let cache = dir.path().join("cache");
+    for bin in ["rp-normals", "rp-import", "rp-eval", "rp-inspect"] {
+        let mut args = vec!["--config".to_string(), s(&cfg), "--cache".into(), s(&cache)];
+        if bin == "rp-inspect" {
+            args.push("stages".into());
+        }
+        let out = run(bin, &args);
+        assert_one_line_error(&out, bin, &[&s(&cfg)]);
+        assert!(!cache.exists(), "{bin} created the cache");
+    }
+    let out = run("rp-synth", &["--config", &s(&cfg), "--preset", "tiny", "--out", &s(&dir.path().join("ds"))]);
+    assert_one_line_error(&out, "rp-synth", &[&s(&cfg)]);
+    assert_eq!(common::list_files(dir.path()), Vec::<(String, u64)>::new(), "something was written");
+}
+
+/// Writes a copy of pipeline.toml with `line` inserted after the first line starting with
+/// `after` (or replacing it, with `replace`), and returns its path and the 1-based line number.
+fn edited(dir: &Path, after: &str, line: &str, replace: bool) -> (PathBuf, usize) {
+    let text = std::fs::read_to_string(CONFIG).unwrap();
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    let i = lines.iter().position(|l| l.starts_with(after)).unwrap_or_else(|| panic!("pipeline.toml has no '{after}'"));
+    let at = if replace {
+        lines[i] = line.to_string();
+        i
+    } else {
+        lines.insert(i + 1, line.to_string());
+        i + 1
+    };
+    let path = dir.join("pipeline.toml");
+    std::fs::write(&path, lines.join("\n") + "\n").unwrap();
+    (path, at + 1)
+}
+
+#[test]
+fn malformed_config_names_file_line_and_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let cache = dir.path().join("cache");
+    // An unknown key in [normals].
+    let (cfg, line) = edited(dir.path(), "window_size = 5", "window_sise = 7", false);
+    for bin in ["rp-normals", "rp-scangraph", "rp-import"] {
+        let out = stage(bin, &cfg, &cache, &[]);
+        assert_one_line_error(&out, bin, &[&format!("{}:{line}", s(&cfg)), "window_sise"]);
+        assert!(!cache.exists(), "{bin} created the cache");
+    }
+    // A key of the wrong type.
+    let (cfg, line) = edited(dir.path(), "min_neighbors = 6", "min_neighbors = \"six\"", true);
+    let out = stage("rp-normals", &cfg, &cache, &[]);
+    assert_one_line_error(&out, "rp-normals", &[&format!("{}:{line}", s(&cfg)), "min_neighbors"]);
+    // A number where a table of the store is expected, and broken TOML syntax.
+    let (cfg, line) = edited(dir.path(), "zstd_level = 3", "zstd_level = = 3", true);
+    let out = stage("rp-score", &cfg, &cache, &[]);
+    assert_one_line_error(&out, "rp-score", &[&format!("{}:{line}", s(&cfg))]);
+    assert!(!cache.exists(), "a malformed config created the cache");
+}
+
+#[test]
+fn unwritable_cache_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    // Root ignores permission bits: a path below a regular file can never be created.
+    let file = dir.path().join("plain-file");
+    std::fs::write(&file, b"not a folder").unwrap();
+    let cache = file.join("cache");
+    for bin in ["rp-normals", "rp-import", "rp-eval"] {
+        let out = stage(bin, Path::new(CONFIG), &cache, &[]);
+        assert_one_line_error(&out, bin, &[&s(&cache), "not writable"]);
+    }
+    let out = run("rp-selftest", &["--cache", &s(&cache), "--items", "3", "--floats", "3"]);
+    assert_one_line_error(&out, "rp-selftest", &[&s(&cache), "not writable"]);
+    assert_eq!(std::fs::read(&file).unwrap(), b"not a folder");
+    assert_eq!(common::list_files(dir.path()), vec![("plain-file".to_string(), 12)]);
+}
+
+#[test]
+fn cache_of_a_newer_format_is_refused_untouched() {
+    let dir = tempfile::tempdir().unwrap();
+    let cache = dir.path().join("cache");
+    drop(Store::open(&cache, &StoreOptions::default()).unwrap());
+    {
+        let c = rusqlite::Connection::open(cache.join(rp_store::INDEX_FILE)).unwrap();
+        let n = c.execute("UPDATE meta SET value = '99' WHERE key = 'schema_version'", []).unwrap();
+        assert_eq!(n, 1, "no schema_version row in meta");
+    }
+    let index = cache.join(rp_store::INDEX_FILE);
+    let before = std::fs::read(&index).unwrap();
+    let files = store_files(&cache);
+    assert!(!files.iter().any(|(f, _)| f.ends_with("-wal")), "the WAL was not checkpointed: {files:?}");
+    let ds = s(&dir.path().join("no-dataset"));
+    let runs: Vec<(&str, Vec<&str>)> = vec![
+        ("rp-normals", vec![]),
+        ("rp-import", vec!["--dataset", &ds]),
+        ("rp-eval", vec!["--out", "/nonexistent-out"]),
+        ("rp-inspect", vec!["stages"]),
+        ("rp-inspect", vec!["gc", "--items"]),
+    ];
+    for (bin, extra) in runs {
+        let out = stage(bin, Path::new(CONFIG), &cache, &extra);
+        assert_one_line_error(&out, bin, &[&s(&index), "newer", "99"]);
+        assert_eq!(std::fs::read(&index).unwrap(), before, "{bin} changed the index");
+        assert_eq!(store_files(&cache), files, "{bin} changed the cache folder");
+    }
+    let out = run("rp-selftest", &["--cache", &s(&cache), "--items", "3", "--floats", "3"]);
+    assert_one_line_error(&out, "rp-selftest", &[&s(&index), "newer"]);
+    assert_eq!(std::fs::read(&index).unwrap(), before, "rp-selftest changed the index");
+    assert_eq!(store_files(&cache), files);
+}
+
+/// The files of a store folder, leaving out what a read-only SQLite connection to a WAL database
+/// leaves behind (its shared-memory file and an empty WAL: no content).
+fn store_files(cache: &Path) -> Vec<(String, u64)> {
+    common::list_files(cache)
+        .into_iter()
+        .filter(|(f, len)| !(f.ends_with("-shm") || (f.ends_with("-wal") && *len == 0)))
+        .collect()
+}
+
+/// A copy of the tiny dataset made of hard links (cheap); [`replace`] swaps a file for a new one
+/// without touching the shared original.
+fn linked_copy(src: &Path, dst: &Path) {
+    std::fs::create_dir_all(dst).unwrap();
+    for e in std::fs::read_dir(src).unwrap().flatten() {
+        let to = dst.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            linked_copy(&e.path(), &to);
+        } else {
+            // Another file system: a plain copy.
+            if std::fs::hard_link(e.path(), &to).is_err() {
+                std::fs::copy(e.path(), &to).unwrap();
+            }
+        }
+    }
+}
+
+fn replace(path: &Path, bytes: &[u8]) {
+    std::fs::remove_file(path).unwrap();
+    std::fs::write(path, bytes).unwrap();
+}
+
+/// `rp-import` of a damaged copy fails naming `file` and imports nothing, whether or not the
+/// cache existed.
+fn import_fails(ds: &Path, file: &Path, needles: &[&str]) {
+    let dir = tempfile::tempdir().unwrap();
+    // The cache does not exist yet: it must not exist afterwards.
+    let cache = dir.path().join("cache");
+    let out = stage("rp-import", Path::new(CONFIG), &cache, &["--dataset", &s(ds)]);
+    let mut all = vec![s(file)];
+    all.extend(needles.iter().map(|n| n.to_string()));
+    let all: Vec<&str> = all.iter().map(String::as_str).collect();
+    assert_one_line_error(&out, "rp-import", &all);
+    assert!(!cache.exists(), "a failed import left a cache behind: {:?}", common::list_files(&cache));
+    // The cache exists (another stage's items in it): no import item is added.
+    let existing = dir.path().join("existing");
+    run("rp-selftest", &["--cache", &s(&existing), "--items", "5", "--floats", "10"]).assert_ok();
+    let out = stage("rp-import", Path::new(CONFIG), &existing, &["--dataset", &s(ds)]);
+    assert_one_line_error(&out, "rp-import", &all);
+    let store = Store::open(&existing, &StoreOptions::default()).unwrap();
+    assert_eq!(store.stages().unwrap(), vec![("selftest".to_string(), 5)]);
+    assert!(store.items_of_stage("import").unwrap().is_empty(), "import items were committed");
+    let (_, rows) = store.query_strings("SELECT COUNT(*) FROM scans").unwrap();
+    assert_eq!(rows[0][0], "0");
+    let st = stage("rp-inspect", Path::new(CONFIG), &existing, &["stages"]);
+    st.assert_ok();
+    let line = st.stdout.lines().find(|l| l.starts_with("import")).unwrap();
+    assert!(line.split_whitespace().nth(1) == Some("0"), "{}", st.stdout);
+}
+
+#[test]
+fn damaged_dataset_imports_nothing() {
+    let original = common::tiny_dataset();
+    // The intact dataset imports (so each failure below is the damage's doing).
+    let dir = tempfile::tempdir_in(env!("CARGO_TARGET_TMPDIR")).unwrap();
+    let ok = stage("rp-import", Path::new(CONFIG), &dir.path().join("cache"), &["--dataset", &s(original)]);
+    ok.assert_ok();
+    assert!(common::summary(&ok.stderr, "import").computed > 0);
+
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(original.join("dataset.json")).unwrap()).unwrap();
+    let scan = |i: usize, k: &str| manifest["scans"][i][k].as_str().unwrap().to_string();
+    let db = |i: usize, k: &str| manifest["db_images"][i][k].as_str().unwrap().to_string();
+
+    // A file the manifest names is gone.
+    let d = dir.path().join("deleted");
+    linked_copy(original, &d);
+    let gone = d.join(scan(3, "rgb"));
+    std::fs::remove_file(&gone).unwrap();
+    import_fails(&d, &gone, &["missing"]);
+
+    // A truncated PNG.
+    let d = dir.path().join("truncated");
+    linked_copy(original, &d);
+    let png = d.join(db(0, "rgb"));
+    let bytes = std::fs::read(&png).unwrap();
+    replace(&png, &bytes[..bytes.len() / 2]);
+    import_fails(&d, &png, &[]);
+
+    // A pose that is not a rotation.
+    let d = dir.path().join("pose");
+    linked_copy(original, &d);
+    let mut m = manifest.clone();
+    m["db_images"][3]["camera_from_world"]["q_wxyz"] = serde_json::json!([1.0, 1.0, 0.0, 0.0]);
+    replace(&d.join("dataset.json"), serde_json::to_string_pretty(&m).unwrap().as_bytes());
+    import_fails(&d, &d.join("dataset.json"), &[&db(3, "name"), "rotation"]);
+
+    // An image whose size does not match its xyz grid.
+    let d = dir.path().join("size");
+    linked_copy(original, &d);
+    let rgb = d.join(scan(2, "rgb"));
+    replace(&rgb, &std::fs::read(original.join(db(0, "rgb"))).unwrap());
+    import_fails(&d, &rgb, &["size"]);
+
+    // A candidate naming a database image that does not exist.
+    let d = dir.path().join("candidate");
+    linked_copy(original, &d);
+    let cands = d.join("candidates.txt");
+    let text = std::fs::read_to_string(&cands).unwrap();
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    let at = lines.iter().position(|l| !l.starts_with('#') && !l.trim().is_empty()).unwrap() + 2;
+    let mut f: Vec<String> = lines[at].split_whitespace().map(str::to_string).collect();
+    f[1] = "F9_999_no_such_image".into();
+    lines[at] = f.join(" ");
+    replace(&cands, (lines.join("\n") + "\n").as_bytes());
+    import_fails(&d, &cands, &[&format!("line {}", at + 1), "F9_999_no_such_image"]);
+
+    // The original was not damaged through the links.
+    let again = stage("rp-import", Path::new(CONFIG), &dir.path().join("cache"), &["--dataset", &s(original)]);
+    again.assert_ok();
+    assert_eq!(common::summary(&again.stderr, "import").computed, 0, "{}", again.stderr);
+}
