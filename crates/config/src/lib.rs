@@ -56,6 +56,8 @@ pub struct DatasetConfig {
     pub path: String,
     /// Built-in preset `rp-synth` generates (a table of `[synth]`; overridden by `--preset`).
     pub preset: String,
+    /// How the InLoc layout is read (`[dataset.inloc]`; used when `format = "inloc"`).
+    pub inloc: rp_inloc::InlocOptions,
 }
 
 /// `[render]`: the candidate rendering stage.

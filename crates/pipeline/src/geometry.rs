@@ -17,7 +17,7 @@ use crate::{Ctx, check_upstream, stage, stage_spec};
 
 pub const NORMALS_CODE_VERSION: u32 = 1;
 pub const SCANGRAPH_CODE_VERSION: u32 = 1;
-pub const RENDER_CODE_VERSION: u32 = 1;
+pub const RENDER_CODE_VERSION: u32 = 2;
 
 /// Render modes as stored: artifact prefixes and the `mode` column.
 pub const MODE_SINGLE: &str = "single";
@@ -37,12 +37,13 @@ pub fn normals(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
         items.push(WorkItem::new(scan_key(name), NormalsItem::Scan).input(stage::IMPORT, scan_key(name)));
     }
     for (name, d) in &cat.dbs {
-        let scan = cat.scans.get(&d.row.scan).with_context(|| format!("database image {name} names unknown scan {}", d.row.scan))?;
+        let scan = cat
+            .scans
+            .get(&d.row.scan)
+            .with_context(|| format!("database image {name} names unknown scan {}", d.row.scan))?;
         let camera_from_scan = d.camera_from_world * scan.world_from_scan;
-        items.push(
-            WorkItem::new(db_key(name), NormalsItem::Db { camera_from_scan })
-                .input(stage::IMPORT, db_key(name)),
-        );
+        items
+            .push(WorkItem::new(db_key(name), NormalsItem::Db { camera_from_scan }).input(stage::IMPORT, db_key(name)));
     }
     let cfg = &ctx.cfg.normals;
     let skip = ctx.skip_bad_items();
@@ -96,8 +97,15 @@ impl ScanCache {
         let normals: Grid<f32> = load_grid(ctx, stage::NORMALS, &key, "normals")?;
         let labels: Option<Grid<u16>> =
             if with_labels { Some(load_grid(ctx, stage::SEMANTICS, &key, "labels")?) } else { None };
-        let prepared = PreparedScan::new(&xyz, &rgb, &normals, labels.as_ref().map(|l| l.data.as_slice()), &info.world_from_scan, cfg)
-            .with_context(|| format!("scan {name}"))?;
+        let prepared = PreparedScan::new(
+            &xyz,
+            &rgb,
+            &normals,
+            labels.as_ref().map(|l| l.data.as_slice()),
+            &info.world_from_scan,
+            cfg,
+        )
+        .with_context(|| format!("scan {name}"))?;
         let arc = Arc::new(prepared);
         let _ = slot.set(arc.clone());
         Ok(slot.get().cloned().unwrap_or(arc))
@@ -107,7 +115,8 @@ impl ScanCache {
 /// The scans considered for a database image: its k nearest by centre.
 fn nearest_for(cat: &Catalog, db: &str, k: usize) -> anyhow::Result<Vec<String>> {
     let names: Vec<&String> = cat.scans.keys().collect();
-    let centers: Vec<nalgebra::Point3<f64>> = cat.scans.values().map(|s| s.world_from_scan.translation.vector.into()).collect();
+    let centers: Vec<nalgebra::Point3<f64>> =
+        cat.scans.values().map(|s| s.world_from_scan.translation.vector.into()).collect();
     let d = &cat.dbs[db];
     let c = rp_core::pose::camera_center(&d.camera_from_world);
     let idx = rp_geom::nearest_scans(&c, &centers, k)?;
@@ -207,20 +216,30 @@ pub fn render(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
     let mut items = Vec::new();
     for (q, cands) in &cat.candidates {
         for c in cands {
-            let db = cat.dbs.get(&c.row.db_image).with_context(|| format!("candidate of {q} names unknown database image {}", c.row.db_image))?;
+            let db = cat
+                .dbs
+                .get(&c.row.db_image)
+                .with_context(|| format!("candidate of {q} names unknown database image {}", c.row.db_image))?;
             let own_scan = db.row.scan.clone();
             let mut graph_scans = vec![own_scan.clone()];
             if rcfg.scan_graph {
-                graph_scans.extend(links.get(&c.row.db_image).into_iter().flatten().filter(|s| **s != own_scan).cloned());
+                graph_scans
+                    .extend(links.get(&c.row.db_image).into_iter().flatten().filter(|s| **s != own_scan).cloned());
             }
-            let mut w = WorkItem::new(render_key(q, c.row.rank), RenderItem { cand: c.clone(), own_scan, graph_scans: graph_scans.clone() })
-                .input(stage::IMPORT, candidates_key(q))
-                .input(stage::IMPORT, query_key(q));
+            let mut w = WorkItem::new(
+                render_key(q, c.row.rank),
+                RenderItem { cand: c.clone(), own_scan, graph_scans: graph_scans.clone() },
+            )
+            .input(stage::IMPORT, candidates_key(q))
+            .input(stage::IMPORT, query_key(q));
             if rcfg.scan_graph {
                 w = w.input(stage::SCANGRAPH, db_key(&c.row.db_image));
             }
             for s in &graph_scans {
-                w = w.input(stage::IMPORT, scan_key(s)).input(stage::NORMALS, scan_key(s)).input(stage::SEMANTICS, scan_key(s));
+                w = w
+                    .input(stage::IMPORT, scan_key(s))
+                    .input(stage::NORMALS, scan_key(s))
+                    .input(stage::SEMANTICS, scan_key(s));
             }
             items.push(w);
         }
@@ -236,7 +255,11 @@ pub fn render(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
             let why = format!("candidate pose is not rigid: {e}");
             return if skip { Ok(Outcome::Skip(why)) } else { anyhow::bail!("{why}") };
         }
-        let k = cat.queries.get(&it.cand.row.query).with_context(|| format!("unknown query {}", it.cand.row.query))?.intrinsics;
+        let k = cat
+            .queries
+            .get(&it.cand.row.query)
+            .with_context(|| format!("unknown query {}", it.cand.row.query))?
+            .intrinsics;
         let mut out = Output::new();
         let mut modes: Vec<(&str, Vec<&String>)> = Vec::new();
         if rcfg.single_scan {

@@ -94,15 +94,68 @@ impl Source for rp_dataset::NativeDataset {
     }
 }
 
+fn hash_files(meta: &impl serde::Serialize, files: &[Option<&Path>]) -> anyhow::Result<Vec<u8>> {
+    let mut out = serde_json::to_vec(meta)?;
+    for f in files.iter().flatten() {
+        out.extend_from_slice(&hash_file(f)?);
+    }
+    Ok(out)
+}
+
+impl Source for rp_inloc::InlocDataset {
+    fn validate(&self) -> anyhow::Result<()> {
+        self.validate_all()?;
+        Ok(())
+    }
+    fn scans(&self) -> anyhow::Result<Vec<(String, Vec<u8>)>> {
+        rp_inloc::InlocDataset::scans(self)
+            .iter()
+            .map(|e| {
+                let grid = e.grid.map(|g| format!("{g:?}"));
+                Ok((e.name.clone(), hash_files(&(&e.name, grid), &[Some(&e.ptx), Some(&e.alignment)])?))
+            })
+            .collect()
+    }
+    fn db_images(&self) -> anyhow::Result<Vec<(String, Vec<u8>)>> {
+        self.cutouts()
+            .iter()
+            .map(|e| {
+                let meta = (&e.name, e.scan, e.yaw_deg.to_bits());
+                Ok((e.name.clone(), hash_files(&meta, &[Some(&e.jpg), Some(&e.mat), e.labels.as_deref()])?))
+            })
+            .collect()
+    }
+    fn queries(&self) -> anyhow::Result<Vec<(String, Vec<u8>)>> {
+        rp_inloc::InlocDataset::queries(self)
+            .iter()
+            .map(|e| {
+                let pose = e.gt_camera_from_world.as_ref().map(pose_cols).map(|p| p.map(f64::to_bits));
+                let meta = (&e.name, e.split.as_str(), pose);
+                let files = [Some(e.jpg.as_path()), e.lossless.as_deref(), e.labels.as_deref(), e.normals.as_deref()];
+                Ok((e.name.clone(), hash_files(&meta, &files)?))
+            })
+            .collect()
+    }
+    fn load_scan(&self, i: usize) -> anyhow::Result<Scan> {
+        Ok(rp_inloc::InlocDataset::load_scan(self, i)?)
+    }
+    fn load_db_image(&self, i: usize) -> anyhow::Result<DbImage> {
+        Ok(rp_inloc::InlocDataset::load_db_image(self, i)?)
+    }
+    fn load_query(&self, i: usize) -> anyhow::Result<Query> {
+        Ok(rp_inloc::InlocDataset::load_query(self, i)?)
+    }
+    fn candidates(&self) -> Vec<Candidate> {
+        rp_inloc::InlocDataset::candidates(self).to_vec()
+    }
+}
+
 /// Opens the dataset named by the config (or `path_override`).
 pub fn open_source(ctx: &Ctx<'_>, path_override: Option<&Path>) -> anyhow::Result<Box<dyn Source>> {
     let path = path_override.map(Path::to_path_buf).unwrap_or_else(|| ctx.cfg.dataset.path.clone().into());
     match ctx.cfg.dataset.format {
         rp_config::DatasetFormat::Native => Ok(Box::new(rp_dataset::NativeDataset::open(&path)?)),
-        rp_config::DatasetFormat::Inloc => anyhow::bail!(
-            "{}: the InLoc layout importer is not wired into the import stage yet; export to the native format first",
-            path.display()
-        ),
+        rp_config::DatasetFormat::Inloc => Ok(Box::new(rp_inloc::InlocDataset::open(&path, &ctx.cfg.dataset.inloc)?)),
     }
 }
 
