@@ -380,24 +380,23 @@ fn inspect_commands_work_on_the_result() {
     let runs = inspect(cache, &["runs", "render"]);
     runs.assert_ok();
     assert!(runs.stdout.contains(" render v") && runs.stdout.contains("computed: new item"), "{}", runs.stdout);
-    assert!(
-        runs.stdout.contains("skipped: new item") || !runs.stdout.contains(" skipped, 0 failed"),
-        "{}",
-        runs.stdout
-    );
+    let render_skipped = summary(&b.runs[4].1.stderr, "render").skipped;
+    assert!(render_skipped > 0, "the tiny preset has failed localiser poses: {}", b.runs[4].1.stderr);
+    assert!(runs.stdout.contains(&format!("{render_skipped} skipped: new item")), "{}", runs.stdout);
 
     let items = inspect(cache, &["items", "render"]);
     items.assert_ok();
     assert_eq!(items.stdout.lines().count(), candidate_lines(), "{}", items.stdout);
     let only = inspect(cache, &["items", "render", "test_0000/"]);
     only.assert_ok();
-    let m = manifest();
-    let per_query = m["candidates"].as_array().map(|c| c.iter().filter(|c| c["query"] == "test_0000").count());
-    let n0 = only.stdout.lines().count();
-    assert!(n0 > 0 && only.stdout.lines().all(|l| l.starts_with("test_0000/")), "{}", only.stdout);
-    if let Some(k) = per_query.filter(|k| *k > 0) {
-        assert_eq!(n0, k);
-    }
+    let per_query = std::fs::read_to_string(tiny_dataset().join("candidates.txt"))
+        .unwrap()
+        .lines()
+        .filter(|l| l.starts_with("test_0000 "))
+        .count();
+    assert!(per_query > 0);
+    assert_eq!(only.stdout.lines().count(), per_query, "{}", only.stdout);
+    assert!(only.stdout.lines().all(|l| l.starts_with("test_0000/")), "{}", only.stdout);
 
     let show = inspect(cache, &["show", "render", "test_0000/00"]);
     show.assert_ok();
