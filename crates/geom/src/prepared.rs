@@ -42,6 +42,9 @@ pub struct PreparedScan {
     pub(crate) xyz_world: Vec<[f32; 3]>,
     /// Per-point attributes, packed so a z-buffer winner costs one cache access.
     pub(crate) attrs: Vec<PointAttrs>,
+    /// Per-point sampling spacing on the surface, metres (distance to the nearest grid neighbours,
+    /// see [`grid_spacing`]); 0 where the point has no valid neighbour. Sizes the occlusion splats.
+    pub(crate) spacing: Vec<f32>,
     pub(crate) blocks: Vec<Block>,
 }
 
@@ -92,6 +95,7 @@ impl PreparedScan {
         let rot = m.fixed_view::<3, 3>(0, 0).into_owned();
         let t = m.fixed_view::<3, 1>(0, 3).into_owned();
         let bs = cfg.block_size_cells;
+        let spacing = grid_spacing(xyz);
         let mut out = PreparedScan {
             world_from_scan: *world_from_scan,
             rows,
@@ -99,6 +103,7 @@ impl PreparedScan {
             block_size: bs,
             xyz_world: Vec::with_capacity(valid),
             attrs: Vec::with_capacity(valid),
+            spacing: Vec::with_capacity(valid),
             blocks: Vec::new(),
         };
         let mut block_points: Vec<Vector3<f64>> = Vec::with_capacity(bs.min(rows) * bs.min(cols));
@@ -116,6 +121,7 @@ impl PreparedScan {
                         let pw = rot * Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64) + t;
                         block_points.push(pw);
                         out.xyz_world.push([pw.x as f32, pw.y as f32, pw.z as f32]);
+                        out.spacing.push(spacing[i]);
                         let n = &normals.data[i * 3..i * 3 + 3];
                         out.attrs.push(PointAttrs {
                             normal: quantize_normal(&rot, n),
@@ -173,10 +179,77 @@ impl PreparedScan {
         &self.xyz_world
     }
 
+    /// Per-point surface sampling spacing (metres) in storage order, 0 where unknown.
+    pub fn spacing(&self) -> &[f32] {
+        &self.spacing
+    }
+
     /// Bytes of point coordinates a full projection pass streams.
     pub fn point_bytes(&self) -> usize {
         self.xyz_world.len() * std::mem::size_of::<[f32; 3]>()
     }
+}
+
+/// Largest accepted ratio of a point's spacing to the scan's median spacing at the same range:
+/// beyond it the neighbours are across a depth discontinuity (or the surface is seen at a grazing
+/// angle) and the spacing is clamped, so one stray point cannot make a huge occluder.
+const MAX_SPACING_OVER_MEDIAN: f32 = 8.0;
+
+/// Per grid cell of a scan (`rows × cols × 3`, NaN = none): the spacing of the surface samples
+/// around the point, `max(horizontal, vertical)` where each is the distance to the nearer of the
+/// two grid neighbours in that direction (the nearer one, so a depth discontinuity on one side does
+/// not count). Clamped to [`MAX_SPACING_OVER_MEDIAN`] times the scan's median spacing-over-range
+/// times the point's range. 0 for cells without a point or without a valid neighbour.
+pub(crate) fn grid_spacing(xyz: &Grid<f32>) -> Vec<f32> {
+    let (w, h) = (xyz.width, xyz.height);
+    let at = |r: usize, c: usize| -> Option<[f32; 3]> {
+        let p = &xyz.data[(r * w + c) * 3..(r * w + c) * 3 + 3];
+        p.iter().all(|v| v.is_finite()).then(|| [p[0], p[1], p[2]])
+    };
+    let dist = |a: &[f32; 3], b: Option<[f32; 3]>| {
+        b.map(|b| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt())
+    };
+    let nearer = |x: Option<f32>, y: Option<f32>| match (x, y) {
+        (Some(x), Some(y)) => Some(x.min(y)),
+        (x, y) => x.or(y),
+    };
+    let mut out = vec![0f32; w * h];
+    let mut ratios = Vec::new();
+    for r in 0..h {
+        for c in 0..w {
+            let Some(p) = at(r, c) else { continue };
+            let horizontal = nearer(
+                (c > 0).then(|| dist(&p, at(r, c - 1))).flatten(),
+                (c + 1 < w).then(|| dist(&p, at(r, c + 1))).flatten(),
+            );
+            let vertical = nearer(
+                (r > 0).then(|| dist(&p, at(r - 1, c))).flatten(),
+                (r + 1 < h).then(|| dist(&p, at(r + 1, c))).flatten(),
+            );
+            let s = horizontal.unwrap_or(0.0).max(vertical.unwrap_or(0.0));
+            out[r * w + c] = s;
+            let range = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+            if s > 0.0 && range > 0.0 {
+                ratios.push(s / range);
+            }
+        }
+    }
+    if ratios.is_empty() {
+        return out;
+    }
+    let mid = ratios.len() / 2;
+    let median = *ratios.select_nth_unstable_by(mid, f32::total_cmp).1;
+    for r in 0..h {
+        for c in 0..w {
+            if let Some(p) = at(r, c) {
+                let range = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+                let cap = MAX_SPACING_OVER_MEDIAN * median * range;
+                let s = &mut out[r * w + c];
+                *s = s.min(cap);
+            }
+        }
+    }
+    out
 }
 
 /// A scan-frame normal turned into the world frame in 16-bit fixed point; `[0, 0, 0]` if it is not a

@@ -1,5 +1,6 @@
 //! Candidate rendering: scan points projected one pixel each into a z-buffer (InLoc's reference
-//! mode), several scans merged by depth with back-facing points dropped (the scan-graph mode).
+//! mode), several scans merged by depth with back-facing points dropped and points hidden behind another
+//! surface's splats dropped (the scan-graph mode).
 
 use nalgebra::{Point3, Vector3};
 use rp_core::{Grid, Intrinsics, Iso3};
@@ -29,6 +30,18 @@ pub enum BackfaceCulling {
     Always,
 }
 
+/// When the merge's occlusion test runs (see [`RenderConfig::occlusion`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OcclusionTest {
+    /// Never: one pixel per point, nearest wins, holes let farther points through (InLoc).
+    Never,
+    /// Only when more than one scan is rendered together (the scan-graph merge).
+    MultiScan,
+    /// Always.
+    Always,
+}
+
 /// How candidates are rendered and scans prepared.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -45,6 +58,21 @@ pub struct RenderConfig {
     pub max_backface_angle_deg: f64,
     /// Under back-face culling, keep points that have no normal.
     pub keep_points_without_normal: bool,
+    /// Occlusion test of the merge. One pixel per point leaves holes between the points of a
+    /// surface when the scan is sparser than the image; merged with other scans, surfaces behind it
+    /// (another room through a wall) show through those holes. The test splats every point as a
+    /// small disc of its surface (its plane, sized by its sampling spacing) into an occluder depth
+    /// buffer and drops winners deeper than it: holes stay holes instead of showing hidden scans.
+    pub occlusion: OcclusionTest,
+    /// Radius of a point's splat disc, in units of its sampling spacing (≥ 1/√2 leaves no gaps
+    /// between the discs of a regular grid of samples).
+    pub occlusion_splat_radius: f64,
+    /// Largest splat half-width, pixels (points very near the camera).
+    pub occlusion_max_splat_px: usize,
+    /// A winner is hidden when deeper than the occluder depth `d` by more than
+    /// `occlusion_tolerance_m + occlusion_tolerance_rel · d`.
+    pub occlusion_tolerance_m: f64,
+    pub occlusion_tolerance_rel: f64,
 }
 
 impl Default for RenderConfig {
@@ -56,6 +84,11 @@ impl Default for RenderConfig {
             backface_culling: BackfaceCulling::MultiScan,
             max_backface_angle_deg: 90.0,
             keep_points_without_normal: true,
+            occlusion: OcclusionTest::MultiScan,
+            occlusion_splat_radius: 0.75,
+            occlusion_max_splat_px: 16,
+            occlusion_tolerance_m: 0.05,
+            occlusion_tolerance_rel: 0.03,
         }
     }
 }
@@ -77,6 +110,19 @@ impl RenderConfig {
         }
         if !(self.max_backface_angle_deg.is_finite() && (0.0..=180.0).contains(&self.max_backface_angle_deg)) {
             return bad("max_backface_angle_deg must be in [0, 180]");
+        }
+        if !(self.occlusion_splat_radius.is_finite() && self.occlusion_splat_radius >= 0.0) {
+            return bad("occlusion_splat_radius must be finite and non-negative");
+        }
+        if self.occlusion_max_splat_px > 256 {
+            return bad("occlusion_max_splat_px must be at most 256");
+        }
+        if !(self.occlusion_tolerance_m.is_finite()
+            && self.occlusion_tolerance_m >= 0.0
+            && self.occlusion_tolerance_rel.is_finite()
+            && self.occlusion_tolerance_rel >= 0.0)
+        {
+            return bad("occlusion tolerances must be finite and non-negative");
         }
         Ok(())
     }
@@ -200,6 +246,11 @@ struct Frustum {
 
 impl Frustum {
     fn new(camera_from_world: &Iso3, k: &Intrinsics, opts: &RasterOptions) -> Frustum {
+        Frustum::with_margin(camera_from_world, k, opts, CULL_MARGIN_PX)
+    }
+
+    /// The frustum with its side planes `margin_px` pixels outside the image.
+    fn with_margin(camera_from_world: &Iso3, k: &Intrinsics, opts: &RasterOptions, margin_px: f64) -> Frustum {
         let m = camera_from_world.to_homogeneous();
         let mut r = [0f32; 9];
         for i in 0..3 {
@@ -209,10 +260,10 @@ impl Frustum {
         }
         let c = rp_core::pose::camera_center(camera_from_world);
         // A point lands in the image iff 0 < u + 0.5 < width (and alike for v), with u = fx·x/z + cx.
-        let left = -(k.cx + 0.5 + CULL_MARGIN_PX) / k.fx;
-        let right = (k.width as f64 - 0.5 - k.cx + CULL_MARGIN_PX) / k.fx;
-        let top = -(k.cy + 0.5 + CULL_MARGIN_PX) / k.fy;
-        let bottom = (k.height as f64 - 0.5 - k.cy + CULL_MARGIN_PX) / k.fy;
+        let left = -(k.cx + 0.5 + margin_px) / k.fx;
+        let right = (k.width as f64 - 0.5 - k.cx + margin_px) / k.fx;
+        let top = -(k.cy + 0.5 + margin_px) / k.fy;
+        let bottom = (k.height as f64 - 0.5 - k.cy + margin_px) / k.fy;
         let planes = [
             Vector3::new(1.0, 0.0, -left).normalize(),
             Vector3::new(-1.0, 0.0, right).normalize(),
@@ -334,7 +385,8 @@ fn faces_camera(scan: &PreparedScan, i: usize, p: &[f32; 3], f: &Frustum) -> boo
 
 /// Renders `scans` from `camera_from_world`: one pixel per point, nearest depth wins, holes stay
 /// invalid. With more than one scan (or [`BackfaceCulling::Always`]) back-facing points are dropped
-/// first. Single-threaded; render many candidates in parallel.
+/// first, and (per [`RenderConfig::occlusion`]) winners hidden behind another point's surface
+/// splat are dropped. Single-threaded; render many candidates in parallel.
 pub fn render(
     scans: &[&PreparedScan],
     camera_from_world: &Iso3,
@@ -353,8 +405,124 @@ pub fn render(
         backface_cos: cull.then(|| cfg.max_backface_angle_deg.to_radians().cos()),
         keep_points_without_normal: cfg.keep_points_without_normal,
     };
-    let zb = rasterize(scans, camera_from_world, k, &opts)?;
+    let mut zb = rasterize(scans, camera_from_world, k, &opts)?;
+    let occlude = match cfg.occlusion {
+        OcclusionTest::Never => false,
+        OcclusionTest::MultiScan => scans.len() > 1,
+        OcclusionTest::Always => true,
+    };
+    if occlude {
+        let occluders = occluder_depth(scans, camera_from_world, k, &opts, cfg);
+        drop_occluded(&mut zb, &occluders, cfg);
+    }
     Ok(resolve(&zb, scans, camera_from_world))
+}
+
+/// Per pixel, the nearest depth of any point's surface splat: a disc of radius
+/// `occlusion_splat_radius · spacing` around the point in its tangent plane (in the view plane
+/// where it has no normal), rasterised exactly within at most `occlusion_max_splat_px` pixels of
+/// the point. Points are filtered as in the projection pass (frustum, depth range, back faces);
+/// `INFINITY` where no splat lands.
+fn occluder_depth(
+    scans: &[&PreparedScan],
+    camera_from_world: &Iso3,
+    k: &Intrinsics,
+    opts: &RasterOptions,
+    cfg: &RenderConfig,
+) -> Vec<f32> {
+    // Points up to a largest splat outside the image still cover pixels inside.
+    let f = Frustum::with_margin(camera_from_world, k, opts, cfg.occlusion_max_splat_px as f64 + CULL_MARGIN_PX);
+    let (w, h) = (k.width as i64, k.height as i64);
+    let mut out = vec![f32::INFINITY; k.width * k.height];
+    let [r0, r1, r2, r3, r4, r5, r6, r7, r8] = f.r;
+    let [t0, t1, t2] = f.t;
+    let (cx, cy) = (k.cx as f32, k.cy as f32);
+    let radius_scale = cfg.occlusion_splat_radius as f32;
+    let max_half = cfg.occlusion_max_splat_px as f32;
+    for scan in scans {
+        for block in &scan.blocks {
+            if !f.sphere_visible(&block.center, block.radius) {
+                continue;
+            }
+            for i in block.start as usize..block.end as usize {
+                let p = &scan.xyz_world[i];
+                let z = r6 * p[0] + r7 * p[1] + r8 * p[2] + t2;
+                if !(z > f.near && z <= f.far) {
+                    continue;
+                }
+                let x = r0 * p[0] + r1 * p[1] + r2 * p[2] + t0;
+                let y = r3 * p[0] + r4 * p[1] + r5 * p[2] + t1;
+                let u = f.fx * x / z + f.cx_half;
+                let v = f.fy * y / z + f.cy_half;
+                if !(u > -max_half && u < f.width_f + max_half && v > -max_half && v < f.height_f + max_half) {
+                    continue;
+                }
+                if f.backface_cos.is_some() && !faces_camera(scan, i, p, &f) {
+                    continue;
+                }
+                // The disc of radius r around the point in its tangent plane n·X = n·P (camera
+                // frame; the view plane z = const where the point has no normal). Along the ray
+                // of pixel (a, b), X = t·d with d = ((a − cx)/fx, (b − cy)/fy, 1); the pixel is
+                // covered where t > near and |X − P| ≤ r.
+                let r = radius_scale * scan.spacing[i];
+                let n = scan.attrs[i].normal;
+                let nc = if n == [0, 0, 0] {
+                    [0.0, 0.0, 1.0]
+                } else {
+                    let n = n.map(|c| c as f32);
+                    [
+                        r0 * n[0] + r1 * n[1] + r2 * n[2],
+                        r3 * n[0] + r4 * n[1] + r5 * n[2],
+                        r6 * n[0] + r7 * n[1] + r8 * n[2],
+                    ]
+                };
+                let np = nc[0] * x + nc[1] * y + nc[2] * z;
+                // The disc's image lies within f·r/(z − r) of the point's (the nearest it can come).
+                let reach = if z > 2.0 * r { r / (z - r) } else { f32::INFINITY };
+                let hu = (f.fx * reach).ceil().min(max_half) as i64;
+                let hv = (f.fy * reach).ceil().min(max_half) as i64;
+                // Pixel of the point (possibly outside the image, its disc reaching in).
+                let (pu, pv) = (u.floor() as i64, v.floor() as i64);
+                let r2 = r * r;
+                for b in (pv - hv).max(0)..=(pv + hv).min(h - 1) {
+                    let dy = (b as f32 - cy) / f.fy;
+                    for a in (pu - hu).max(0)..=(pu + hu).min(w - 1) {
+                        let cell = &mut out[(b * w + a) as usize];
+                        if a == pu && b == pv {
+                            // The point's own pixel: its own depth, whatever the disc.
+                            *cell = cell.min(z);
+                            continue;
+                        }
+                        let dx = (a as f32 - cx) / f.fx;
+                        let t = np / (nc[0] * dx + nc[1] * dy + nc[2]);
+                        if !(t > f.near && t < *cell) {
+                            continue;
+                        }
+                        let e = [t * dx - x, t * dy - y, t - z];
+                        if e[0] * e[0] + e[1] * e[1] + e[2] * e[2] <= r2 {
+                            *cell = t;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Empties the z-buffer cells whose winner lies deeper than the occluder depth allows (every other
+/// point of such a cell is deeper still).
+fn drop_occluded(zb: &mut ZBuffer, occluders: &[f32], cfg: &RenderConfig) {
+    let (tm, tr) = (cfg.occlusion_tolerance_m as f32, cfg.occlusion_tolerance_rel as f32);
+    for (key, &d) in zb.keys.iter_mut().zip(occluders) {
+        if *key == EMPTY_KEY {
+            continue;
+        }
+        let z = f32::from_bits((*key >> 32) as u32);
+        if z > d + tm + tr * d {
+            *key = EMPTY_KEY;
+        }
+    }
 }
 
 /// Gathers the winners' attributes into the output grids.

@@ -7,7 +7,7 @@ use common::*;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use rp_core::{Grid, Intrinsics, Iso3};
 use rp_geom::synthetic::BoxRoom;
-use rp_geom::{BackfaceCulling, GeomError, NO_SOURCE, PreparedScan, RenderConfig, render};
+use rp_geom::{BackfaceCulling, GeomError, NO_SOURCE, OcclusionTest, PreparedScan, RenderConfig, render};
 
 /// Float slack on depths, metres.
 const DEPTH_EPS_M: f64 = 1e-4;
@@ -177,9 +177,12 @@ fn a_pose_behind_a_wall_sees_the_wall() {
             assert_eq!((merged.source_scan.data[i], merged.labels.data[i]), (1, 2));
         }
     }
-    // Without the back-face test A's wall is there (behind B's wall wherever B has a point).
+    // Without the back-face test and the occlusion test A's wall is there (behind B's wall,
+    // through the holes between B's points); with the occlusion test B's wall hides it.
     let unculled = RenderConfig { backface_culling: BackfaceCulling::Never, ..cfg.clone() };
-    assert!(depths(&render(&[&sa, &sb], &behind, &k(), &unculled).unwrap(), 1.0) > 1000);
+    let see_through = RenderConfig { occlusion: OcclusionTest::Never, ..unculled.clone() };
+    assert!(depths(&render(&[&sa, &sb], &behind, &k(), &see_through).unwrap(), 1.0) > 1000);
+    assert_eq!(depths(&render(&[&sa, &sb], &behind, &k(), &unculled).unwrap(), 1.0), 0);
     // Forcing the back-face test for A alone hides its wall seen from behind; A's far wall x = 0
     // faces the camera and shows at 5 m.
     let forced = RenderConfig { backface_culling: BackfaceCulling::Always, ..cfg.clone() };
@@ -272,4 +275,87 @@ fn configs_round_trip_and_reject_unknown_fields() {
     assert_eq!(partial.backface_culling, BackfaceCulling::Always);
     assert!(serde_json::from_str::<rp_geom::NormalsConfig>(r#"{"k": 5}"#).is_err());
     assert!(serde_json::from_str::<rp_geom::ScanGraphConfig>(r#"{"overlap": 0.1}"#).is_err());
+}
+
+/// A sparse scan of room A merged with a dense scan of room B behind A's wall: one pixel per point
+/// leaves holes in A's wall, and without the occlusion test B's far wall (which faces the camera)
+/// shows through them — another room bleeding through a wall. The test keeps the holes as holes.
+#[test]
+fn a_sparse_wall_hides_the_room_behind_it_in_a_merge() {
+    let a = BoxRoom { min: [0.0, 0.0, 0.0], max: [4.0, 4.0, 3.0], scanner: [2.0, 2.0, 1.5] };
+    let b = BoxRoom { min: [4.2, 0.0, 0.0], max: [8.2, 4.0, 3.0], scanner: [6.2, 2.0, 1.5] };
+    let (sa, sb) = (prepare(&room_scan(&a, 100, 200, 0.0, 1)), prepare(&room_scan(&b, 800, 1600, 0.3, 2)));
+    // In room A, 3.5 m from the shared wall x = 4, looking at it.
+    let pose = look([0.5, 2.0, 1.5], [4.0, 2.0, 1.5]);
+    let cfg = RenderConfig::default();
+    assert_eq!(cfg.occlusion, OcclusionTest::MultiScan);
+    let a_alone = render(&[&sa], &pose, &k(), &cfg).unwrap();
+    let px = k().width * k().height;
+    assert!(a_alone.valid_pixels() < px / 10, "A must be sparse here: {}", a_alone.valid_pixels());
+    let bleeding =
+        render(&[&sa, &sb], &pose, &k(), &RenderConfig { occlusion: OcclusionTest::Never, ..cfg.clone() }).unwrap();
+    let from_b = |r: &rp_geom::Render| r.source_scan.data.iter().filter(|&&s| s == 1).count();
+    assert!(from_b(&bleeding) > px / 2, "B shows through A's holes without the test: {}", from_b(&bleeding));
+    let merged = render(&[&sa, &sb], &pose, &k(), &cfg).unwrap();
+    assert_eq!(from_b(&merged), 0);
+    assert_eq!(
+        merged.depth.data.iter().map(|d| d.to_bits()).collect::<Vec<_>>(),
+        a_alone.depth.data.iter().map(|d| d.to_bits()).collect::<Vec<_>>()
+    );
+    // The test is for merges only by default; a single scan renders as InLoc does.
+    let forced = RenderConfig { occlusion: OcclusionTest::Always, ..cfg.clone() };
+    assert_eq!(render(&[&sa], &pose, &k(), &forced).unwrap().valid_pixels(), a_alone.valid_pixels());
+}
+
+/// Two scans of the same room from different places: the merge fills holes and the occlusion test
+/// keeps (nearly) every point that lies on the visible surface, including floor and ceiling seen at
+/// grazing angles.
+#[test]
+fn occlusion_keeps_the_visible_surface_of_a_merge() {
+    let room = BoxRoom::default();
+    let other = BoxRoom { scanner: [4.5, 1.0, 1.2], ..room.clone() };
+    let (s1, s2) = (prepare(&room_scan(&room, 150, 300, 0.0, 1)), prepare(&room_scan(&other, 150, 300, 1.0, 1)));
+    let cfg = RenderConfig::default();
+    let never = RenderConfig { occlusion: OcclusionTest::Never, ..cfg.clone() };
+    for pose in [
+        look([1.0, 1.0, 1.5], [6.0, 3.0, 1.0]),
+        look([5.0, 3.0, 2.0], [0.0, 0.0, 1.0]),
+        look([3.0, 2.0, 2.5], [3.5, 2.2, 0.0]),
+    ] {
+        let one = render(&[&s1], &pose, &k(), &cfg).unwrap();
+        let merged = render(&[&s1, &s2], &pose, &k(), &cfg).unwrap();
+        let unoccluded = render(&[&s1, &s2], &pose, &k(), &never).unwrap();
+        assert!(
+            merged.valid_pixels() as f64 > 1.1 * one.valid_pixels() as f64,
+            "{} vs {}",
+            merged.valid_pixels(),
+            one.valid_pixels()
+        );
+        assert!(
+            merged.valid_pixels() as f64 > 0.995 * unoccluded.valid_pixels() as f64,
+            "{} of {}",
+            merged.valid_pixels(),
+            unoccluded.valid_pixels()
+        );
+        for (u, v) in (0..k().height).flat_map(|v| (0..k().width).map(move |u| (u, v))) {
+            if merged.valid.at(u, v, 0) {
+                let (d, _) = analytic_depth(&room, &pose, &k(), u as f64, v as f64);
+                assert!((merged.depth.at(u, v, 0) as f64 - d).abs() < 0.05 + 0.05 * d, "({u},{v})");
+            }
+        }
+    }
+}
+
+#[test]
+fn bad_occlusion_configs_are_rejected() {
+    for cfg in [
+        RenderConfig { occlusion_splat_radius: -1.0, ..Default::default() },
+        RenderConfig { occlusion_tolerance_m: f64::NAN, ..Default::default() },
+        RenderConfig { occlusion_tolerance_rel: -0.1, ..Default::default() },
+        RenderConfig { occlusion_max_splat_px: 100_000, ..Default::default() },
+    ] {
+        assert!(matches!(cfg.validate(), Err(GeomError::BadConfig(_))), "{cfg:?}");
+    }
+    let partial: RenderConfig = serde_json::from_str(r#"{"occlusion": "never"}"#).unwrap();
+    assert_eq!(partial.occlusion, OcclusionTest::Never);
 }
