@@ -107,7 +107,6 @@ fn the_same_stage_written_at_once_by_two_processes() {
 /// Bug: `Store::open` on a folder with no index yet races another process creating it: one of
 /// them fails at once with "database is locked" (about 1 trial in 15 with three writers).
 #[test]
-#[ignore = "rp-store bug: Store::open fails with 'database is locked' when processes create a fresh store at the same time (see report)"]
 fn processes_creating_the_store_at_once() {
     for trial in 0..30 {
         let dir = tempfile::tempdir().unwrap();

@@ -51,7 +51,10 @@ fn inloc_export_imports_back_to_the_same_scores_and_table() {
         &["--config", config.to_str().unwrap(), "--preset", "tiny", "--out", native.to_str().unwrap()],
     );
     let inloc = t.join("inloc");
-    run(env!("CARGO_BIN_EXE_rp-export"), &["--dataset", native.to_str().unwrap(), "--out", inloc.to_str().unwrap()]);
+    run(
+        env!("CARGO_BIN_EXE_rp-export"),
+        &["layout", "--dataset", native.to_str().unwrap(), "--out", inloc.to_str().unwrap()],
+    );
     assert!(inloc.join("database/scans").is_dir() && inloc.join("database/cutouts").is_dir());
 
     let text = std::fs::read_to_string(&config).unwrap();
@@ -72,6 +75,28 @@ fn inloc_export_imports_back_to_the_same_scores_and_table() {
     let tb = std::fs::read_to_string(t.join("out-inloc/table.txt")).unwrap();
     assert!(ta.contains("DensePV"));
     assert_eq!(ta, tb);
+
+    // The re-ranked ImgList for InLoc's MATLAB tools: best DensePV+S (scan graph) score first,
+    // InLoc names (cut-out paths) when the dataset is in the InLoc layout.
+    let list = t.join("reranked.mat");
+    let mut args = vec!["imglist", "--config", inloc_config.to_str().unwrap()];
+    let cache = t.join("cache-inloc");
+    args.extend(["--cache", cache.to_str().unwrap(), "--method", "DensePV+S@graph", "--out", list.to_str().unwrap()]);
+    // rp-export resolves the dataset path from the config; point it at this dataset.
+    let cfg_text = std::fs::read_to_string(&inloc_config).unwrap().replacen(
+        "path = \"out/demo/dataset\"",
+        &format!("path = \"{}\"", inloc.display()),
+        1,
+    );
+    std::fs::write(&inloc_config, cfg_text).unwrap();
+    run(env!("CARGO_BIN_EXE_rp-export"), &args);
+    let read = rp_inloc::read_imglist(&list, "ImgList").unwrap();
+    assert_eq!(read.len(), 12, "every query with candidates");
+    for (q, cands) in &read {
+        let scores: Vec<f64> = cands.iter().map(|c| c.1).filter(|v| *v > 0.0).collect();
+        assert!(scores.windows(2).all(|w| w[0] >= w[1]), "{q}: not sorted best first: {scores:?}");
+        assert!(cands.iter().all(|c| c.0.ends_with(".jpg")), "{q}: InLoc cut-out paths expected: {:?}", cands[0].0);
+    }
 }
 
 #[test]
@@ -85,7 +110,10 @@ fn damaged_inloc_dataset_imports_nothing() {
         &["--config", config.to_str().unwrap(), "--preset", "tiny", "--out", native.to_str().unwrap()],
     );
     let inloc = t.join("inloc");
-    run(env!("CARGO_BIN_EXE_rp-export"), &["--dataset", native.to_str().unwrap(), "--out", inloc.to_str().unwrap()]);
+    run(
+        env!("CARGO_BIN_EXE_rp-export"),
+        &["layout", "--dataset", native.to_str().unwrap(), "--out", inloc.to_str().unwrap()],
+    );
     // A P_after that is not a rigid transform.
     let trans =
         walk(&inloc.join("database/alignments")).into_iter().find(|p| p.to_string_lossy().ends_with(".txt")).unwrap();

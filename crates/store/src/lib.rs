@@ -235,16 +235,19 @@ impl Store {
         fs::write(&probe, b"probe").map_err(|source| StoreError::NotWritable { path: root.to_path_buf(), source })?;
         let _ = fs::remove_file(&probe);
 
-        let mut conn = Connection::open(&db_path).map_err(sql(&db_path))?;
-        conn.busy_timeout(Duration::from_millis(options.busy_timeout_ms)).map_err(sql(&db_path))?;
-        conn.pragma_update(None, "journal_mode", "WAL").map_err(sql(&db_path))?;
-        conn.pragma_update(None, "synchronous", "NORMAL").map_err(sql(&db_path))?;
-        conn.pragma_update(None, "foreign_keys", "ON").map_err(sql(&db_path))?;
-        let found = schema::current_version(&conn).map_err(sql(&db_path))?;
-        if found > SCHEMA_VERSION {
-            return Err(StoreError::NewerFormat { path: db_path, what: "index", found, supported: SCHEMA_VERSION });
-        }
-        schema::migrate(&mut conn, found).map_err(sql(&db_path))?;
+        // Several processes may create the same store at once; SQLite then reports "busy"
+        // without waiting while the first one switches the file to WAL and writes the schema, so
+        // opening is retried until the busy timeout.
+        let deadline = std::time::Instant::now() + Duration::from_millis(options.busy_timeout_ms);
+        let conn = loop {
+            match open_index(&db_path, options) {
+                Ok(c) => break c,
+                Err(StoreError::Sqlite { source, .. }) if is_busy(&source) && std::time::Instant::now() < deadline => {
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+                Err(e) => return Err(e),
+            }
+        };
         Ok(Store {
             root: root.to_path_buf(),
             blob_dir,
@@ -790,6 +793,30 @@ impl Store {
             Ok((names, rows.collect::<rusqlite::Result<Vec<_>>>()?))
         })
     }
+}
+
+fn is_busy(e: &rusqlite::Error) -> bool {
+    matches!(e.sqlite_error_code(), Some(rusqlite::ErrorCode::DatabaseBusy | rusqlite::ErrorCode::DatabaseLocked))
+}
+
+/// Opens the index: WAL, busy timeout, foreign keys, schema migrated to this build's version.
+fn open_index(db_path: &Path, options: &StoreOptions) -> Result<Connection> {
+    let mut conn = Connection::open(db_path).map_err(sql(db_path))?;
+    conn.busy_timeout(Duration::from_millis(options.busy_timeout_ms)).map_err(sql(db_path))?;
+    conn.pragma_update(None, "journal_mode", "WAL").map_err(sql(db_path))?;
+    conn.pragma_update(None, "synchronous", "NORMAL").map_err(sql(db_path))?;
+    conn.pragma_update(None, "foreign_keys", "ON").map_err(sql(db_path))?;
+    let found = schema::current_version(&conn).map_err(sql(db_path))?;
+    if found > SCHEMA_VERSION {
+        return Err(StoreError::NewerFormat {
+            path: db_path.to_path_buf(),
+            what: "index",
+            found,
+            supported: SCHEMA_VERSION,
+        });
+    }
+    schema::migrate(&mut conn, found).map_err(sql(db_path))?;
+    Ok(conn)
 }
 
 const RUN_SELECT: &str = "SELECT id, stage, code_version, config_hash, config_json, started_at, finished_at, status,
