@@ -186,3 +186,40 @@ pub fn write_outputs(ctx: &Ctx<'_>, dir: &std::path::Path) -> anyhow::Result<Str
     }
     Ok(table)
 }
+
+/// Every query's candidates re-ranked by one method (`Method@mode`, or `DensePE`): best first,
+/// candidates without a score last (in localiser order), each with the method's score and its pose — what an InLoc `ImgList` holds. Unscored candidates (no pose, or too few
+/// valid pixels) get score 0 and keep their localiser order after the scored ones.
+pub fn reranked(
+    store: &rp_store::Store,
+    method: &str,
+) -> anyhow::Result<Vec<(String, Vec<(String, f64, Option<rp_core::Iso3>)>)>> {
+    let cat = Catalog::load(store)?;
+    let scores = store.current_records::<ScoreRow>(stage::SCORE)?;
+    let mut by_query: BTreeMap<String, BTreeMap<i64, Option<f64>>> = BTreeMap::new();
+    for s in scores.iter().filter(|s| method_id(&s.method, &s.mode) == method) {
+        by_query.entry(s.query.clone()).or_default().insert(s.rank, s.value.filter(|v| v.is_finite()));
+    }
+    anyhow::ensure!(
+        !by_query.is_empty(),
+        "no scores for method '{method}' (methods are written Method@mode, e.g. DensePV@graph)"
+    );
+    let mut out = Vec::new();
+    for (q, vals) in by_query {
+        let Some(cands) = cat.candidates.get(&q) else { continue };
+        let mut list: Vec<(Option<f64>, i64, String, Option<rp_core::Iso3>)> = cands
+            .iter()
+            .map(|c| {
+                (vals.get(&c.row.rank).copied().flatten(), c.row.rank, c.row.db_image.clone(), c.camera_from_world)
+            })
+            .collect();
+        list.sort_by(|a, b| match (a.0, b.0) {
+            (Some(x), Some(y)) => y.total_cmp(&x).then(a.1.cmp(&b.1)),
+            (Some(_), None) => std::cmp::Ordering::Less,
+            (None, Some(_)) => std::cmp::Ordering::Greater,
+            (None, None) => a.1.cmp(&b.1),
+        });
+        out.push((q, list.into_iter().map(|(v, _, d, p)| (d, v.unwrap_or(0.0), p)).collect()));
+    }
+    Ok(out)
+}
