@@ -41,7 +41,7 @@ lint:
 	cargo clippy --workspace --all-targets -- -D warnings
 
 test: lint
-	cargo nextest run --workspace --no-fail-fast
+	cargo test --workspace --no-fail-fast
 
 bench:
 	cargo bench -p rp-dsift -p rp-geom -p rp-trainpv -p rp-mat
