@@ -81,13 +81,32 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
             .input(stage::IMPORT, query_key(q))
             .input(stage::IMPORT, candidates_key(q));
     }
+    // TrainPV rows ("trained" section) when enabled and rp-train has scored the test queries.
+    let trained =
+        ctx.cfg.trainpv.enabled && ctx.cfg.render.single_scan && !ctx.store.heads(stage::TRAINSCORE)?.is_empty();
+    if trained {
+        check_upstream(ctx, stage::TRAINSCORE)?;
+        if ctx.plan.is_none() {
+            rp_runner::check_upstream(ctx.store, &stage_spec(ctx.cfg, stage::TRAINSCORE)?, stage::EVAL)?;
+        }
+        for q in &test {
+            w = w.input(stage::TRAINSCORE, q.as_str());
+        }
+    }
     let items = vec![w];
     let ecfg = &ctx.cfg.eval;
-    let rows_spec = table_rows(ctx.cfg.render.single_scan, ctx.cfg.render.scan_graph);
+    let mut rows_spec = table_rows(ctx.cfg.render.single_scan, ctx.cfg.render.scan_graph);
+    if trained {
+        rows_spec.push((crate::trainpv::METHOD_RANDOM, MODE_SINGLE, "trained"));
+        rows_spec.push((crate::trainpv::METHOD_DPE, MODE_SINGLE, "trained"));
+    }
     let r = crate::exec(ctx, &spec, &items, |_, ictx| {
         let mut scores = Vec::new();
         for q in &test {
             scores.extend(ictx.records::<ScoreRow>(stage::SCORE, q)?);
+            if trained {
+                scores.extend(ictx.records::<ScoreRow>(stage::TRAINSCORE, q)?);
+            }
         }
         let best = top1(&scores);
         let gt: GroundTruth =
@@ -190,6 +209,7 @@ pub fn write_outputs(ctx: &Ctx<'_>, dir: &std::path::Path) -> anyhow::Result<Str
 /// Every query's candidates re-ranked by one method (`Method@mode`, or `DensePE`): best first,
 /// candidates without a score last (in localiser order), each with the method's score and its pose — what an InLoc `ImgList` holds. Unscored candidates (no pose, or too few
 /// valid pixels) get score 0 and keep their localiser order after the scored ones.
+#[allow(clippy::type_complexity)]
 pub fn reranked(
     store: &rp_store::Store,
     method: &str,

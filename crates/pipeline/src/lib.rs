@@ -11,6 +11,7 @@ pub mod import;
 pub mod inspect;
 pub mod score;
 pub mod semantics;
+pub mod trainpv;
 
 use std::path::PathBuf;
 
@@ -26,9 +27,13 @@ pub mod stage {
     pub const SCANGRAPH: &str = "scangraph";
     pub const RENDER: &str = "render";
     pub const SCORE: &str = "score";
+    pub const TRAINSET: &str = "trainset";
+    pub const TRAIN: &str = "train";
+    pub const TRAINSCORE: &str = "trainscore";
     pub const EVAL: &str = "eval";
     /// Every stage, in pipeline order.
-    pub const ALL: [&str; 7] = [IMPORT, NORMALS, SEMANTICS, SCANGRAPH, RENDER, SCORE, EVAL];
+    pub const ALL: [&str; 10] =
+        [IMPORT, NORMALS, SEMANTICS, SCANGRAPH, RENDER, SCORE, TRAINSET, TRAIN, TRAINSCORE, EVAL];
 }
 
 /// Everything a stage needs: the open store, the parsed config and how to run.
@@ -73,6 +78,36 @@ pub fn stage_spec(cfg: &PipelineConfig, name: &str) -> anyhow::Result<StageSpec>
                 "psc_level": cfg.semantics.psc_level,
             }),
         ),
+        stage::TRAINSET => {
+            let t = &cfg.trainpv;
+            StageSpec::new(
+                name,
+                trainpv::TRAINSET_CODE_VERSION,
+                &json!({
+                    "features": cfg.features,
+                    "score": cfg.score,
+                    "renderer": cfg.render.renderer,
+                    "trainpv": {
+                        "enabled": t.enabled,
+                        "random_candidates": t.random_candidates,
+                        "random_max_translation_m": t.random_max_translation_m,
+                        "random_max_rotation_deg": t.random_max_rotation_deg,
+                        "random_seed": t.random_seed,
+                        "reprojection_points": t.reprojection_points,
+                    },
+                }),
+            )
+        }
+        stage::TRAIN => StageSpec::new(
+            name,
+            trainpv::TRAIN_CODE_VERSION,
+            &json!({ "enabled": cfg.trainpv.enabled, "train": cfg.trainpv.train }),
+        ),
+        stage::TRAINSCORE => StageSpec::new(
+            name,
+            trainpv::TRAINSCORE_CODE_VERSION,
+            &json!({ "features": cfg.features, "score": cfg.score, "enabled": cfg.trainpv.enabled }),
+        ),
         stage::EVAL => StageSpec::new(name, eval::CODE_VERSION, &cfg.eval),
         other => anyhow::bail!("unknown stage '{other}' (stages: {})", stage::ALL.join(", ")),
     }?;
@@ -87,6 +122,10 @@ pub fn upstream_of(name: &str) -> &'static [&'static str] {
         stage::SCANGRAPH => &[stage::IMPORT, stage::NORMALS],
         stage::RENDER => &[stage::IMPORT, stage::NORMALS, stage::SEMANTICS, stage::SCANGRAPH],
         stage::SCORE => &[stage::IMPORT, stage::SEMANTICS, stage::RENDER],
+        stage::TRAINSET => &[stage::IMPORT, stage::NORMALS, stage::SEMANTICS, stage::RENDER],
+        stage::TRAIN => &[stage::TRAINSET],
+        stage::TRAINSCORE => &[stage::IMPORT, stage::RENDER, stage::TRAIN],
+        // trainscore too when it has run (eval checks it then; see eval::run).
         stage::EVAL => &[stage::IMPORT, stage::SCORE],
         _ => &[],
     }
@@ -154,6 +193,9 @@ pub fn run_stage(ctx: &Ctx<'_>, name: &str) -> anyhow::Result<RunReport> {
         stage::SCANGRAPH => geometry::scangraph(ctx),
         stage::RENDER => geometry::render(ctx),
         stage::SCORE => score::run(ctx),
+        stage::TRAINSET => trainpv::trainset(ctx),
+        stage::TRAIN => trainpv::train(ctx),
+        stage::TRAINSCORE => trainpv::trainscore(ctx),
         stage::EVAL => eval::run(ctx),
         other => anyhow::bail!("unknown stage '{other}' (stages: {})", stage::ALL.join(", ")),
     }
