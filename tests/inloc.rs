@@ -40,10 +40,9 @@ fn pipeline(config: &Path, cache: &Path, dataset: &Path, out: &Path) -> String {
     )
 }
 
-#[test]
-fn inloc_export_imports_back_to_the_same_scores_and_table() {
-    let tmp = tempfile::tempdir().unwrap();
-    let t = tmp.path();
+/// Generates the tiny built-in dataset into `t/native` and exports it to `t/inloc`; returns the
+/// shipped config's path and both folders.
+fn tiny_native_and_inloc(t: &Path) -> (PathBuf, PathBuf, PathBuf) {
     let config: PathBuf = Path::new(ROOT).join("pipeline.toml");
     let native = t.join("native");
     run(
@@ -55,6 +54,14 @@ fn inloc_export_imports_back_to_the_same_scores_and_table() {
         env!("CARGO_BIN_EXE_rp-export"),
         &["layout", "--dataset", native.to_str().unwrap(), "--out", inloc.to_str().unwrap()],
     );
+    (config, native, inloc)
+}
+
+#[test]
+fn inloc_export_imports_back_to_the_same_scores_and_table() {
+    let tmp = tempfile::tempdir().unwrap();
+    let t = tmp.path();
+    let (config, native, inloc) = tiny_native_and_inloc(t);
     assert!(inloc.join("database/scans").is_dir() && inloc.join("database/cutouts").is_dir());
 
     let text = std::fs::read_to_string(&config).unwrap();
@@ -103,17 +110,7 @@ fn inloc_export_imports_back_to_the_same_scores_and_table() {
 fn damaged_inloc_dataset_imports_nothing() {
     let tmp = tempfile::tempdir().unwrap();
     let t = tmp.path();
-    let config: PathBuf = Path::new(ROOT).join("pipeline.toml");
-    let native = t.join("native");
-    run(
-        env!("CARGO_BIN_EXE_rp-synth"),
-        &["--config", config.to_str().unwrap(), "--preset", "tiny", "--out", native.to_str().unwrap()],
-    );
-    let inloc = t.join("inloc");
-    run(
-        env!("CARGO_BIN_EXE_rp-export"),
-        &["layout", "--dataset", native.to_str().unwrap(), "--out", inloc.to_str().unwrap()],
-    );
+    let (config, native, inloc) = tiny_native_and_inloc(t);
     // A P_after that is not a rigid transform.
     let trans =
         walk(&inloc.join("database/alignments")).into_iter().find(|p| p.to_string_lossy().ends_with(".txt")).unwrap();
