@@ -110,7 +110,7 @@ fn inloc_export_imports_back_to_the_same_scores_and_table() {
 fn damaged_inloc_dataset_imports_nothing() {
     let tmp = tempfile::tempdir().unwrap();
     let t = tmp.path();
-    let (config, native, inloc) = tiny_native_and_inloc(t);
+    let (config, _native, inloc) = tiny_native_and_inloc(t);
     // A P_after that is not a rigid transform.
     let trans =
         walk(&inloc.join("database/alignments")).into_iter().find(|p| p.to_string_lossy().ends_with(".txt")).unwrap();
