@@ -37,12 +37,11 @@ fn hash_file(path: &Path) -> anyhow::Result<[u8; 32]> {
     Ok(*h.finalize().as_bytes())
 }
 
+/// [`hash_files`] for files named relative to a dataset root.
 fn entity_bytes(meta: &impl serde::Serialize, root: &Path, files: &[&str]) -> anyhow::Result<Vec<u8>> {
-    let mut out = serde_json::to_vec(meta)?;
-    for f in files {
-        out.extend_from_slice(&hash_file(&root.join(f))?);
-    }
-    Ok(out)
+    let paths: Vec<std::path::PathBuf> = files.iter().map(|f| root.join(f)).collect();
+    let refs: Vec<Option<&Path>> = paths.iter().map(|p| Some(p.as_path())).collect();
+    hash_files(meta, &refs)
 }
 
 impl Source for rp_dataset::NativeDataset {

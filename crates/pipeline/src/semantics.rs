@@ -38,7 +38,9 @@ pub fn table(ctx: &Ctx<'_>) -> anyhow::Result<(SuperclassTable, Vec<u8>)> {
     let path = std::path::Path::new(&ctx.cfg.semantics.superclass_csv);
     let bytes =
         std::fs::read(path).with_context(|| format!("{}: cannot read the superclass mapping", path.display()))?;
-    Ok((SuperclassTable::from_file(path)?, bytes))
+    // Parse the bytes already read (their hash enters the fingerprints) rather than reading again.
+    let text = std::str::from_utf8(&bytes).with_context(|| format!("{}: not UTF-8", path.display()))?;
+    Ok((SuperclassTable::parse(text, &path.display().to_string())?, bytes))
 }
 
 /// Runs the semantics stage.
