@@ -46,20 +46,27 @@ pub(crate) fn flat_window_weights(bin_size: usize, window_size: f64) -> [f32; 16
 
 /// Normalises raw descriptors and applies the configured quantisation, contrast zeroing and
 /// RootSIFT. `fill(f0, lanes, blk)` writes the raw values of frames `f0 .. f0 + lanes` as
-/// `blk[bin * LANES + lane]`. Returns (contrast, descriptors).
+/// `blk[bin * LANES + lane]`. Returns (contrast, descriptors): the descriptors one after the
+/// other, or with `blocked` the blocks as they are (`n_frames` rounded up to `LANES` frames,
+/// padding lanes unspecified).
+///
+/// Each lane goes through VLFeat's steps in VLFeat's order (mass, L2 normalisation, clamp,
+/// L2 normalisation, quantisation, then RootSIFT); steps that read the values once are
+/// fused into one sweep over the block, which changes no operation and no sum order.
 #[inline(always)]
 pub(crate) fn finish(
     n_frames: usize,
     cfg: &DsiftConfig,
+    blocked: bool,
     mut fill: impl FnMut(usize, usize, &mut [f32]),
 ) -> (Vec<f32>, Vec<f32>) {
     let frame_size = cfg.frame_size();
     // C: `float normConstant = frameSizeX * frameSizeY`.
     let norm_constant = (frame_size * frame_size) as f32;
     let mut contrast = vec![0.0f32; n_frames];
-    let mut out = Vec::with_capacity(n_frames * DESCRIPTOR_LEN);
-    let mut one = [0.0f32; DESCRIPTOR_LEN];
+    let mut out = Vec::with_capacity(n_frames.div_ceil(LANES) * LANES * DESCRIPTOR_LEN);
     let mut blk = vec![0.0f32; DESCRIPTOR_LEN * LANES];
+    let mut one_by_one = [0.0f32; DESCRIPTOR_LEN * LANES];
 
     for f0 in (0..n_frames).step_by(LANES) {
         let lanes = LANES.min(n_frames - f0);
@@ -68,31 +75,43 @@ pub(crate) fn finish(
         }
         fill(f0, lanes, &mut blk);
 
+        // Mass and squared norm of the raw histogram.
         let mut mass = [0.0f32; LANES];
+        let mut norm = [0.0f32; LANES];
         for row in blk.chunks_exact(LANES) {
             for l in 0..LANES {
                 mass[l] += row[l];
+                norm[l] += row[l] * row[l];
             }
         }
         for m in &mut mass {
             *m /= norm_constant;
         }
-        normalise_l2(&mut blk);
-        for v in blk.iter_mut() {
-            if *v > CLAMP {
-                *v = CLAMP;
+        // `_vl_dsift_normalize_histogram`, the clamp, and the squared norm of the result.
+        let div = norm.map(l2_divisor);
+        let mut norm = [0.0f32; LANES];
+        for row in blk.chunks_exact_mut(LANES) {
+            for l in 0..LANES {
+                let v = row[l] / div[l];
+                // A select written unconditionally (a conditional store becomes a slow
+                // masked store).
+                let v = if v > CLAMP { CLAMP } else { v };
+                row[l] = v;
+                norm[l] += v * v;
             }
         }
-        normalise_l2(&mut blk);
-
-        let mut keep = [0.0f32; LANES];
+        // Second normalisation, uint8 conversion, contrast zeroing, and the L1 mass
+        // RootSIFT divides by.
+        let div = norm.map(l2_divisor);
+        let mut keep = [false; LANES];
         for l in 0..lanes {
             contrast[f0 + l] = mass[l];
-            keep[l] = if (mass[l] as f64) < cfg.contrast_threshold { 0.0 } else { 1.0 };
+            keep[l] = (mass[l] as f64) >= cfg.contrast_threshold;
         }
+        let mut l1 = [0.0f32; LANES];
         for row in blk.chunks_exact_mut(LANES) {
-            for (v, &k) in row.iter_mut().zip(&keep) {
-                let x = U8_SCALE * *v;
+            for l in 0..LANES {
+                let x = U8_SCALE * (row[l] / div[l]);
                 let x = if x < U8_MAX { x } else { U8_MAX };
                 // Truncation toward zero, as C's (vl_uint8) cast of the values VLFeat produces
                 // (0 <= x <= 255, or a tiny negative rounding residue that becomes 0).
@@ -103,52 +122,51 @@ pub(crate) fn finish(
                 } else {
                     0.0
                 };
-                *v = if k != 0.0 { x } else { 0.0 };
+                let x = if keep[l] { x } else { 0.0 };
+                row[l] = x;
+                l1[l] += x.abs();
             }
         }
         if cfg.root_sift {
-            let mut l1 = [0.0f32; LANES];
-            for row in blk.chunks_exact(LANES) {
-                for l in 0..LANES {
-                    l1[l] += row[l].abs();
-                }
-            }
             // x / (l1 + eps) as a product with the reciprocal: RootSIFT is not part of the
             // VLFeat-exact pipeline, and the divide would be the costliest step here.
-            for s in &mut l1 {
-                *s = 1.0 / (*s + cfg.root_sift_eps);
-            }
+            let s = l1.map(|v| 1.0 / (v + cfg.root_sift_eps));
             for row in blk.chunks_exact_mut(LANES) {
-                for (v, &s) in row.iter_mut().zip(&l1) {
-                    *v = (*v * s).sqrt();
+                for l in 0..LANES {
+                    row[l] = (row[l] * s[l]).sqrt();
                 }
             }
         }
-        for l in 0..lanes {
-            for (o, row) in one.iter_mut().zip(blk.chunks_exact(LANES)) {
-                *o = row[l];
-            }
-            out.extend_from_slice(&one);
+        if blocked {
+            out.extend_from_slice(&blk);
+        } else {
+            transpose_block(&blk, &mut one_by_one);
+            out.extend_from_slice(&one_by_one[..lanes * DESCRIPTOR_LEN]);
         }
     }
     (contrast, out)
 }
 
-/// `_vl_dsift_normalize_histogram` on every lane of a block.
+/// `vl_fast_sqrt_f(norm) + VL_EPSILON_F`, the divisor of `_vl_dsift_normalize_histogram`.
 #[inline(always)]
-fn normalise_l2(blk: &mut [f32]) {
-    let mut norm = [0.0f32; LANES];
-    for row in blk.chunks_exact(LANES) {
-        for l in 0..LANES {
-            norm[l] += row[l] * row[l];
+fn l2_divisor(norm: f32) -> f32 {
+    fast_sqrt(norm) + EPSILON_F32
+}
+
+/// Rewrites a block (`blk[bin * LANES + lane]`) as consecutive descriptors
+/// (`out[lane * DESCRIPTOR_LEN + bin]`), in 8 x 8 tiles.
+#[inline(always)]
+pub(crate) fn transpose_block(blk: &[f32], out: &mut [f32; DESCRIPTOR_LEN * LANES]) {
+    const T: usize = 8;
+    for (bt, tile) in blk.chunks_exact(T * LANES).enumerate() {
+        let mut t = [[0.0f32; T]; LANES];
+        for (l, col) in t.iter_mut().enumerate() {
+            for (b, v) in col.iter_mut().enumerate() {
+                *v = tile[b * LANES + l];
+            }
         }
-    }
-    for n in &mut norm {
-        *n = fast_sqrt(*n) + EPSILON_F32;
-    }
-    for row in blk.chunks_exact_mut(LANES) {
-        for (v, &n) in row.iter_mut().zip(&norm) {
-            *v /= n;
+        for (l, col) in t.iter().enumerate() {
+            out[l * DESCRIPTOR_LEN + bt * T..][..T].copy_from_slice(col);
         }
     }
 }
@@ -175,6 +193,33 @@ pub fn root_sift(descriptors: &mut [f32], eps: f32) {
 /// Euclidean distance between two descriptors (over the shorter length if they differ).
 pub fn descriptor_distance(a: &[f32], b: &[f32]) -> f32 {
     a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f32>().sqrt()
+}
+
+/// Dot product of two descriptors (over the shorter length if they differ), summed in bin
+/// order as `Iterator::sum` does.
+pub fn descriptor_dot(a: &[f32], b: &[f32]) -> f32 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum::<f32>()
+}
+
+/// [`descriptor_distance`] and [`descriptor_dot`] of the `BLOCK_LANES` descriptor pairs of two
+/// blocks of a [`BlockedDescriptors`](crate::BlockedDescriptors) layout, bit-identical to
+/// calling them pair by pair: every lane sums its terms in bin order from -0.0, as
+/// `Iterator::sum` does; the lanes run side by side, so the sums vectorise.
+///
+/// Both slices must hold `DESCRIPTOR_LEN * BLOCK_LANES` values.
+#[inline]
+pub fn block_distances_and_dots(a: &[f32], b: &[f32]) -> ([f32; LANES], [f32; LANES]) {
+    let (a, b) = (&a[..DESCRIPTOR_LEN * LANES], &b[..DESCRIPTOR_LEN * LANES]);
+    let mut dist = [-0.0f32; LANES];
+    let mut dot = [-0.0f32; LANES];
+    for (ra, rb) in a.chunks_exact(LANES).zip(b.chunks_exact(LANES)) {
+        for l in 0..LANES {
+            let (x, y) = (ra[l], rb[l]);
+            dist[l] += (x - y) * (x - y);
+            dot[l] += x * y;
+        }
+    }
+    (dist.map(f32::sqrt), dot)
 }
 
 #[cfg(test)]

@@ -29,7 +29,7 @@ mod smooth;
 mod vlmath;
 mod zscore;
 
-pub use descriptor::{descriptor_distance, root_sift};
+pub use descriptor::{block_distances_and_dots, descriptor_distance, descriptor_dot, root_sift};
 pub use zscore::zscore_masked;
 
 use serde::{Deserialize, Serialize};
@@ -40,6 +40,9 @@ pub const NUM_ORIENTATIONS: usize = 8;
 pub const NUM_BINS_XY: usize = 4;
 /// Length of one descriptor.
 pub const DESCRIPTOR_LEN: usize = NUM_BINS_XY * NUM_BINS_XY * NUM_ORIENTATIONS;
+
+/// Frames per block of a [`BlockedDescriptors`] layout.
+pub const BLOCK_LANES: usize = descriptor::LANES;
 
 /// Upper bound on `bin_size` and `step`, so no size arithmetic can overflow.
 const MAX_PIXELS_PARAM: usize = 1 << 16;
@@ -204,6 +207,82 @@ impl DenseDescriptors {
     }
 }
 
+/// Dense descriptors in the layout the computation produces them in: blocks of
+/// [`BLOCK_LANES`] consecutive frames, bin-major inside a block, so that comparing two sets
+/// block by block vectorises across frames ([`block_distances_and_dots`]).
+///
+/// Value `bin` of descriptor `k` is `blocks[(k / BLOCK_LANES) * DESCRIPTOR_LEN * BLOCK_LANES
+/// + bin * BLOCK_LANES + k % BLOCK_LANES]`; the lanes of the last block past [`len`](Self::len)
+/// are padding with unspecified values. Same grid as [`DenseDescriptors`], same values.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct BlockedDescriptors {
+    /// Grid columns.
+    pub num_x: usize,
+    /// Grid rows.
+    pub num_y: usize,
+    /// Centre x of the first column, 0-based pixels.
+    pub x0: usize,
+    /// Centre y of the first row, 0-based pixels.
+    pub y0: usize,
+    /// Grid step in pixels.
+    pub step: usize,
+    /// Per-descriptor contrast: the mass VLFeat reports as the frame norm.
+    pub contrast: Vec<f32>,
+    /// `len().div_ceil(BLOCK_LANES)` blocks of `DESCRIPTOR_LEN * BLOCK_LANES` values.
+    pub blocks: Vec<f32>,
+}
+
+impl BlockedDescriptors {
+    /// Number of descriptors.
+    pub fn len(&self) -> usize {
+        self.num_x * self.num_y
+    }
+
+    /// True when the grid is empty.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Number of blocks.
+    pub fn num_blocks(&self) -> usize {
+        self.len().div_ceil(BLOCK_LANES)
+    }
+
+    /// Block `b`: descriptors `b * BLOCK_LANES ..`, `block[bin * BLOCK_LANES + lane]`
+    /// (`None` past the end).
+    pub fn block(&self, b: usize) -> Option<&[f32]> {
+        const B: usize = DESCRIPTOR_LEN * BLOCK_LANES;
+        self.blocks.get(b * B..(b + 1) * B)
+    }
+
+    /// 0-based centre pixel `(x, y)` of descriptor `k`.
+    pub fn centre(&self, k: usize) -> (usize, usize) {
+        let (i, j) = (k % self.num_x.max(1), k / self.num_x.max(1));
+        (self.x0 + i * self.step, self.y0 + j * self.step)
+    }
+
+    /// The same descriptors one after the other.
+    pub fn to_dense(&self) -> DenseDescriptors {
+        let n = self.len();
+        let mut descriptors = Vec::with_capacity(n * DESCRIPTOR_LEN);
+        let mut one_by_one = [0.0f32; DESCRIPTOR_LEN * BLOCK_LANES];
+        for (b, blk) in self.blocks.chunks_exact(DESCRIPTOR_LEN * BLOCK_LANES).enumerate() {
+            descriptor::transpose_block(blk, &mut one_by_one);
+            let lanes = BLOCK_LANES.min(n - b * BLOCK_LANES);
+            descriptors.extend_from_slice(&one_by_one[..lanes * DESCRIPTOR_LEN]);
+        }
+        DenseDescriptors {
+            num_x: self.num_x,
+            num_y: self.num_y,
+            x0: self.x0,
+            y0: self.y0,
+            step: self.step,
+            contrast: self.contrast.clone(),
+            descriptors,
+        }
+    }
+}
+
 /// Offset of spatial bin `bin_index` from the descriptor centre, in bins:
 /// VLFeat's `binIndex - 0.5 (numBins - 1)` in single precision.
 pub(crate) fn bin_offset(bin_index: usize) -> f32 {
@@ -233,7 +312,19 @@ pub fn try_dense_sift(
     cfg: &DsiftConfig,
 ) -> Result<DenseDescriptors, DsiftError> {
     let (num_x, num_y) = check_input(img, width, height, cfg)?;
-    Ok(compute_dispatch(img, width, height, cfg, num_x, num_y, true))
+    Ok(compute_dispatch(img, width, height, cfg, num_x, num_y, false, true).into_dense())
+}
+
+/// Like [`try_dense_sift`], in the [`BlockedDescriptors`] layout (the same values, without the
+/// final rearrangement).
+pub fn try_dense_sift_blocked(
+    img: &[f32],
+    width: usize,
+    height: usize,
+    cfg: &DsiftConfig,
+) -> Result<BlockedDescriptors, DsiftError> {
+    let (num_x, num_y) = check_input(img, width, height, cfg)?;
+    Ok(compute_dispatch(img, width, height, cfg, num_x, num_y, true, true).into_blocked())
 }
 
 /// Validates the input and returns the grid size.
@@ -251,6 +342,7 @@ fn check_input(img: &[f32], width: usize, height: usize, cfg: &DsiftConfig) -> R
 
 /// Runs [`compute`] with the widest SIMD the CPU has (the arithmetic, hence the result, is
 /// the same: every operation is an IEEE single-precision operation done lane by lane).
+#[allow(clippy::too_many_arguments)]
 fn compute_dispatch(
     img: &[f32],
     width: usize,
@@ -258,15 +350,39 @@ fn compute_dispatch(
     cfg: &DsiftConfig,
     num_x: usize,
     num_y: usize,
+    blocked: bool,
     allow_simd: bool,
-) -> DenseDescriptors {
+) -> Computed {
     #[cfg(target_arch = "x86_64")]
     if allow_simd && std::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports AVX2, checked just above.
-        return unsafe { compute_avx2(img, width, height, cfg, num_x, num_y) };
+        return unsafe { compute_avx2(img, width, height, cfg, num_x, num_y, blocked) };
     }
     let _ = allow_simd;
-    compute(img, width, height, cfg, num_x, num_y)
+    compute(img, width, height, cfg, num_x, num_y, blocked)
+}
+
+/// Descriptors as [`compute`] produces them, in the requested layout.
+struct Computed {
+    num_x: usize,
+    num_y: usize,
+    x0: usize,
+    y0: usize,
+    step: usize,
+    contrast: Vec<f32>,
+    values: Vec<f32>,
+}
+
+impl Computed {
+    fn into_dense(self) -> DenseDescriptors {
+        let Computed { num_x, num_y, x0, y0, step, contrast, values } = self;
+        DenseDescriptors { num_x, num_y, x0, y0, step, contrast, descriptors: values }
+    }
+
+    fn into_blocked(self) -> BlockedDescriptors {
+        let Computed { num_x, num_y, x0, y0, step, contrast, values } = self;
+        BlockedDescriptors { num_x, num_y, x0, y0, step, contrast, blocks: values }
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -278,8 +394,9 @@ unsafe fn compute_avx2(
     cfg: &DsiftConfig,
     num_x: usize,
     num_y: usize,
-) -> DenseDescriptors {
-    compute(img, width, height, cfg, num_x, num_y)
+    blocked: bool,
+) -> Computed {
+    compute(img, width, height, cfg, num_x, num_y, blocked)
 }
 
 /// The whole pipeline on validated input (at least one frame each way).
@@ -291,7 +408,8 @@ fn compute(
     cfg: &DsiftConfig,
     num_x: usize,
     num_y: usize,
-) -> DenseDescriptors {
+    blocked: bool,
+) -> Computed {
     let smoothed;
     let image = if cfg.smoothing {
         smoothed = smooth::smooth(img, width, height, cfg.bin_size as f64 / cfg.magnif);
@@ -314,7 +432,7 @@ fn compute(
         let (nr, nc) = (sampled.n_rows, sampled.n_cols);
         let values = &sampled.values;
         const L: usize = descriptor::LANES;
-        descriptor::finish(n_frames, cfg, |f0, lanes, blk| {
+        descriptor::finish(n_frames, cfg, blocked, |f0, lanes, blk| {
             let (i0, j0) = (f0 % num_x, f0 / num_x);
             // Common case: the block's frames are consecutive along one grid row and sample
             // consecutive columns, so each (bin, orientation) row of the block is one slice.
@@ -353,7 +471,7 @@ fn compute(
         })
     } else {
         let raw = gauss::gaussian_binning(&grads, width, height, bs, step, num_x, num_y, cfg.window_size);
-        descriptor::finish(n_frames, cfg, |f0, lanes, blk| {
+        descriptor::finish(n_frames, cfg, blocked, |f0, lanes, blk| {
             const L: usize = descriptor::LANES;
             for l in 0..lanes {
                 let src = &raw[(f0 + l) * DESCRIPTOR_LEN..(f0 + l + 1) * DESCRIPTOR_LEN];
@@ -364,14 +482,14 @@ fn compute(
         })
     };
 
-    DenseDescriptors {
+    Computed {
         num_x,
         num_y,
         x0: bs * (NUM_BINS_XY - 1) / 2,
         y0: bs * (NUM_BINS_XY - 1) / 2,
         step,
         contrast,
-        descriptors,
+        values: descriptors,
     }
 }
 
@@ -385,7 +503,19 @@ pub fn try_dense_sift_baseline(
     cfg: &DsiftConfig,
 ) -> Result<DenseDescriptors, DsiftError> {
     let (num_x, num_y) = check_input(img, width, height, cfg)?;
-    Ok(compute_dispatch(img, width, height, cfg, num_x, num_y, false))
+    Ok(compute_dispatch(img, width, height, cfg, num_x, num_y, false, false).into_dense())
+}
+
+/// Test hook: [`try_dense_sift_blocked`] restricted to the baseline instruction set.
+#[doc(hidden)]
+pub fn try_dense_sift_blocked_baseline(
+    img: &[f32],
+    width: usize,
+    height: usize,
+    cfg: &DsiftConfig,
+) -> Result<BlockedDescriptors, DsiftError> {
+    let (num_x, num_y) = check_input(img, width, height, cfg)?;
+    Ok(compute_dispatch(img, width, height, cfg, num_x, num_y, true, false).into_blocked())
 }
 
 /// Sorted, unique pixel positions where some frame samples a spatial bin along an axis.

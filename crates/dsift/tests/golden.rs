@@ -3,7 +3,7 @@
 //!
 //! Run with `--nocapture` to see the agreement figures.
 
-use rp_dsift::{DESCRIPTOR_LEN, DenseDescriptors, DsiftConfig, dense_sift};
+use rp_dsift::{BLOCK_LANES, DESCRIPTOR_LEN, DenseDescriptors, DsiftConfig, dense_sift};
 use std::path::{Path, PathBuf};
 
 /// Minimum fraction of uint8 entries that must equal VLFeat's exactly.
@@ -204,5 +204,51 @@ fn simd_dispatch_is_bit_identical_to_the_baseline_path() {
         let b = rp_dsift::try_dense_sift_baseline(&img, w, h, &cfg).unwrap();
         assert_eq!(a.contrast, b.contrast);
         assert!(a.descriptors.iter().zip(&b.descriptors).all(|(x, y)| x.to_bits() == y.to_bits()));
+    }
+}
+
+#[test]
+fn blocked_layout_holds_the_same_bits() {
+    for pgm in ["indoor_504x378.pgm", "indoor_131x97.pgm"] {
+        let (pixels, w, h) = load_pgm(pgm);
+        for cfg in
+            [DsiftConfig::default(), DsiftConfig::vl_phow(), DsiftConfig { fast: false, ..DsiftConfig::default() }]
+        {
+            let img = input(&pixels, 1);
+            let a = dense_sift(&img, w, h, &cfg);
+            for b in [
+                rp_dsift::try_dense_sift_blocked(&img, w, h, &cfg).unwrap(),
+                rp_dsift::try_dense_sift_blocked_baseline(&img, w, h, &cfg).unwrap(),
+            ] {
+                assert_eq!(b.num_blocks() * BLOCK_LANES * DESCRIPTOR_LEN, b.blocks.len());
+                let d = b.to_dense();
+                assert_eq!((d.num_x, d.num_y, d.x0, d.y0, d.step), (a.num_x, a.num_y, a.x0, a.y0, a.step));
+                assert!(d.contrast.iter().zip(&a.contrast).all(|(x, y)| x.to_bits() == y.to_bits()));
+                assert_eq!(d.descriptors.len(), a.descriptors.len());
+                assert!(d.descriptors.iter().zip(&a.descriptors).all(|(x, y)| x.to_bits() == y.to_bits()));
+            }
+        }
+    }
+}
+
+#[test]
+fn block_comparison_is_bit_identical_to_pairwise_comparison() {
+    let (pixels, w, h) = load_pgm("indoor_131x97.pgm");
+    let cfg = DsiftConfig::default();
+    let img = input(&pixels, 1);
+    let a = rp_dsift::try_dense_sift_blocked(&img, w, h, &cfg).unwrap();
+    // The other side: the same image shifted by a few pixels.
+    let shifted: Vec<f32> = (0..w * h).map(|i| img[(i + 3) % (w * h)]).collect();
+    let b = rp_dsift::try_dense_sift_blocked(&shifted, w, h, &cfg).unwrap();
+    let (da, db) = (a.to_dense(), b.to_dense());
+    assert!(a.len() % BLOCK_LANES != 0, "the test wants a partial last block");
+    for blk in 0..a.num_blocks() {
+        let (dist, dot) = rp_dsift::block_distances_and_dots(a.block(blk).unwrap(), b.block(blk).unwrap());
+        for l in 0..BLOCK_LANES.min(a.len() - blk * BLOCK_LANES) {
+            let k = blk * BLOCK_LANES + l;
+            let (x, y) = (da.descriptor(k).unwrap(), db.descriptor(k).unwrap());
+            assert_eq!(dist[l].to_bits(), rp_dsift::descriptor_distance(x, y).to_bits());
+            assert_eq!(dot[l].to_bits(), rp_dsift::descriptor_dot(x, y).to_bits());
+        }
     }
 }
