@@ -6,11 +6,11 @@
 mod median;
 
 use rp_core::Grid;
-use rp_dsift::{DenseDescriptors, DsiftConfig, descriptor_distance, zscore_masked};
+use rp_dsift::{BLOCK_LANES, BlockedDescriptors, DESCRIPTOR_LEN, DsiftConfig, block_distances_and_dots, zscore_masked};
 use rp_semantics::{PscLevel, SuperclassTable, labels_agree};
 use serde::{Deserialize, Serialize};
 
-pub use median::median;
+pub use median::{median, median_f32};
 
 /// A named verification method.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -181,17 +181,21 @@ fn check_len(what: &'static str, found: usize, expected: usize) -> Result<(), Sc
 }
 
 /// Descriptors of the query computed once (for [`QueryDescriptors::PerQuery`]).
-pub fn query_descriptors_once(q: &QueryView<'_>, dsift: &DsiftConfig) -> Result<DenseDescriptors, ScoreError> {
+pub fn query_descriptors_once(q: &QueryView<'_>, dsift: &DsiftConfig) -> Result<BlockedDescriptors, ScoreError> {
     let all = vec![true; q.width * q.height];
     let z = zscore_masked(q.gray, &all);
-    rp_dsift::try_dense_sift(&z, q.width, q.height, dsift).map_err(|e| ScoreError::Dsift(e.to_string()))
+    dense_rootsift(&z, q.width, q.height, dsift)
+}
+
+fn dense_rootsift(img: &[f32], w: usize, h: usize, dsift: &DsiftConfig) -> Result<BlockedDescriptors, ScoreError> {
+    rp_dsift::try_dense_sift_blocked(img, w, h, dsift).map_err(|e| ScoreError::Dsift(e.to_string()))
 }
 
 /// Scores one render against its query with every method.
 pub fn score_candidate(
     q: &QueryView<'_>,
     r: &RenderView<'_>,
-    query_once: Option<&DenseDescriptors>,
+    query_once: Option<&BlockedDescriptors>,
     dsift: &DsiftConfig,
     cfg: &ScoreConfig,
     table: &SuperclassTable,
@@ -214,49 +218,35 @@ pub fn score_candidate(
         check_len("query labels", ql.data.len(), n)?;
     }
 
-    // Appearance: z-score both images over the render's valid pixels, dense RootSIFT on both.
-    let mut render_gray = r.gray.to_vec();
-    let valid_count = r.valid.iter().filter(|&&v| v).count();
+    // Appearance: z-score both images over the render's valid pixels (holes of the render
+    // filled first), dense RootSIFT on both.
+    let need_query = !(cfg.query_descriptors == QueryDescriptors::PerQuery && query_once.is_some());
+    let stats = MaskedStats::of(r.gray, need_query.then_some(q.gray), r.valid);
     let fill = match cfg.hole_fill {
         HoleFill::Black => 0.0,
-        HoleFill::Mean => {
-            let s: f64 = render_gray.iter().zip(r.valid).filter(|(_, v)| **v).map(|(g, _)| *g as f64).sum();
-            if valid_count > 0 { (s / valid_count as f64) as f32 } else { 0.0 }
-        }
+        // The mean of the valid render pixels, as the z-score's own sum gives it.
+        HoleFill::Mean => stats.render_mean_f32(),
     };
-    for (g, v) in render_gray.iter_mut().zip(r.valid) {
-        if !*v {
-            *g = fill;
-        }
-    }
-    let rz = zscore_masked(&render_gray, r.valid);
-    let rd = rp_dsift::try_dense_sift(&rz, w, h, dsift).map_err(|e| ScoreError::Dsift(e.to_string()))?;
+    let rz = stats.zscore_render(r.gray, r.valid, fill);
+    let rd = dense_rootsift(&rz, w, h, dsift)?;
+    drop(rz);
     let qd_own;
     let qd = match (cfg.query_descriptors, query_once) {
         (QueryDescriptors::PerQuery, Some(d)) => d,
         _ => {
-            let qz = zscore_masked(q.gray, r.valid);
-            qd_own = rp_dsift::try_dense_sift(&qz, w, h, dsift).map_err(|e| ScoreError::Dsift(e.to_string()))?;
+            let qz = stats.zscore_query(q.gray);
+            qd_own = dense_rootsift(&qz, w, h, dsift)?;
             &qd_own
         }
     };
 
-    let normal_sim = |x: usize, y: usize| -> Option<f32> {
-        let qn = q.normals?;
-        let i = (y * w + x) * 3;
-        if !r.valid[y * w + x] {
-            return None;
-        }
-        let a = &qn.data[i..i + 3];
-        let b = &r.normals.data[i..i + 3];
-        let na = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
-        let nb = (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]).sqrt();
-        if !(na.is_finite() && nb.is_finite()) || na < 1e-6 || nb < 1e-6 {
-            return None;
-        }
-        Some(((a[0] * b[0] + a[1] * b[1] + a[2] * b[2]) / (na * nb)).clamp(-1.0, 1.0))
-    };
-    let keep = |x: usize, y: usize| q.keep.is_none_or(|k| k[y * w + x]);
+    // Normal agreement S_N per pixel (`normal_ok` false = no comparison possible).
+    let mut sn_map = vec![f32::NAN; n];
+    let mut normal_ok = vec![false; n];
+    if let Some(qn) = q.normals {
+        normal_agreement(&qn.data, &r.normals.data, r.valid, &mut sn_map, &mut normal_ok);
+    }
+    let keep = |i: usize| q.keep.is_none_or(|k| k[i]);
 
     // Descriptor grid: a descriptor counts only if its centre pixel is valid in the render.
     let (gx, gy) = (rd.num_x, rd.num_y);
@@ -266,39 +256,46 @@ pub fn score_candidate(
     let mut pv_s = Vec::new();
     let mut pnv = Vec::with_capacity(gx * gy);
     let mut pnv_s = Vec::new();
-    for k in 0..rd.len() {
-        let (cx, cy) = rd.centre(k);
-        if cx >= w || cy >= h || !r.valid[cy * w + cx] {
-            continue;
-        }
-        let (Some(a), Some(b)) = (qd.descriptor(k), rd.descriptor(k)) else { continue };
-        let d = (descriptor_distance(a, b) as f64).max(cfg.min_descriptor_distance);
-        let s = 1.0 / d;
-        sd[k] = s as f32;
-        cosine[k] = a.iter().zip(b).map(|(x, y)| x * y).sum::<f32>();
-        let wgt = normal_sim(cx, cy).map_or(cfg.pnv_weight_without_normals, |sn| (1.0 + (sn.max(0.0)) as f64) / 2.0);
-        pv.push(d);
-        pnv.push(wgt * s);
-        if keep(cx, cy) {
-            pv_s.push(d);
-            pnv_s.push(wgt * s);
+    for (blk, rb) in rd.blocks.chunks_exact(DESCRIPTOR_LEN * BLOCK_LANES).enumerate() {
+        let k0 = blk * BLOCK_LANES;
+        // The query's grid matches the render's (same size, same settings); a shorter one
+        // would only compare the descriptors both have.
+        let Some(qb) = qd.block(blk) else { break };
+        let (dist, dot) = block_distances_and_dots(qb, rb);
+        let lanes = BLOCK_LANES.min(rd.len() - k0).min(qd.len().saturating_sub(k0));
+        for l in 0..lanes {
+            let k = k0 + l;
+            let (cx, cy) = rd.centre(k);
+            if cx >= w || cy >= h || !r.valid[cy * w + cx] {
+                continue;
+            }
+            let i = cy * w + cx;
+            let d = (dist[l] as f64).max(cfg.min_descriptor_distance);
+            let s = 1.0 / d;
+            sd[k] = s as f32;
+            cosine[k] = dot[l];
+            let wgt =
+                if normal_ok[i] { (1.0 + (sn_map[i].max(0.0)) as f64) / 2.0 } else { cfg.pnv_weight_without_normals };
+            pv.push(d);
+            pnv.push(wgt * s);
+            if keep(i) {
+                pv_s.push(d);
+                pnv_s.push(wgt * s);
+            }
         }
     }
     let total_desc = rd.len().max(1) as f64;
 
     // Normals per pixel.
-    let mut sn_map = vec![f32::NAN; n];
     let mut nv = Vec::new();
     let mut nv_s = Vec::new();
     if q.normals.is_some() {
-        for y in 0..h {
-            for x in 0..w {
-                if let Some(sn) = normal_sim(x, y) {
-                    sn_map[y * w + x] = sn;
-                    nv.push(sn as f64);
-                    if keep(x, y) {
-                        nv_s.push(sn as f64);
-                    }
+        nv.reserve(n);
+        for (i, (&s, &ok)) in sn_map.iter().zip(&normal_ok).enumerate() {
+            if ok {
+                nv.push(s);
+                if keep(i) {
+                    nv_s.push(s);
                 }
             }
         }
@@ -308,13 +305,13 @@ pub fn score_candidate(
     let psc = q.labels.map(|ql| {
         let mut labelled = 0usize;
         let mut agree = 0usize;
-        for i in 0..n {
-            let rl = r.labels.data[i];
-            if !r.valid[i] || rl == 0 || ql.data[i] == 0 {
+        for ((&rl, &qlab), &v) in r.labels.data.iter().zip(&ql.data).zip(r.valid) {
+            if !v || rl == 0 || qlab == 0 {
                 continue;
             }
             labelled += 1;
-            if labels_agree(rl, ql.data[i], table, psc_level) {
+            // Equal labels agree at either level.
+            if rl == qlab || labels_agree(rl, qlab, table, psc_level) {
                 agree += 1;
             }
         }
@@ -322,20 +319,25 @@ pub fn score_candidate(
     });
 
     let min = cfg.min_valid;
+    // A +S list holds a subset of its full list; with as many entries it holds the same
+    // values, so its median is the full list's.
     let inv_median = |v: &mut Vec<f64>| if v.len() >= min { median(v).map(|m| 1.0 / m) } else { None };
     let med = |v: &mut Vec<f64>| if v.len() >= min { median(v) } else { None };
+    let med32 = |v: &mut Vec<f32>| if v.len() >= min { median_f32(v) } else { None };
     let frac_px = |c: usize| c as f64 / n.max(1) as f64;
+    let pv_value = inv_median(&mut pv);
+    let pv_s_value = if pv_s.len() == pv.len() { pv_value } else { inv_median(&mut pv_s) };
+    let nv_value = med32(&mut nv);
+    let nv_s_value = if nv_s.len() == nv.len() { nv_value } else { med32(&mut nv_s) };
+    let pnv_value = med(&mut pnv);
+    let pnv_s_value = if pnv_s.len() == pnv.len() { pnv_value } else { med(&mut pnv_s) };
     let mut scores = vec![
-        Score { method: Method::DensePV, valid_fraction: pv.len() as f64 / total_desc, value: inv_median(&mut pv) },
-        Score {
-            method: Method::DensePVS,
-            valid_fraction: pv_s.len() as f64 / total_desc,
-            value: inv_median(&mut pv_s),
-        },
-        Score { method: Method::DenseNV, valid_fraction: frac_px(nv.len()), value: med(&mut nv) },
-        Score { method: Method::DenseNVS, valid_fraction: frac_px(nv_s.len()), value: med(&mut nv_s) },
-        Score { method: Method::DensePNV, valid_fraction: pnv.len() as f64 / total_desc, value: med(&mut pnv) },
-        Score { method: Method::DensePNVS, valid_fraction: pnv_s.len() as f64 / total_desc, value: med(&mut pnv_s) },
+        Score { method: Method::DensePV, valid_fraction: pv.len() as f64 / total_desc, value: pv_value },
+        Score { method: Method::DensePVS, valid_fraction: pv_s.len() as f64 / total_desc, value: pv_s_value },
+        Score { method: Method::DenseNV, valid_fraction: frac_px(nv.len()), value: nv_value },
+        Score { method: Method::DenseNVS, valid_fraction: frac_px(nv_s.len()), value: nv_s_value },
+        Score { method: Method::DensePNV, valid_fraction: pnv.len() as f64 / total_desc, value: pnv_value },
+        Score { method: Method::DensePNVS, valid_fraction: pnv_s.len() as f64 / total_desc, value: pnv_s_value },
     ];
     if q.normals.is_none() {
         // Without predicted normals the normal methods have nothing to compare.
@@ -363,5 +365,145 @@ pub fn score_candidate(
     Ok((scores, maps))
 }
 
+/// Sums over the render's valid pixels of the render and (optionally) the query image, for
+/// z-scores bit-identical to [`rp_dsift::zscore_masked`] (the same f64 sums in the same pixel
+/// order), the two images in one pass and the render's hole filling folded in.
+struct MaskedStats {
+    count: usize,
+    render: (f64, f64),
+    query: Option<(f64, f64)>,
+}
+
+impl MaskedStats {
+    fn of(render: &[f32], query: Option<&[f32]>, valid: &[bool]) -> MaskedStats {
+        // Adding +0.0 for an invalid pixel leaves a sum unchanged (a sum that starts at +0.0
+        // never becomes -0.0), so the sums need no branch. Both images go in the same pass,
+        // each with its own sums in pixel order.
+        let pick = |v: f32, m: bool| if m { v as f64 } else { 0.0 };
+        let square = |v: f32, mean: f64, m: bool| {
+            let d = v as f64 - mean;
+            if m { d * d } else { 0.0 }
+        };
+        let count = valid.iter().filter(|&&v| v).count();
+        if count == 0 {
+            return MaskedStats { count, render: (0.0, 0.0), query: query.map(|_| (0.0, 0.0)) };
+        }
+        let c = count as f64;
+        match query {
+            None => {
+                let sum = render.iter().zip(valid).fold(0.0f64, |s, (&v, &m)| s + pick(v, m));
+                let mean = sum / c;
+                let ss = render.iter().zip(valid).fold(0.0f64, |s, (&v, &m)| s + square(v, mean, m));
+                MaskedStats { count, render: (mean, ss), query: None }
+            }
+            Some(query) => {
+                let (mut sr, mut sq) = (0.0f64, 0.0f64);
+                for ((&r, &q), &m) in render.iter().zip(query).zip(valid) {
+                    sr += pick(r, m);
+                    sq += pick(q, m);
+                }
+                let (mr, mq) = (sr / c, sq / c);
+                let (mut ssr, mut ssq) = (0.0f64, 0.0f64);
+                for ((&r, &q), &m) in render.iter().zip(query).zip(valid) {
+                    ssr += square(r, mr, m);
+                    ssq += square(q, mq, m);
+                }
+                MaskedStats { count, render: (mr, ssr), query: Some((mq, ssq)) }
+            }
+        }
+    }
+
+    /// `(mean, 1 / std)`, or `None` where `zscore_masked` returns the image unchanged.
+    fn normaliser(&self, (mean, ss): (f64, f64)) -> Option<(f64, f64)> {
+        if self.count == 0 {
+            return None;
+        }
+        let std = (ss / self.count as f64).sqrt();
+        if !mean.is_finite() || !std.is_finite() {
+            return None;
+        }
+        Some((mean, if std > 0.0 { 1.0 / std } else { 1.0 }))
+    }
+
+    /// The mean of the valid render pixels in single precision (0 without any).
+    fn render_mean_f32(&self) -> f32 {
+        if self.count > 0 { self.render.0 as f32 } else { 0.0 }
+    }
+
+    /// `zscore_masked` of the render with its invalid pixels set to `fill`.
+    fn zscore_render(&self, gray: &[f32], valid: &[bool], fill: f32) -> Vec<f32> {
+        let filled = gray.iter().zip(valid).map(|(&g, &v)| if v { g } else { fill });
+        match self.normaliser(self.render) {
+            Some((mean, inv)) => filled.map(|g| ((g as f64 - mean) * inv) as f32).collect(),
+            None => filled.collect(),
+        }
+    }
+
+    /// `zscore_masked` of the query over the render's valid pixels.
+    fn zscore_query(&self, gray: &[f32]) -> Vec<f32> {
+        match self.query.and_then(|s| self.normaliser(s)) {
+            Some((mean, inv)) => gray.iter().map(|&g| ((g as f64 - mean) * inv) as f32).collect(),
+            None => gray.to_vec(),
+        }
+    }
+}
+
+/// Pixels whose normals are compared side by side.
+const NORMAL_LANES: usize = 8;
+
+/// `S_N` per pixel: the cosine of the query's and the render's normals (`a`, `b`: 3 values a
+/// pixel), clamped to [-1, 1], where the render pixel is valid and both vectors are finite
+/// and longer than 1e-6 (`ok`); NaN elsewhere. Pixels go `NORMAL_LANES` at a time with the
+/// coordinates de-interleaved, so the arithmetic vectorises (each lane's operations are the
+/// scalar ones, so the values are the same).
+fn normal_agreement(a: &[f32], b: &[f32], valid: &[bool], sn: &mut [f32], ok: &mut [bool]) {
+    const L: usize = NORMAL_LANES;
+    let n = valid.len();
+    let full = n / L * L;
+    let blocks = a[..full * 3]
+        .chunks_exact(3 * L)
+        .zip(b[..full * 3].chunks_exact(3 * L))
+        .zip(valid[..full].chunks_exact(L))
+        .zip(sn[..full].chunks_exact_mut(L).zip(ok[..full].chunks_exact_mut(L)));
+    for (((a, b), v), (sn, ok)) in blocks {
+        let mut pa = [[0.0f32; L]; 3];
+        let mut pb = [[0.0f32; L]; 3];
+        for l in 0..L {
+            for c in 0..3 {
+                pa[c][l] = a[3 * l + c];
+                pb[c][l] = b[3 * l + c];
+            }
+        }
+        for l in 0..L {
+            let (s, good) = normal_similarity([pa[0][l], pa[1][l], pa[2][l]], [pb[0][l], pb[1][l], pb[2][l]]);
+            let good = good & v[l];
+            sn[l] = if good { s } else { f32::NAN };
+            ok[l] = good;
+        }
+    }
+    for i in full..n {
+        let (s, good) =
+            normal_similarity([a[3 * i], a[3 * i + 1], a[3 * i + 2]], [b[3 * i], b[3 * i + 1], b[3 * i + 2]]);
+        let good = good & valid[i];
+        sn[i] = if good { s } else { f32::NAN };
+        ok[i] = good;
+    }
+}
+
+/// Cosine of two camera-frame normals, clamped to [-1, 1], and whether it is defined (both
+/// vectors finite and longer than 1e-6); without branches.
+#[inline(always)]
+fn normal_similarity(a: [f32; 3], b: [f32; 3]) -> (f32, bool) {
+    let na = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+    let nb = (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]).sqrt();
+    let good = na.is_finite() & nb.is_finite() & (na >= 1e-6) & (nb >= 1e-6);
+    let c = (a[0] * b[0] + a[1] * b[1] + a[2] * b[2]) / (na * nb);
+    let c = if c < -1.0 { -1.0 } else { c };
+    let c = if c > 1.0 { 1.0 } else { c };
+    (c, good)
+}
+
+#[cfg(test)]
+mod reference;
 #[cfg(test)]
 mod tests;

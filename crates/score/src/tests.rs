@@ -179,3 +179,175 @@ fn gray_matches_matlab_rgb2gray() {
     assert_eq!(g[0], 1.0);
     assert_eq!(g[1], (0.2989f64 * 10.0 + 0.5870 * 200.0 + 0.1140 * 30.0).round() as f32 / 255.0);
 }
+
+/// Bitwise equality of two score lists and their maps.
+fn assert_same_bits(a: &(Vec<Score>, Option<SimilarityMaps>), b: &(Vec<Score>, Option<SimilarityMaps>), what: &str) {
+    assert_eq!(a.0.len(), b.0.len(), "{what}");
+    for (x, y) in a.0.iter().zip(&b.0) {
+        assert_eq!(x.method, y.method, "{what}");
+        assert_eq!(x.value.map(f64::to_bits), y.value.map(f64::to_bits), "{what}: {x:?} vs {y:?}");
+        assert_eq!(x.valid_fraction.to_bits(), y.valid_fraction.to_bits(), "{what}: {x:?} vs {y:?}");
+    }
+    match (&a.1, &b.1) {
+        (None, None) => {}
+        (Some(p), Some(q)) => {
+            for (g, h) in [(&p.descriptor, &q.descriptor), (&p.cosine, &q.cosine), (&p.normal, &q.normal)] {
+                assert_eq!((g.width, g.height, g.channels), (h.width, h.height, h.channels), "{what}");
+                assert!(g.data.iter().zip(&h.data).all(|(x, y)| x.to_bits() == y.to_bits()), "{what}: maps differ");
+            }
+        }
+        _ => panic!("{what}: maps kept by one implementation only"),
+    }
+}
+
+/// A random scene of an odd size (neither the pixel nor the descriptor count a multiple of 8):
+/// photo, render (shifted photo + noise, with holes), normals with missing, zero and huge
+/// vectors, labels with unlabelled and unknown ids, a semantic mask.
+struct RandomScene {
+    w: usize,
+    h: usize,
+    photo: Vec<f32>,
+    render: Vec<f32>,
+    valid: Vec<bool>,
+    qn: Grid<f32>,
+    rn: Grid<f32>,
+    ql: Grid<u16>,
+    rl: Grid<u16>,
+    keep: Vec<bool>,
+}
+
+fn random_scene(seed: u64, w: usize, h: usize) -> RandomScene {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let n = w * h;
+    let base: Vec<f32> = (0..(w + 8) * h).map(|_| rng.random::<f32>()).collect();
+    let smooth = |x: usize, y: usize| (0..4).map(|d| base[y * (w + 8) + x + d]).sum::<f32>() / 4.0;
+    let photo: Vec<f32> = (0..n).map(|i| smooth(i % w, i / w)).collect();
+    let render: Vec<f32> =
+        (0..n).map(|i| (smooth(i % w + 2, i / w) + 0.05 * rng.random::<f32>()).clamp(0.0, 1.0)).collect();
+    // Holes: a few rectangles and scattered pixels.
+    let mut valid = vec![true; n];
+    for _ in 0..4 {
+        let (x0, y0) = (rng.random_range(0..w), rng.random_range(0..h));
+        let (dx, dy) = (rng.random_range(1..w / 3), rng.random_range(1..h / 3));
+        for y in y0..(y0 + dy).min(h) {
+            for x in x0..(x0 + dx).min(w) {
+                valid[y * w + x] = false;
+            }
+        }
+    }
+    for v in valid.iter_mut() {
+        if rng.random::<f32>() < 0.05 {
+            *v = false;
+        }
+    }
+    let normal = |rng: &mut rand_chacha::ChaCha8Rng| -> [f32; 3] {
+        match rng.random_range(0..40) {
+            0 => [0.0, 0.0, 0.0],
+            1 => [f32::NAN, 0.0, 1.0],
+            2 => [3e19, 3e19, -3e19],
+            3 => [1e-7, 0.0, 0.0],
+            _ => {
+                let v = [rng.random::<f32>() - 0.5, rng.random::<f32>() - 0.5, -rng.random::<f32>()];
+                let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+                [v[0] / l, v[1] / l, v[2] / l]
+            }
+        }
+    };
+    let qn: Vec<f32> = (0..n).flat_map(|_| normal(&mut rng)).collect();
+    let rn: Vec<f32> = (0..n).flat_map(|_| normal(&mut rng)).collect();
+    let label = |rng: &mut rand_chacha::ChaCha8Rng| [0, WALL, WALL, TABLE, CHAIR, PERSON, 200][rng.random_range(0..7)];
+    let ql: Vec<u16> = (0..n).map(|_| label(&mut rng)).collect();
+    let rl: Vec<u16> = (0..n).map(|_| label(&mut rng)).collect();
+    let keep: Vec<bool> = (0..n).map(|i| !((i % w) < w / 4 && (i / w) > h / 3) && ql[i] != PERSON).collect();
+    RandomScene {
+        w,
+        h,
+        photo,
+        render,
+        valid,
+        qn: Grid::from_vec(w, h, 3, qn).unwrap(),
+        rn: Grid::from_vec(w, h, 3, rn).unwrap(),
+        ql: Grid::from_vec(w, h, 1, ql).unwrap(),
+        rl: Grid::from_vec(w, h, 1, rl).unwrap(),
+        keep,
+    }
+}
+
+#[test]
+fn optimised_scores_are_bit_identical_to_the_reference_implementation() {
+    use crate::reference::{query_descriptors_once_reference, score_candidate_reference};
+    let table = SuperclassTable::builtin();
+    let dsift = DsiftConfig::default();
+    for (seed, (w, h)) in [(1u64, (101usize, 77usize)), (2, (96, 72)), (3, (57, 131))] {
+        let mut sc = random_scene(seed, w, h);
+        if seed == 3 {
+            // Every pixel valid and kept: the +S lists equal the full ones.
+            sc.valid.fill(true);
+            sc.keep.fill(true);
+        }
+        let rv = RenderView { gray: &sc.render, valid: &sc.valid, normals: &sc.rn, labels: &sc.rl };
+        for variant in 0..6 {
+            let mut q = QueryView {
+                width: sc.w,
+                height: sc.h,
+                gray: &sc.photo,
+                normals: Some(&sc.qn),
+                labels: Some(&sc.ql),
+                keep: Some(&sc.keep),
+            };
+            let mut cfg = ScoreConfig { keep_maps: true, ..ScoreConfig::default() };
+            let mut level = PscLevel::Superclass;
+            match variant {
+                1 => {
+                    cfg.hole_fill = HoleFill::Mean;
+                    level = PscLevel::Class;
+                }
+                2 => cfg.query_descriptors = QueryDescriptors::PerQuery,
+                3 => {
+                    q.normals = None;
+                    q.keep = None;
+                    cfg.keep_maps = false;
+                }
+                4 => {
+                    q.labels = None;
+                    cfg.min_valid = 3000;
+                }
+                5 => {
+                    cfg.min_descriptor_distance = 0.3;
+                    cfg.pnv_weight_without_normals = 0.25;
+                }
+                _ => {}
+            }
+            let once = query_descriptors_once(&q, &dsift).unwrap();
+            let once_ref = query_descriptors_once_reference(&q, &dsift).unwrap();
+            for with_once in [false, true] {
+                let what = format!("seed {seed}, variant {variant}, once {with_once}");
+                let got = score_candidate(&q, &rv, with_once.then_some(&once), &dsift, &cfg, &table, level).unwrap();
+                let want =
+                    score_candidate_reference(&q, &rv, with_once.then_some(&once_ref), &dsift, &cfg, &table, level)
+                        .unwrap();
+                assert_same_bits(&got, &want, &what);
+                if variant == 0 {
+                    assert!(got.0.iter().all(|s| s.value.is_some()), "{what}: {:?}", got.0);
+                }
+            }
+        }
+        // No valid pixel at all.
+        let none = vec![false; sc.w * sc.h];
+        let rv = RenderView { valid: &none, ..rv };
+        let q = QueryView {
+            width: sc.w,
+            height: sc.h,
+            gray: &sc.photo,
+            normals: Some(&sc.qn),
+            labels: Some(&sc.ql),
+            keep: Some(&sc.keep),
+        };
+        for fill in [HoleFill::Black, HoleFill::Mean] {
+            let cfg = ScoreConfig { keep_maps: true, hole_fill: fill, ..ScoreConfig::default() };
+            let got = score_candidate(&q, &rv, None, &dsift, &cfg, &table, PscLevel::Superclass).unwrap();
+            let want = score_candidate_reference(&q, &rv, None, &dsift, &cfg, &table, PscLevel::Superclass).unwrap();
+            assert_same_bits(&got, &want, &format!("seed {seed}, no valid pixel, {fill:?}"));
+        }
+    }
+}

@@ -1,0 +1,202 @@
+//! The straightforward implementation the optimised [`score_candidate`](crate::score_candidate)
+//! must agree with bit for bit: one descriptor, one pixel at a time, the descriptors in the
+//! dense layout, full sorts-free medians of every list. Test-only.
+
+use crate::*;
+use rp_dsift::{DenseDescriptors, descriptor_distance};
+
+/// MATLAB's median by sorting: the middle value, or the mean of the two middle values.
+fn sorted_median(v: &mut [f64]) -> Option<f64> {
+    if v.is_empty() || v.iter().any(|x| x.is_nan()) {
+        return None;
+    }
+    v.sort_by(|a, b| a.total_cmp(b));
+    let m = v.len() / 2;
+    Some(if v.len() % 2 == 1 { v[m] } else { (v[m - 1] + v[m]) / 2.0 })
+}
+
+/// Descriptors of the query computed once, in the dense layout.
+pub fn query_descriptors_once_reference(
+    q: &QueryView<'_>,
+    dsift: &DsiftConfig,
+) -> Result<DenseDescriptors, ScoreError> {
+    let all = vec![true; q.width * q.height];
+    let z = zscore_masked(q.gray, &all);
+    rp_dsift::try_dense_sift(&z, q.width, q.height, dsift).map_err(|e| ScoreError::Dsift(e.to_string()))
+}
+
+/// Scores one render against its query with every method.
+pub fn score_candidate_reference(
+    q: &QueryView<'_>,
+    r: &RenderView<'_>,
+    query_once: Option<&DenseDescriptors>,
+    dsift: &DsiftConfig,
+    cfg: &ScoreConfig,
+    table: &SuperclassTable,
+    psc_level: PscLevel,
+) -> Result<(Vec<Score>, Option<SimilarityMaps>), ScoreError> {
+    let (w, h) = (q.width, q.height);
+    let n = w * h;
+    check_len("query grey image", q.gray.len(), n)?;
+    check_len("render grey image", r.gray.len(), n)?;
+    check_len("render valid mask", r.valid.len(), n)?;
+    check_len("render normals", r.normals.data.len(), n * 3)?;
+    check_len("render labels", r.labels.data.len(), n)?;
+    if let Some(k) = q.keep {
+        check_len("query semantic mask", k.len(), n)?;
+    }
+    if let Some(qn) = q.normals {
+        check_len("query normals", qn.data.len(), n * 3)?;
+    }
+    if let Some(ql) = q.labels {
+        check_len("query labels", ql.data.len(), n)?;
+    }
+
+    // Appearance: z-score both images over the render's valid pixels, dense RootSIFT on both.
+    let mut render_gray = r.gray.to_vec();
+    let valid_count = r.valid.iter().filter(|&&v| v).count();
+    let fill = match cfg.hole_fill {
+        HoleFill::Black => 0.0,
+        HoleFill::Mean => {
+            let s: f64 = render_gray.iter().zip(r.valid).filter(|(_, v)| **v).map(|(g, _)| *g as f64).sum();
+            if valid_count > 0 { (s / valid_count as f64) as f32 } else { 0.0 }
+        }
+    };
+    for (g, v) in render_gray.iter_mut().zip(r.valid) {
+        if !*v {
+            *g = fill;
+        }
+    }
+    let rz = zscore_masked(&render_gray, r.valid);
+    let rd = rp_dsift::try_dense_sift(&rz, w, h, dsift).map_err(|e| ScoreError::Dsift(e.to_string()))?;
+    let qd_own;
+    let qd = match (cfg.query_descriptors, query_once) {
+        (QueryDescriptors::PerQuery, Some(d)) => d,
+        _ => {
+            let qz = zscore_masked(q.gray, r.valid);
+            qd_own = rp_dsift::try_dense_sift(&qz, w, h, dsift).map_err(|e| ScoreError::Dsift(e.to_string()))?;
+            &qd_own
+        }
+    };
+
+    let normal_sim = |x: usize, y: usize| -> Option<f32> {
+        let qn = q.normals?;
+        let i = (y * w + x) * 3;
+        if !r.valid[y * w + x] {
+            return None;
+        }
+        let a = &qn.data[i..i + 3];
+        let b = &r.normals.data[i..i + 3];
+        let na = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+        let nb = (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]).sqrt();
+        if !(na.is_finite() && nb.is_finite()) || na < 1e-6 || nb < 1e-6 {
+            return None;
+        }
+        Some(((a[0] * b[0] + a[1] * b[1] + a[2] * b[2]) / (na * nb)).clamp(-1.0, 1.0))
+    };
+    let keep = |x: usize, y: usize| q.keep.is_none_or(|k| k[y * w + x]);
+
+    // Descriptor grid: a descriptor counts only if its centre pixel is valid in the render.
+    let (gx, gy) = (rd.num_x, rd.num_y);
+    let mut sd = vec![f32::NAN; gx * gy];
+    let mut cosine = vec![0.0f32; gx * gy];
+    let mut pv = Vec::with_capacity(gx * gy);
+    let mut pv_s = Vec::new();
+    let mut pnv = Vec::with_capacity(gx * gy);
+    let mut pnv_s = Vec::new();
+    for k in 0..rd.len() {
+        let (cx, cy) = rd.centre(k);
+        if cx >= w || cy >= h || !r.valid[cy * w + cx] {
+            continue;
+        }
+        let (Some(a), Some(b)) = (qd.descriptor(k), rd.descriptor(k)) else { continue };
+        let d = (descriptor_distance(a, b) as f64).max(cfg.min_descriptor_distance);
+        let s = 1.0 / d;
+        sd[k] = s as f32;
+        cosine[k] = a.iter().zip(b).map(|(x, y)| x * y).sum::<f32>();
+        let wgt = normal_sim(cx, cy).map_or(cfg.pnv_weight_without_normals, |sn| (1.0 + (sn.max(0.0)) as f64) / 2.0);
+        pv.push(d);
+        pnv.push(wgt * s);
+        if keep(cx, cy) {
+            pv_s.push(d);
+            pnv_s.push(wgt * s);
+        }
+    }
+    let total_desc = rd.len().max(1) as f64;
+
+    // Normals per pixel.
+    let mut sn_map = vec![f32::NAN; n];
+    let mut nv = Vec::new();
+    let mut nv_s = Vec::new();
+    if q.normals.is_some() {
+        for y in 0..h {
+            for x in 0..w {
+                if let Some(sn) = normal_sim(x, y) {
+                    sn_map[y * w + x] = sn;
+                    nv.push(sn as f64);
+                    if keep(x, y) {
+                        nv_s.push(sn as f64);
+                    }
+                }
+            }
+        }
+    }
+
+    // PSC: labelled points projected into the query whose label agrees with the query's.
+    let psc = q.labels.map(|ql| {
+        let mut labelled = 0usize;
+        let mut agree = 0usize;
+        for i in 0..n {
+            let rl = r.labels.data[i];
+            if !r.valid[i] || rl == 0 || ql.data[i] == 0 {
+                continue;
+            }
+            labelled += 1;
+            if labels_agree(rl, ql.data[i], table, psc_level) {
+                agree += 1;
+            }
+        }
+        (agree, labelled)
+    });
+
+    let min = cfg.min_valid;
+    let inv_median = |v: &mut Vec<f64>| if v.len() >= min { sorted_median(v).map(|m| 1.0 / m) } else { None };
+    let med = |v: &mut Vec<f64>| if v.len() >= min { sorted_median(v) } else { None };
+    let frac_px = |c: usize| c as f64 / n.max(1) as f64;
+    let mut scores = vec![
+        Score { method: Method::DensePV, valid_fraction: pv.len() as f64 / total_desc, value: inv_median(&mut pv) },
+        Score {
+            method: Method::DensePVS,
+            valid_fraction: pv_s.len() as f64 / total_desc,
+            value: inv_median(&mut pv_s),
+        },
+        Score { method: Method::DenseNV, valid_fraction: frac_px(nv.len()), value: med(&mut nv) },
+        Score { method: Method::DenseNVS, valid_fraction: frac_px(nv_s.len()), value: med(&mut nv_s) },
+        Score { method: Method::DensePNV, valid_fraction: pnv.len() as f64 / total_desc, value: med(&mut pnv) },
+        Score { method: Method::DensePNVS, valid_fraction: pnv_s.len() as f64 / total_desc, value: med(&mut pnv_s) },
+    ];
+    if q.normals.is_none() {
+        // Without predicted normals the normal methods have nothing to compare.
+        for s in scores.iter_mut().filter(|s| matches!(s.method, Method::DenseNV | Method::DenseNVS)) {
+            s.value = None;
+        }
+    }
+    if q.keep.is_none() {
+        for s in scores.iter_mut().filter(|s| s.method.semantic()) {
+            s.value = None;
+        }
+    }
+    let (psc_value, psc_frac) = match psc {
+        Some((agree, labelled)) if labelled >= min => (Some(agree as f64 / labelled as f64), frac_px(labelled)),
+        Some((_, labelled)) => (None, frac_px(labelled)),
+        None => (None, 0.0),
+    };
+    scores.push(Score { method: Method::PSC, value: psc_value, valid_fraction: psc_frac });
+
+    let maps = cfg.keep_maps.then_some(SimilarityMaps {
+        descriptor: Grid { width: gx, height: gy, channels: 1, data: sd },
+        cosine: Grid { width: gx, height: gy, channels: 1, data: cosine },
+        normal: Grid { width: w, height: h, channels: 1, data: sn_map },
+    });
+    Ok((scores, maps))
+}
