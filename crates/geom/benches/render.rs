@@ -63,8 +63,9 @@ fn bench_render(c: &mut Criterion) {
             100.0 * touched as f64 / (n * poses.len()) as f64
         );
         group.throughput(Throughput::Elements(n as u64));
-        let points = scan.points_world().to_vec();
-        let mut dst = vec![[0f32; 3]; points.len()];
+        // The same bytes as the three coordinate arrays, in one buffer.
+        let points: Vec<f32> = scan.coordinates_world().concat();
+        let mut dst = vec![0f32; points.len()];
         group.bench_function(BenchmarkId::new("memcpy_points", mpts), |b| {
             b.iter(|| {
                 dst.copy_from_slice(black_box(&points));

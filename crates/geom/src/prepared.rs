@@ -1,5 +1,6 @@
 //! Scans prepared for rendering: points moved to the world frame once, grouped in blocks of the
-//! scanner grid with a bounding sphere each, so a render culls whole blocks outside its frustum.
+//! scanner grid with a bounding sphere and box each, so a render culls whole blocks outside its
+//! frustum.
 
 use nalgebra::{Point3, Vector3};
 use rp_core::{Grid, Iso3};
@@ -21,25 +22,30 @@ pub(crate) struct PointAttrs {
 }
 
 /// A rectangle of the scanner grid: its points are `start..end` of the prepared arrays, all inside
-/// the sphere of `radius` around `center` (world frame, metres).
+/// the sphere of `radius` around `center` and inside the axis-aligned box `lo..=hi` (world frame,
+/// metres; the box is the exact bounds of the stored `f32` coordinates).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Block {
     pub start: u32,
     pub end: u32,
     pub center: [f32; 3],
     pub radius: f32,
+    pub lo: [f32; 3],
+    pub hi: [f32; 3],
 }
 
 /// A scan ready to be rendered many times. Valid points only, in block-major scanner order (blocks
-/// row by row over the grid, points row by row inside a block); structure-of-arrays so the hot
-/// projection loop streams 12 bytes per point and touches attributes only for z-buffer winners.
+/// row by row over the grid, points row by row inside a block); structure-of-arrays (one array per
+/// coordinate) so the hot projection loop streams 12 bytes per point in vector registers and
+/// touches attributes only for z-buffer candidates.
 #[derive(Clone, Debug)]
 pub struct PreparedScan {
     world_from_scan: Iso3,
     rows: usize,
     cols: usize,
     block_size: usize,
-    pub(crate) xyz_world: Vec<[f32; 3]>,
+    /// World-frame coordinates `[x, y, z]`, one array each.
+    pub(crate) xyz_world: [Vec<f32>; 3],
     /// Per-point attributes, packed so a z-buffer winner costs one cache access.
     pub(crate) attrs: Vec<PointAttrs>,
     /// Per-point sampling spacing on the surface, metres (distance to the nearest grid neighbours,
@@ -101,7 +107,7 @@ impl PreparedScan {
             rows,
             cols,
             block_size: bs,
-            xyz_world: Vec::with_capacity(valid),
+            xyz_world: std::array::from_fn(|_| Vec::with_capacity(valid)),
             attrs: Vec::with_capacity(valid),
             spacing: Vec::with_capacity(valid),
             blocks: Vec::new(),
@@ -110,7 +116,7 @@ impl PreparedScan {
         for r0 in (0..rows).step_by(bs) {
             for c0 in (0..cols).step_by(bs) {
                 block_points.clear();
-                let start = out.xyz_world.len();
+                let start = out.len();
                 for r in r0..(r0 + bs).min(rows) {
                     for c in c0..(c0 + bs).min(cols) {
                         let i = r * cols + c;
@@ -120,7 +126,9 @@ impl PreparedScan {
                         }
                         let pw = rot * Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64) + t;
                         block_points.push(pw);
-                        out.xyz_world.push([pw.x as f32, pw.y as f32, pw.z as f32]);
+                        for (a, v) in out.xyz_world.iter_mut().zip([pw.x, pw.y, pw.z]) {
+                            a.push(v as f32);
+                        }
                         out.spacing.push(spacing[i]);
                         let n = &normals.data[i * 3..i * 3 + 3];
                         out.attrs.push(PointAttrs {
@@ -133,7 +141,14 @@ impl PreparedScan {
                 if block_points.is_empty() {
                     continue;
                 }
-                out.blocks.push(bounding_block(&block_points, start as u32, out.xyz_world.len() as u32));
+                let end = out.len();
+                let mut block = bounding_block(&block_points, start as u32, end as u32);
+                for a in 0..3 {
+                    let c = &out.xyz_world[a][start..end];
+                    block.lo[a] = c.iter().copied().fold(f32::INFINITY, f32::min);
+                    block.hi[a] = c.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                }
+                out.blocks.push(block);
             }
         }
         Ok(out)
@@ -151,12 +166,12 @@ impl PreparedScan {
 
     /// Number of valid points.
     pub fn len(&self) -> usize {
-        self.xyz_world.len()
+        self.xyz_world[0].len()
     }
 
     /// Never true: a prepared scan has at least one point.
     pub fn is_empty(&self) -> bool {
-        self.xyz_world.is_empty()
+        self.xyz_world[0].is_empty()
     }
 
     /// `(rows, cols)` of the scanner grid.
@@ -174,9 +189,19 @@ impl PreparedScan {
         &self.blocks
     }
 
+    /// World-frame point `i` (storage order).
+    pub fn point_world(&self, i: usize) -> [f32; 3] {
+        [self.xyz_world[0][i], self.xyz_world[1][i], self.xyz_world[2][i]]
+    }
+
     /// World-frame points in storage (block-major) order.
-    pub fn points_world(&self) -> &[[f32; 3]] {
-        &self.xyz_world
+    pub fn points_world(&self) -> impl ExactSizeIterator<Item = [f32; 3]> + '_ {
+        (0..self.len()).map(|i| self.point_world(i))
+    }
+
+    /// The world-frame coordinate arrays `[x, y, z]` in storage order.
+    pub fn coordinates_world(&self) -> [&[f32]; 3] {
+        [&self.xyz_world[0], &self.xyz_world[1], &self.xyz_world[2]]
     }
 
     /// Per-point surface sampling spacing (metres) in storage order, 0 where unknown.
@@ -186,7 +211,7 @@ impl PreparedScan {
 
     /// Bytes of point coordinates a full projection pass streams.
     pub fn point_bytes(&self) -> usize {
-        self.xyz_world.len() * std::mem::size_of::<[f32; 3]>()
+        self.len() * std::mem::size_of::<[f32; 3]>()
     }
 }
 
@@ -276,7 +301,14 @@ fn bounding_block(points: &[Vector3<f64>], start: u32, end: u32) -> Block {
     let c = (lo + hi) / 2.0;
     let r = points.iter().map(|p| (p - c).norm()).fold(0.0f64, f64::max);
     let pad = SPHERE_PAD_REL * (c.norm() + r) + SPHERE_PAD_M;
-    Block { start, end, center: [c.x as f32, c.y as f32, c.z as f32], radius: (r + pad) as f32 }
+    Block {
+        start,
+        end,
+        center: [c.x as f32, c.y as f32, c.z as f32],
+        radius: (r + pad) as f32,
+        lo: [0.0; 3],
+        hi: [0.0; 3],
+    }
 }
 
 /// Relative padding of block spheres (a few f32 ulps of the coordinates).
@@ -309,10 +341,11 @@ mod tests {
         for b in s.blocks() {
             assert_eq!(b.start, next);
             next = b.end;
-            for p in &s.points_world()[b.start as usize..b.end as usize] {
+            for p in s.points_world().skip(b.start as usize).take((b.end - b.start) as usize) {
                 let d =
                     ((p[0] - b.center[0]).powi(2) + (p[1] - b.center[1]).powi(2) + (p[2] - b.center[2]).powi(2)).sqrt();
                 assert!(d <= b.radius);
+                assert!((0..3).all(|a| b.lo[a] <= p[a] && p[a] <= b.hi[a]));
             }
         }
         assert_eq!(next as usize, valid);

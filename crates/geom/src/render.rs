@@ -6,7 +6,7 @@ use nalgebra::{Point3, Vector3};
 use rp_core::{Grid, Intrinsics, Iso3};
 use serde::{Deserialize, Serialize};
 
-use crate::prepared::{NORMAL_SCALE, PreparedScan};
+use crate::prepared::{Block, NORMAL_SCALE, PreparedScan};
 use crate::{GeomError, check_pose};
 
 /// `source_scan` of a pixel no point landed in.
@@ -15,6 +15,9 @@ pub const NO_SOURCE: u16 = u16::MAX;
 pub const MAX_RENDER_PIXELS: usize = 1 << 28;
 /// Slack, in pixels, of the frustum planes used to cull blocks (culling must stay conservative).
 const CULL_MARGIN_PX: f64 = 1.0;
+/// Relative and absolute (metres) slack of the block box test, see [`Frustum::box_visible`].
+const BOX_SLACK_REL: f64 = 4e-6;
+const BOX_SLACK_M: f64 = 1e-6;
 /// An empty z-buffer cell.
 pub(crate) const EMPTY_KEY: u64 = u64::MAX;
 
@@ -240,6 +243,12 @@ struct Frustum {
     camera_from_world: Iso3,
     /// Inward unit normals of the four side planes through the camera centre (camera frame).
     planes: [Vector3<f64>; 4],
+    /// The side planes' normals and the camera z axis in the world frame, component-wise absolute
+    /// values: how far a box's half-extents reach along each.
+    planes_abs_world: [Vector3<f64>; 4],
+    z_abs_world: Vector3<f64>,
+    /// |translation|₁ of `camera_from_world`, for the rounding slack of the box test.
+    t_norm1: f64,
     near_f64: f64,
     far_f64: f64,
 }
@@ -270,7 +279,13 @@ impl Frustum {
             Vector3::new(0.0, 1.0, -top).normalize(),
             Vector3::new(0.0, -1.0, bottom).normalize(),
         ];
+        let world_from_camera_rot = camera_from_world.rotation.inverse();
+        let planes_abs_world = planes.map(|n| (world_from_camera_rot * n).abs());
+        let z_abs_world = (world_from_camera_rot * Vector3::z()).abs();
         Frustum {
+            planes_abs_world,
+            z_abs_world,
+            t_norm1: camera_from_world.translation.vector.lp_norm(1),
             r,
             t: [m[(0, 3)] as f32, m[(1, 3)] as f32, m[(2, 3)] as f32],
             fx: k.fx as f32,
@@ -290,6 +305,30 @@ impl Frustum {
             near_f64: opts.min_depth_m,
             far_f64: opts.max_depth_m.unwrap_or(f64::INFINITY),
         }
+    }
+
+    /// False when no point of the block can land in the image: neither its sphere nor its box
+    /// reach into the frustum.
+    fn block_visible(&self, b: &Block) -> bool {
+        self.sphere_visible(&b.center, b.radius) && self.box_visible(&b.lo, &b.hi)
+    }
+
+    /// False when no point inside the box `lo..=hi` (world frame) can pass the projection pass's
+    /// `f32` tests. The slack covers the `f32` rounding of the camera-frame coordinates (a few ulps
+    /// of |p|₁ + |t|₁, taken 20× over); the side planes' pixel margin covers the rounding of the
+    /// perspective division.
+    fn box_visible(&self, lo: &[f32; 3], hi: &[f32; 3]) -> bool {
+        let lo = Vector3::new(lo[0] as f64, lo[1] as f64, lo[2] as f64);
+        let hi = Vector3::new(hi[0] as f64, hi[1] as f64, hi[2] as f64);
+        let mid = (lo + hi) / 2.0;
+        let half = (hi - lo) / 2.0;
+        let slack = BOX_SLACK_REL * (mid.abs().sum() + half.sum() + self.t_norm1) + BOX_SLACK_M;
+        let c = self.camera_from_world.transform_point(&Point3::from(mid));
+        let reach_z = self.z_abs_world.dot(&half);
+        if c.z + reach_z + slack <= self.near_f64 || c.z - reach_z - slack > self.far_f64 {
+            return false;
+        }
+        self.planes.iter().zip(&self.planes_abs_world).all(|(n, a)| n.dot(&c.coords) + a.dot(&half) + slack >= 0.0)
     }
 
     /// False when no point of the sphere can land in the image.
@@ -322,47 +361,83 @@ pub fn points_in_visible_blocks(
         keep_points_without_normal: true,
     };
     let f = Frustum::new(camera_from_world, k, &opts);
-    Ok(scan.blocks.iter().filter(|b| f.sphere_visible(&b.center, b.radius)).map(|b| (b.end - b.start) as usize).sum())
+    Ok(scan.blocks.iter().filter(|b| f.block_visible(b)).map(|b| (b.end - b.start) as usize).sum())
 }
+
+/// Points projected per chunk of the hot loop: a vectorised pass over a chunk computes pixels and
+/// depths into small stack buffers, a scalar pass scatters them into the z-buffer.
+const CHUNK: usize = 64;
+/// Pixel of a point that misses the image (real pixels are below [`MAX_RENDER_PIXELS`]).
+const NO_PIXEL: u32 = u32::MAX;
 
 /// The hot loop: one scan's visible blocks into the z-buffer.
 fn project_scan(scan: &PreparedScan, first_id: u32, f: &Frustum, keys: &mut [u64]) {
-    let [r0, r1, r2, r3, r4, r5, r6, r7, r8] = f.r;
-    let [t0, t1, t2] = f.t;
+    let [xs, ys, zs] = scan.coordinates_world();
+    let mut pixels = [NO_PIXEL; CHUNK];
+    let mut depths = [0u32; CHUNK];
     for block in &scan.blocks {
-        if !f.sphere_visible(&block.center, block.radius) {
+        if !f.block_visible(block) {
             continue;
         }
         let (start, end) = (block.start as usize, block.end as usize);
-        for (j, p) in scan.xyz_world[start..end].iter().enumerate() {
-            let z = r6 * p[0] + r7 * p[1] + r8 * p[2] + t2;
-            if !(z > f.near && z <= f.far) {
+        for c0 in (start..end).step_by(CHUNK) {
+            let c1 = (c0 + CHUNK).min(end);
+            let (pixels, depths) = (&mut pixels[..c1 - c0], &mut depths[..c1 - c0]);
+            if !project_chunk(&xs[c0..c1], &ys[c0..c1], &zs[c0..c1], f, pixels, depths) {
                 continue;
             }
-            let inv_z = 1.0 / z;
-            let x = r0 * p[0] + r1 * p[1] + r2 * p[2] + t0;
-            let u = f.fx * x * inv_z + f.cx_half;
-            if !(u > 0.0 && u < f.width_f) {
-                continue;
-            }
-            let y = r3 * p[0] + r4 * p[1] + r5 * p[2] + t1;
-            let v = f.fy * y * inv_z + f.cy_half;
-            if !(v > 0.0 && v < f.height_f) {
-                continue;
-            }
-            // u, v > 0: truncation is floor(u' + 0.5), i.e. rounding to the nearest pixel centre.
-            let pixel = v as usize * f.width + u as usize;
-            let id = first_id + (start + j) as u32;
-            let key = ((z.to_bits() as u64) << 32) | id as u64;
-            let Some(cell) = keys.get_mut(pixel) else { continue };
-            if f.backface_cos.is_none() {
-                // Branch-free: which point wins a dense pixel is unpredictable.
-                *cell = (*cell).min(key);
-            } else if key < *cell && faces_camera(scan, start + j, p, f) {
-                *cell = key;
+            for (j, (&pixel, &depth)) in pixels.iter().zip(depths.iter()).enumerate() {
+                if pixel == NO_PIXEL {
+                    continue;
+                }
+                let i = c0 + j;
+                let key = ((depth as u64) << 32) | (first_id + i as u32) as u64;
+                let Some(cell) = keys.get_mut(pixel as usize) else { continue };
+                if f.backface_cos.is_none() {
+                    // Branch-free: which point wins a dense pixel is unpredictable.
+                    *cell = (*cell).min(key);
+                } else if key < *cell && faces_camera(scan, i, &scan.point_world(i), f) {
+                    *cell = key;
+                }
             }
         }
     }
+}
+
+/// Pixel index (or [`NO_PIXEL`]) and depth bits of each point of a chunk, and whether any point
+/// landed in the image. Branch-free so that it
+/// vectorises; the arithmetic is the reference's, operation for operation: camera z, x, y in
+/// `f32`, `u = fx·x·(1/z) + cx + ½` (alike for v), kept iff `near < z ≤ far`, `0 < u < width`,
+/// `0 < v < height`, pixel = ⌊v⌋·width + ⌊u⌋.
+#[inline(always)]
+fn project_chunk(xs: &[f32], ys: &[f32], zs: &[f32], f: &Frustum, pixels: &mut [u32], depths: &mut [u32]) -> bool {
+    let [r0, r1, r2, r3, r4, r5, r6, r7, r8] = f.r;
+    let [t0, t1, t2] = f.t;
+    let (fx, fy, cxh, cyh, wf, hf, near, far) =
+        (f.fx, f.fy, f.cx_half, f.cy_half, f.width_f, f.height_f, f.near, f.far);
+    let width = f.width as u32;
+    let n = xs.len().min(ys.len()).min(zs.len()).min(pixels.len()).min(depths.len());
+    let mut any = false;
+    for j in 0..n {
+        let (px, py, pz) = (xs[j], ys[j], zs[j]);
+        let z = r6 * px + r7 * py + r8 * pz + t2;
+        let inv_z = 1.0 / z;
+        let x = r0 * px + r1 * py + r2 * pz + t0;
+        let u = fx * x * inv_z + cxh;
+        let y = r3 * px + r4 * py + r5 * pz + t1;
+        let v = fy * y * inv_z + cyh;
+        let inside = (z > near) & (z <= far) & (u > 0.0) & (u < wf) & (v > 0.0) & (v < hf);
+        let (u, v) = if inside { (u, v) } else { (0.0, 0.0) };
+        // SAFETY: u and v are 0 or in (0, width) and (0, height), so they truncate to an i32
+        // (`as` would saturate instead, which does not vectorise).
+        let (ui, vi) = unsafe { (u.to_int_unchecked::<i32>(), v.to_int_unchecked::<i32>()) };
+        // u, v > 0: truncation is floor(u' + 0.5), i.e. rounding to the nearest pixel centre.
+        let pixel = (vi as u32).wrapping_mul(width).wrapping_add(ui as u32);
+        pixels[j] = if inside { pixel } else { NO_PIXEL };
+        depths[j] = z.to_bits();
+        any |= inside;
+    }
+    any
 }
 
 /// Whether point `i` (at world position `p`) faces the camera closely enough.
@@ -441,11 +516,11 @@ fn occluder_depth(
     let max_half = cfg.occlusion_max_splat_px as f32;
     for scan in scans {
         for block in &scan.blocks {
-            if !f.sphere_visible(&block.center, block.radius) {
+            if !f.block_visible(block) {
                 continue;
             }
             for i in block.start as usize..block.end as usize {
-                let p = &scan.xyz_world[i];
+                let p = &scan.point_world(i);
                 let z = r6 * p[0] + r7 * p[1] + r8 * p[2] + t2;
                 if !(z > f.near && z <= f.far) {
                     continue;
@@ -525,6 +600,22 @@ fn drop_occluded(zb: &mut ZBuffer, occluders: &[f32], cfg: &RenderConfig) {
     }
 }
 
+/// How many pixels ahead [`resolve`] prefetches a winner's attributes.
+const PREFETCH_PIXELS: usize = 32;
+
+/// A hint to bring `x` into the cache; no effect on results.
+#[inline(always)]
+fn prefetch<T>(x: &T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: a prefetch never faults nor changes memory, whatever the address; SSE is part of the
+    // x86-64 baseline.
+    unsafe {
+        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>((x as *const T).cast());
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = x;
+}
+
 /// Gathers the winners' attributes into the output grids.
 fn resolve(zb: &ZBuffer, scans: &[&PreparedScan], camera_from_world: &Iso3) -> Render {
     let (w, h) = (zb.width, zb.height);
@@ -539,13 +630,23 @@ fn resolve(zb: &ZBuffer, scans: &[&PreparedScan], camera_from_world: &Iso3) -> R
     let m = camera_from_world.rotation.to_rotation_matrix();
     // Dequantise with the rotation: a rotated fixed-point unit normal keeps its length (to 1e-4).
     let r: [f32; 9] = std::array::from_fn(|i| m[(i / 3, i % 3)] as f32 / NORMAL_SCALE);
+    let locate = |id: u32| {
+        let s = if zb.offsets.len() == 1 { 0 } else { zb.offsets.partition_point(|&o| o <= id) - 1 };
+        (s, (id - zb.offsets[s]) as usize)
+    };
     for (i, &key) in zb.keys.iter().enumerate() {
+        if let Some(&ahead) = zb.keys.get(i + PREFETCH_PIXELS)
+            && ahead != EMPTY_KEY
+        {
+            let (s, j) = locate(ahead as u32);
+            if let Some(a) = scans[s].attrs.get(j) {
+                prefetch(a);
+            }
+        }
         if key == EMPTY_KEY {
             continue;
         }
-        let id = key as u32;
-        let s = if zb.offsets.len() == 1 { 0 } else { zb.offsets.partition_point(|&o| o <= id) - 1 };
-        let j = (id - zb.offsets[s]) as usize;
+        let (s, j) = locate(key as u32);
         let scan = scans[s];
         out.depth.data[i] = f32::from_bits((key >> 32) as u32);
         out.valid.data[i] = true;
