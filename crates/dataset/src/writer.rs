@@ -159,7 +159,7 @@ pub fn candidates_text(candidates: &[Candidate]) -> String {
 }
 
 fn encoder(file: std::fs::File) -> PngEncoder<std::io::BufWriter<std::fs::File>> {
-    PngEncoder::new_with_quality(std::io::BufWriter::new(file), CompressionType::Default, FilterType::Adaptive)
+    PngEncoder::new_with_quality(std::io::BufWriter::new(file), CompressionType::Fast, FilterType::Adaptive)
 }
 
 fn write_rgb(path: &Path, g: &Grid<u8>) -> Result<()> {

@@ -754,10 +754,9 @@ pub fn build(cfg: &SynthConfig) -> Building {
                     let a = hs(1) * 2.0 * PI;
                     let dt = Vector3::new(a.cos(), a.sin(), 0.0) * cfg.scans.misregistration_m;
                     let dr = (if hs(2) < 0.5 { -1.0 } else { 1.0 }) * cfg.scans.misregistration_deg.to_radians();
-                    Isometry3::from_parts(
-                        Translation3::from(dt),
-                        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), dr),
-                    ) * truth
+                    // about the scanner's own vertical axis, then shifted: the error of a
+                    // registration does not grow with the distance from the world origin
+                    Translation3::from(dt) * truth * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), dr)
                 } else {
                     truth
                 };

@@ -118,54 +118,90 @@ pub struct ScanCapture<'a> {
     pub noise_key: u64,
 }
 
-/// Renders one panoramic scan: xyz in the scan frame (NaN = no return), rgb, object per point.
-pub fn render_scan(
-    building: &Building,
-    site: &ScanSite,
-    cap: &ScanCapture,
-) -> (Grid<f32>, Grid<u8>, BTreeMap<u32, usize>) {
+/// One rendered panoramic scan.
+pub struct Panorama {
+    /// xyz in the scan frame, NaN where the scanner got no return.
+    pub xyz: Grid<f32>,
+    pub rgb: Grid<u8>,
+    /// Points per object id.
+    pub seen: BTreeMap<u32, usize>,
+    /// What the scanner saw in each cell (row-major), for the cut-outs resampled from it.
+    pub samples: Vec<Sample>,
+}
+
+impl Panorama {
+    /// The cell whose direction is nearest to `d` (scan frame, unit): the inverse of
+    /// [`panorama_direction`].
+    pub fn cell(&self, d: &Vector3<f64>) -> usize {
+        let (rows, cols) = (self.xyz.height, self.xyz.width);
+        let el = d.z.clamp(-1.0, 1.0).asin();
+        let r = ((std::f64::consts::FRAC_PI_2 - el) / std::f64::consts::PI * rows as f64 - 0.5).round();
+        let az = d.y.atan2(d.x).rem_euclid(std::f64::consts::TAU);
+        let c = (az / std::f64::consts::TAU * cols as f64 - 0.5).round();
+        let r = (r.max(0.0) as usize).min(rows - 1);
+        let c = (c.rem_euclid(cols as f64) as usize) % cols;
+        r * cols + c
+    }
+}
+
+/// Renders one panoramic scan: xyz in the scan frame (NaN = no return), rgb, what each cell saw.
+pub fn render_scan(building: &Building, site: &ScanSite, cap: &ScanCapture) -> Panorama {
     let floor = &building.floors[site.floor];
     let scene = &floor.scan_scene;
     let origin = Point3::from(site.true_world_from_scan.translation.vector);
     let rot = site.true_world_from_scan.rotation;
-    let rows: Vec<(Vec<f32>, Vec<u8>, Vec<u32>)> = (0..cap.rows)
+    // the column directions, once (the same numbers `panorama_direction` computes)
+    let azimuths: Vec<(f64, f64)> = (0..cap.cols)
+        .map(|c| {
+            let az = (c as f64 + 0.5) / cap.cols as f64 * std::f64::consts::TAU;
+            (az.cos(), az.sin())
+        })
+        .collect();
+    let rows: Vec<(Vec<f32>, Vec<u8>, Vec<Sample>)> = (0..cap.rows)
         .into_par_iter()
         .map(|r| {
             let mut xyz = Vec::with_capacity(cap.cols * 3);
             let mut rgb = Vec::with_capacity(cap.cols * 3);
-            let mut objects = Vec::new();
-            for c in 0..cap.cols {
-                let d = panorama_direction(r, c, cap.rows, cap.cols);
+            let mut samples = Vec::with_capacity(cap.cols);
+            let el = std::f64::consts::FRAC_PI_2 - (r as f64 + 0.5) / cap.rows as f64 * std::f64::consts::PI;
+            let (ce, se) = (el.cos(), el.sin());
+            for (c, &(ca, sa)) in azimuths.iter().enumerate() {
+                let d = Vector3::new(ce * ca, ce * sa, se);
                 let s = shade_ray(building, scene, &building.scan_lighting, cap.response, &origin, &(rot * d));
                 if s.is_hit() && !s.window && s.range <= cap.max_range_m {
                     let noise = cap.range_noise_m * gauss(hash(cap.noise_key, &[r as u64, c as u64]));
                     let p = d * (s.range + noise);
                     xyz.extend([p.x as f32, p.y as f32, p.z as f32]);
                     rgb.extend(s.rgb.map(|v| v.round().clamp(0.0, 255.0) as u8));
-                    objects.push(s.object);
                 } else {
                     xyz.extend([f32::NAN; 3]);
                     rgb.extend([0u8; 3]);
                 }
+                samples.push(s);
             }
-            (xyz, rgb, objects)
+            (xyz, rgb, samples)
         })
         .collect();
     let mut xyz = Vec::with_capacity(cap.rows * cap.cols * 3);
     let mut rgb = Vec::with_capacity(cap.rows * cap.cols * 3);
+    let mut samples = Vec::with_capacity(cap.rows * cap.cols);
     let mut seen = BTreeMap::new();
-    for (x, c, o) in rows {
+    for (x, c, row) in rows {
+        for (i, s) in row.iter().enumerate() {
+            if !x[3 * i].is_nan() {
+                *seen.entry(s.object).or_insert(0) += 1;
+            }
+        }
         xyz.extend(x);
         rgb.extend(c);
-        for id in o {
-            *seen.entry(id).or_insert(0) += 1;
-        }
+        samples.extend(row);
     }
-    (
-        Grid { width: cap.cols, height: cap.rows, channels: 3, data: xyz },
-        Grid { width: cap.cols, height: cap.rows, channels: 3, data: rgb },
+    Panorama {
+        xyz: Grid { width: cap.cols, height: cap.rows, channels: 3, data: xyz },
+        rgb: Grid { width: cap.cols, height: cap.rows, channels: 3, data: rgb },
         seen,
-    )
+        samples,
+    }
 }
 
 /// A cut-out's `camera_from_scan` for a yaw and pitch in the scan frame (z up).

@@ -59,7 +59,7 @@ const MAX_EMPTY_FRACTION: f64 = 0.05;
 const PROBE_DISTANCE_M: f64 = 1.0;
 
 /// Generates the dataset for `cfg`, streaming every entity to `sink`.
-pub fn generate(cfg: &SynthConfig, sink: &mut dyn DatasetSink) -> Result<Summary, SynthError> {
+pub fn generate(cfg: &SynthConfig, sink: &mut (dyn DatasetSink + Send)) -> Result<Summary, SynthError> {
     run(cfg, sink).map(|(s, _)| s)
 }
 
@@ -92,80 +92,59 @@ pub fn render_one_scan(cfg: &SynthConfig, building: &Building, index: usize) -> 
         response: &resp,
         noise_key: hash(cfg.seed, &[stream::SCAN_NOISE, index as u64]),
     };
-    let (xyz, rgb, _) = capture::render_scan(building, site, &cap);
+    let pano = capture::render_scan(building, site, &cap);
     Scan {
         name: site.name.clone(),
         floor: building.floors[site.floor].name.clone(),
         world_from_scan: site.stored_world_from_scan,
-        xyz,
-        rgb,
+        xyz: pano.xyz,
+        rgb: pano.rgb,
     }
 }
 
-fn run(cfg: &SynthConfig, sink: &mut dyn DatasetSink) -> Result<(Summary, Truth), SynthError> {
+/// What the producer hands to the sink, in the sink's call order.
+enum Entity {
+    Scan(Scan),
+    Db(DbImage),
+    Query(Query, Vec<rp_core::dataset::Candidate>),
+}
+
+/// Queries generated at once (bounds memory on large presets; the order stays the plan's).
+const QUERY_BATCH: usize = 16;
+
+/// Generation runs on the calling thread (parallel inside, with rayon, in whatever pool the caller
+/// is in) while a second thread feeds the sink, so encoding and writing files overlaps the ray
+/// casting. Entities reach the sink in the documented order whatever the thread count.
+fn run(cfg: &SynthConfig, sink: &mut (dyn DatasetSink + Send)) -> Result<(Summary, Truth), SynthError> {
     cfg.validate()?;
     let building = building::build(cfg);
-    let mut summary = Summary::default();
-    let mut truth = Truth::default();
     let floor_names: Vec<String> = building.floors.iter().map(|f| f.name.clone()).collect();
     sink.begin(&floor_names).map_err(SynthError::Sink)?;
-    let resp = scan_response(cfg);
-    let mut dbs: Vec<DbMeta> = vec![];
-    for (si, site) in building.scans.iter().enumerate() {
-        let cap = ScanCapture {
-            rows: cfg.scans.rows,
-            cols: cfg.scans.cols,
-            max_range_m: cfg.scans.max_range_m,
-            range_noise_m: cfg.scans.range_noise_m,
-            response: &resp,
-            noise_key: hash(cfg.seed, &[stream::SCAN_NOISE, si as u64]),
-        };
-        let (xyz, rgb, seen) = capture::render_scan(&building, site, &cap);
-        let scan = Scan {
-            name: site.name.clone(),
-            floor: building.floors[site.floor].name.clone(),
-            world_from_scan: site.stored_world_from_scan,
-            xyz,
-            rgb,
-        };
-        summary.scans += 1;
-        summary.scan_points += (scan.xyz.width * scan.xyz.height) as u64;
-        summary.valid_scan_points += scan.valid_points() as u64;
-        truth.scans.push(ScanTruth {
-            name: site.name.clone(),
-            zone: building.zones[site.zone].name.clone(),
-            true_world_from_scan: site.true_world_from_scan,
-            misregistered: site.misregistered,
-            visible_objects: seen,
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Entity>(8);
+    let (produced, consumed) = std::thread::scope(|scope| {
+        let consumer = scope.spawn(|| -> Result<(), SinkError> {
+            for entity in rx {
+                match entity {
+                    Entity::Scan(scan) => sink.scan(scan)?,
+                    Entity::Db(img) => sink.db_image(img)?,
+                    Entity::Query(q, cands) => {
+                        let name = q.name.clone();
+                        sink.query(q)?;
+                        sink.candidates(&name, cands)?;
+                    }
+                }
+            }
+            Ok(()) // returning early drops the receiver, which stops the producer at its next send
         });
-        sink.scan(scan).map_err(SynthError::Sink)?;
-        // database cut-outs
-        let k = Intrinsics::from_hfov(cfg.cutouts.width, cfg.cutouts.height, cfg.cutouts.hfov_deg.to_radians());
-        let views: Vec<(usize, usize)> =
-            (0..cfg.cutouts.pitches_deg.len()).flat_map(|p| (0..cfg.cutouts.yaws).map(move |y| (p, y))).collect();
-        let images: Vec<(DbImage, DbMeta)> =
-            views.par_iter().map(|&(pi, yi)| cutout(cfg, &building, si, pi, yi, &k, &resp)).collect();
-        for (img, meta) in images {
-            dbs.push(meta);
-            summary.db_images += 1;
-            sink.db_image(img).map_err(SynthError::Sink)?;
-        }
-    }
-    // queries: train on the first floor, test on the others
-    let n_floors = building.floors.len();
-    let plan: Vec<(Split, usize, usize)> = (0..cfg.queries.train)
-        .map(|i| (Split::Train, i, 0))
-        .chain((0..cfg.queries.test).map(|i| (Split::Test, i, 1 + i % (n_floors - 1))))
-        .collect();
-    for (split, i, floor) in plan {
-        let name = format!("{}_{i:04}", split.as_str());
-        let (query, qt, cands) = make_query(cfg, &building, &dbs, &name, split, floor)?;
-        summary.queries += 1;
-        summary.candidates += cands.len();
-        truth.queries.push(qt);
-        sink.query(query).map_err(SynthError::Sink)?;
-        sink.candidates(&name, cands).map_err(SynthError::Sink)?;
-    }
+        let produced = produce(cfg, &building, tx);
+        (produced, consumer.join().expect("the dataset sink thread panicked"))
+    });
+    consumed.map_err(SynthError::Sink)?;
+    let (summary, mut truth) = match produced {
+        Ok(Some(done)) => done,
+        Ok(None) => unreachable!("the producer only stops early when the sink failed"),
+        Err(e) => return Err(e),
+    };
     truth.objects = building
         .objects
         .iter()
@@ -186,6 +165,89 @@ fn run(cfg: &SynthConfig, sink: &mut dyn DatasetSink) -> Result<(Summary, Truth)
     Ok((summary, truth))
 }
 
+/// Computes every entity and sends it; `Ok(None)` when the receiver hung up (the sink failed).
+fn produce(
+    cfg: &SynthConfig,
+    building: &Building,
+    tx: std::sync::mpsc::SyncSender<Entity>,
+) -> Result<Option<(Summary, Truth)>, SynthError> {
+    let mut summary = Summary::default();
+    let mut truth = Truth::default();
+    let resp = scan_response(cfg);
+    let mut dbs: Vec<DbMeta> = vec![];
+    let k = Intrinsics::from_hfov(cfg.cutouts.width, cfg.cutouts.height, cfg.cutouts.hfov_deg.to_radians());
+    let views: Vec<(usize, usize)> =
+        (0..cfg.cutouts.pitches_deg.len()).flat_map(|p| (0..cfg.cutouts.yaws).map(move |y| (p, y))).collect();
+    for (si, site) in building.scans.iter().enumerate() {
+        let cap = ScanCapture {
+            rows: cfg.scans.rows,
+            cols: cfg.scans.cols,
+            max_range_m: cfg.scans.max_range_m,
+            range_noise_m: cfg.scans.range_noise_m,
+            response: &resp,
+            noise_key: hash(cfg.seed, &[stream::SCAN_NOISE, si as u64]),
+        };
+        let pano = capture::render_scan(building, site, &cap);
+        summary.scans += 1;
+        summary.scan_points += (pano.xyz.width * pano.xyz.height) as u64;
+        truth.scans.push(ScanTruth {
+            name: site.name.clone(),
+            zone: building.zones[site.zone].name.clone(),
+            true_world_from_scan: site.true_world_from_scan,
+            misregistered: site.misregistered,
+            visible_objects: pano.seen.clone(),
+        });
+        // database cut-outs, resampled from the panorama as InLoc's are
+        let images: Vec<(DbImage, DbMeta)> =
+            views.par_iter().map(|&(pi, yi)| cutout(cfg, building, si, pi, yi, &k, &pano)).collect();
+        let scan = Scan {
+            name: site.name.clone(),
+            floor: building.floors[site.floor].name.clone(),
+            world_from_scan: site.stored_world_from_scan,
+            xyz: pano.xyz,
+            rgb: pano.rgb,
+        };
+        summary.valid_scan_points += scan.valid_points() as u64;
+        if tx.send(Entity::Scan(scan)).is_err() {
+            return Ok(None);
+        }
+        for (img, meta) in images {
+            dbs.push(meta);
+            summary.db_images += 1;
+            if tx.send(Entity::Db(img)).is_err() {
+                return Ok(None);
+            }
+        }
+    }
+    // queries: train on the first floor, test on the others
+    let n_floors = building.floors.len();
+    let plan: Vec<(Split, usize, usize)> = (0..cfg.queries.train)
+        .map(|i| (Split::Train, i, 0))
+        .chain((0..cfg.queries.test).map(|i| (Split::Test, i, 1 + i % (n_floors - 1))))
+        .collect();
+    for batch in plan.chunks(QUERY_BATCH) {
+        let made: Vec<_> = batch
+            .par_iter()
+            .map(|&(split, i, floor)| {
+                let name = format!("{}_{i:04}", split.as_str());
+                make_query(cfg, building, &dbs, &name, split, floor)
+            })
+            .collect();
+        for m in made {
+            let (query, qt, cands) = m?;
+            summary.queries += 1;
+            summary.candidates += cands.len();
+            truth.queries.push(qt);
+            if tx.send(Entity::Query(query, cands)).is_err() {
+                return Ok(None);
+            }
+        }
+    }
+    Ok(Some((summary, truth)))
+}
+
+/// A database image cut out of a scan's panorama: every pixel takes the panorama cell nearest to
+/// its ray (colour, xyz with the scan's own range noise, what a segmentation would label).
 fn cutout(
     cfg: &SynthConfig,
     building: &Building,
@@ -193,29 +255,23 @@ fn cutout(
     pi: usize,
     yi: usize,
     k: &Intrinsics,
-    resp: &Response,
+    pano: &capture::Panorama,
 ) -> (DbImage, DbMeta) {
     let site = &building.scans[si];
     let yaw_deg = yi as f64 * 360.0 / cfg.cutouts.yaws as f64;
     let pitch_deg = cfg.cutouts.pitches_deg[pi];
     let camera_from_scan = capture::cutout_camera_from_scan(yaw_deg.to_radians(), pitch_deg.to_radians());
-    let true_cfw = camera_from_scan * site.true_world_from_scan.inverse();
     let stored_cfw = camera_from_scan * site.stored_world_from_scan.inverse();
-    let floor = &building.floors[site.floor];
-    let samples = capture::render_view(building, &floor.scan_scene, &building.scan_lighting, resp, k, &true_cfw);
-    let scan_from_world = site.true_world_from_scan.inverse();
-    let origin = Point3::from(site.true_world_from_scan.translation.vector);
+    let scan_from_camera = camera_from_scan.inverse().rotation;
     let name = db_image_name(&site.name, yaw_deg, pitch_deg);
     let key = hash(cfg.seed, &[stream::DB_LABELS, si as u64, (pi * 1000 + yi) as u64]);
-    let mut xyz = Vec::with_capacity(samples.len() * 3);
-    for (i, s) in samples.iter().enumerate() {
-        if s.is_hit() && !s.window && s.range <= cfg.scans.max_range_m {
-            let d = (s.point - origin).normalize();
-            let noise = cfg.scans.range_noise_m * gauss(hash(key, &[i as u64]));
-            let p = scan_from_world * (s.point + d * noise);
-            xyz.extend([p.x as f32, p.y as f32, p.z as f32]);
-        } else {
-            xyz.extend([f32::NAN; 3]);
+    let mut xyz = Vec::with_capacity(k.width * k.height * 3);
+    let mut samples = Vec::with_capacity(k.width * k.height);
+    for y in 0..k.height {
+        for x in 0..k.width {
+            let cell = pano.cell(&(scan_from_camera * k.ray(x as f64, y as f64).normalize()));
+            xyz.extend_from_slice(&pano.xyz.data[3 * cell..3 * cell + 3]);
+            samples.push(pano.samples[cell]);
         }
     }
     let labels = capture::predict_labels(&samples, k.width, k.height, &cfg.semantics, key);

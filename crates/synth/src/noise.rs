@@ -35,29 +35,27 @@ pub fn gauss(h: u64) -> f64 {
 }
 
 #[inline]
-fn lattice(key: u64, x: i64, y: i64, z: i64) -> f64 {
-    unit(hash(key, &[x as u64, y as u64, z as u64]))
-}
-
-#[inline]
 fn smooth(t: f64) -> f64 {
     t * t * (3.0 - 2.0 * t)
 }
 
-/// Trilinear value noise in `[0, 1)`.
+/// Trilinear value noise in `[0, 1)`. The lattice value at `(x, y, z)` is
+/// `unit(hash(key, &[x, y, z]))`; the eight corners share their hash prefixes (15 mixes, not 32).
 pub fn value3(key: u64, x: f64, y: f64, z: f64) -> f64 {
     let (fx, fy, fz) = (x.floor(), y.floor(), z.floor());
-    let (ix, iy, iz) = (fx as i64, fy as i64, fz as i64);
+    let (ix, iy, iz) = (fx as i64 as u64, fy as i64 as u64, fz as i64 as u64);
     let (tx, ty, tz) = (smooth(x - fx), smooth(y - fy), smooth(z - fz));
+    let k = mix64(key);
     let mut acc = 0.0;
-    for dz in 0..2 {
-        for dy in 0..2 {
-            for dx in 0..2 {
-                let w = (if dx == 1 { tx } else { 1.0 - tx })
-                    * (if dy == 1 { ty } else { 1.0 - ty })
-                    * (if dz == 1 { tz } else { 1.0 - tz });
-                acc += w * lattice(key, ix + dx, iy + dy, iz + dz);
-            }
+    for dx in 0..2u64 {
+        let hx = mix64(k ^ ix.wrapping_add(dx));
+        let wx = if dx == 1 { tx } else { 1.0 - tx };
+        for dy in 0..2u64 {
+            let hxy = mix64(hx ^ iy.wrapping_add(dy));
+            let wxy = wx * if dy == 1 { ty } else { 1.0 - ty };
+            let v0 = unit(mix64(hxy ^ iz));
+            let v1 = unit(mix64(hxy ^ iz.wrapping_add(1)));
+            acc += wxy * ((1.0 - tz) * v0 + tz * v1);
         }
     }
     acc
@@ -88,5 +86,27 @@ mod tests {
             assert_eq!(v, fbm3(7, x, -x * 0.5, 1.0, 3));
         }
         assert_ne!(hash(1, &[2, 3]), hash(1, &[3, 2]));
+    }
+
+    #[test]
+    fn value_noise_is_trilinear_over_hashed_lattice() {
+        let lattice = |x: i64, y: i64, z: i64| unit(hash(11, &[x as u64, y as u64, z as u64]));
+        for i in 0..500 {
+            let (x, y, z) = (i as f64 * 0.731 - 150.0, i as f64 * -0.377 + 3.1, (i % 17) as f64 * 0.59 - 4.0);
+            let (fx, fy, fz) = (x.floor(), y.floor(), z.floor());
+            let (tx, ty, tz) = (smooth(x - fx), smooth(y - fy), smooth(z - fz));
+            let mut want = 0.0;
+            for dz in 0..2 {
+                for dy in 0..2 {
+                    for dx in 0..2 {
+                        let w = (if dx == 1 { tx } else { 1.0 - tx })
+                            * (if dy == 1 { ty } else { 1.0 - ty })
+                            * (if dz == 1 { tz } else { 1.0 - tz });
+                        want += w * lattice(fx as i64 + dx, fy as i64 + dy, fz as i64 + dz);
+                    }
+                }
+            }
+            assert!((value3(11, x, y, z) - want).abs() < 1e-12, "{x} {y} {z}");
+        }
     }
 }
