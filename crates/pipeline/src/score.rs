@@ -2,6 +2,7 @@
 //! scores committed to the `scores` table (DensePE, the localiser's own score, included so that
 //! every method ranks from the same table).
 
+use rayon::prelude::*;
 use rp_core::Grid;
 use rp_runner::{Outcome, Output, WorkItem};
 use rp_score::{QueryDescriptors, QueryView, RenderView};
@@ -15,6 +16,9 @@ use crate::semantics::mask_name;
 use crate::{Ctx, check_upstream, stage, stage_spec};
 
 pub const CODE_VERSION: u32 = 1;
+
+/// One candidate's score rows and its kept maps (named by artifact prefix).
+type CandidateScores = (Vec<ScoreRow>, Vec<(String, rp_score::SimilarityMaps)>);
 
 /// Name of the localiser's own ranking.
 pub const DENSE_PE: &str = "DensePE";
@@ -72,47 +76,62 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
         } else {
             None
         };
+        // Candidates in parallel (on the runner's pool); rows, maps and errors are taken in
+        // candidate order, so the output does not depend on the thread count.
+        let per_candidate = cat.candidates[q]
+            .par_iter()
+            .map(|c| -> anyhow::Result<CandidateScores> {
+                let base = |method: &str, mode: &str, value: Option<f64>, valid_fraction: f64| ScoreRow {
+                    query: q.clone(),
+                    rank: c.row.rank,
+                    db_image: c.row.db_image.clone(),
+                    method: method.to_string(),
+                    mode: mode.to_string(),
+                    value,
+                    valid_fraction,
+                };
+                let mut rows = vec![base(DENSE_PE, MODE_SINGLE, c.camera_from_world.map(|_| c.row.score), 1.0)];
+                let mut maps = Vec::new();
+                let rk = render_key(q, c.row.rank);
+                let rendered = ictx.store.artifacts(ictx.input_fingerprint(stage::RENDER, &rk)?)?;
+                for mode in &modes {
+                    if !rendered.iter().any(|a| a.name == format!("{mode}.rgb")) {
+                        // A skipped render (no pose): no method can score it.
+                        for m in rp_score::Method::ALL {
+                            rows.push(base(m.name(), mode, None, 0.0));
+                        }
+                        continue;
+                    }
+                    let rrgb: Grid<u8> = load_grid(ictx, stage::RENDER, &rk, &format!("{mode}.rgb"))?;
+                    let depth: Grid<u16> = load_grid(ictx, stage::RENDER, &rk, &format!("{mode}.depth_mm"))?;
+                    let rn = decode_normals_u8(&load_grid(ictx, stage::RENDER, &rk, &format!("{mode}.normals"))?);
+                    let rl: Grid<u16> = load_grid(ictx, stage::RENDER, &rk, &format!("{mode}.labels"))?;
+                    let rgray = rp_score::rgb_to_gray(&rrgb);
+                    let valid: Vec<bool> = depth.data.iter().map(|&d| d > 0).collect();
+                    let rv = RenderView { gray: &rgray, valid: &valid, normals: &rn, labels: &rl };
+                    let (scores, m) = rp_score::score_candidate(&qv, &rv, once.as_ref(), dsift, scfg, &table, level)?;
+                    for s in scores {
+                        rows.push(base(s.method.name(), mode, s.value, s.valid_fraction));
+                    }
+                    if let Some(m) = m {
+                        maps.push((format!("{:02}.{mode}", c.row.rank), m));
+                    }
+                }
+                Ok((rows, maps))
+            })
+            .collect::<Vec<_>>()
+            .into_iter()
+            // The first failing candidate in rank order, whatever the thread count.
+            .collect::<anyhow::Result<Vec<_>>>()?;
         let mut out = Output::new();
         let mut rows = Vec::new();
-        for c in &cat.candidates[q] {
-            let base = |method: &str, mode: &str, value: Option<f64>, valid_fraction: f64| ScoreRow {
-                query: q.clone(),
-                rank: c.row.rank,
-                db_image: c.row.db_image.clone(),
-                method: method.to_string(),
-                mode: mode.to_string(),
-                value,
-                valid_fraction,
-            };
-            rows.push(base(DENSE_PE, MODE_SINGLE, c.camera_from_world.map(|_| c.row.score), 1.0));
-            let rk = render_key(q, c.row.rank);
-            let rendered = ictx.store.artifacts(ictx.input_fingerprint(stage::RENDER, &rk)?)?;
-            for mode in &modes {
-                if !rendered.iter().any(|a| a.name == format!("{mode}.rgb")) {
-                    // A skipped render (no pose): no method can score it.
-                    for m in rp_score::Method::ALL {
-                        rows.push(base(m.name(), mode, None, 0.0));
-                    }
-                    continue;
-                }
-                let rrgb: Grid<u8> = load_grid(ictx, stage::RENDER, &rk, &format!("{mode}.rgb"))?;
-                let depth: Grid<u16> = load_grid(ictx, stage::RENDER, &rk, &format!("{mode}.depth_mm"))?;
-                let rn = decode_normals_u8(&load_grid(ictx, stage::RENDER, &rk, &format!("{mode}.normals"))?);
-                let rl: Grid<u16> = load_grid(ictx, stage::RENDER, &rk, &format!("{mode}.labels"))?;
-                let rgray = rp_score::rgb_to_gray(&rrgb);
-                let valid: Vec<bool> = depth.data.iter().map(|&d| d > 0).collect();
-                let rv = RenderView { gray: &rgray, valid: &valid, normals: &rn, labels: &rl };
-                let (scores, maps) = rp_score::score_candidate(&qv, &rv, once.as_ref(), dsift, scfg, &table, level)?;
-                for s in scores {
-                    rows.push(base(s.method.name(), mode, s.value, s.valid_fraction));
-                }
-                if let Some(m) = maps {
-                    let p = format!("{:02}.{mode}", c.row.rank);
-                    out = out
-                        .grid(&format!("{p}.sd"), &m.descriptor)
-                        .grid(&format!("{p}.cosine"), &m.cosine)
-                        .grid(&format!("{p}.sn"), &m.normal);
-                }
+        for (r, maps) in per_candidate {
+            rows.extend(r);
+            for (p, m) in maps {
+                out = out
+                    .grid(&format!("{p}.sd"), &m.descriptor)
+                    .grid(&format!("{p}.cosine"), &m.cosine)
+                    .grid(&format!("{p}.sn"), &m.normal);
             }
         }
         Ok(Outcome::Done(out.records(rows)))
