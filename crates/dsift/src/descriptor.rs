@@ -49,10 +49,6 @@ pub(crate) fn flat_window_weights(bin_size: usize, window_size: f64) -> [f32; 16
 /// `blk[bin * LANES + lane]`. Returns (contrast, descriptors): the descriptors one after the
 /// other, or with `blocked` the blocks as they are (`n_frames` rounded up to `LANES` frames,
 /// padding lanes unspecified).
-///
-/// Each lane goes through VLFeat's steps in VLFeat's order (mass, L2 normalisation, clamp,
-/// L2 normalisation, quantisation, then RootSIFT); steps that read the values once are
-/// fused into one sweep over the block, which changes no operation and no sum order.
 #[inline(always)]
 pub(crate) fn finish(
     n_frames: usize,
@@ -60,20 +56,56 @@ pub(crate) fn finish(
     blocked: bool,
     mut fill: impl FnMut(usize, usize, &mut [f32]),
 ) -> (Vec<f32>, Vec<f32>) {
-    let frame_size = cfg.frame_size();
-    // C: `float normConstant = frameSizeX * frameSizeY`.
-    let norm_constant = (frame_size * frame_size) as f32;
     let mut contrast = vec![0.0f32; n_frames];
     let mut out = Vec::with_capacity(n_frames.div_ceil(LANES) * LANES * DESCRIPTOR_LEN);
-    let mut blk = vec![0.0f32; DESCRIPTOR_LEN * LANES];
+    let mut blk = Block::new();
     let mut one_by_one = [0.0f32; DESCRIPTOR_LEN * LANES];
 
     for f0 in (0..n_frames).step_by(LANES) {
         let lanes = LANES.min(n_frames - f0);
+        let mass = blk.compute(f0, lanes, cfg, &mut fill);
+        contrast[f0..f0 + lanes].copy_from_slice(&mass[..lanes]);
+        if blocked {
+            out.extend_from_slice(&blk.values);
+        } else {
+            transpose_block(&blk.values, &mut one_by_one);
+            out.extend_from_slice(&one_by_one[..lanes * DESCRIPTOR_LEN]);
+        }
+    }
+    (contrast, out)
+}
+
+/// One block of `LANES` descriptors, `values[bin * LANES + lane]`.
+pub(crate) struct Block {
+    pub values: Vec<f32>,
+}
+
+impl Block {
+    pub fn new() -> Block {
+        Block { values: vec![0.0f32; DESCRIPTOR_LEN * LANES] }
+    }
+
+    /// Fills the block with frames `f0 .. f0 + lanes` (`fill` as in [`finish`]; the other
+    /// lanes are zero) and finishes them. Each lane goes through VLFeat's steps in VLFeat's
+    /// order (mass, L2 normalisation, clamp, L2 normalisation, quantisation, then RootSIFT);
+    /// steps that read the values once are fused into one sweep over the block, which
+    /// changes no operation and no sum order. Returns the lanes' contrast (mass).
+    #[inline(always)]
+    pub fn compute(
+        &mut self,
+        f0: usize,
+        lanes: usize,
+        cfg: &DsiftConfig,
+        fill: &mut impl FnMut(usize, usize, &mut [f32]),
+    ) -> [f32; LANES] {
+        let blk = &mut self.values[..];
         if lanes < LANES {
             blk.fill(0.0);
         }
-        fill(f0, lanes, &mut blk);
+        fill(f0, lanes, blk);
+        let frame_size = cfg.frame_size();
+        // C: `float normConstant = frameSizeX * frameSizeY`.
+        let norm_constant = (frame_size * frame_size) as f32;
 
         // Mass and squared norm of the raw histogram.
         let mut mass = [0.0f32; LANES];
@@ -105,7 +137,6 @@ pub(crate) fn finish(
         let div = norm.map(l2_divisor);
         let mut keep = [false; LANES];
         for l in 0..lanes {
-            contrast[f0 + l] = mass[l];
             keep[l] = (mass[l] as f64) >= cfg.contrast_threshold;
         }
         let mut l1 = [0.0f32; LANES];
@@ -137,14 +168,8 @@ pub(crate) fn finish(
                 }
             }
         }
-        if blocked {
-            out.extend_from_slice(&blk);
-        } else {
-            transpose_block(&blk, &mut one_by_one);
-            out.extend_from_slice(&one_by_one[..lanes * DESCRIPTOR_LEN]);
-        }
+        mass
     }
-    (contrast, out)
 }
 
 /// `vl_fast_sqrt_f(norm) + VL_EPSILON_F`, the divisor of `_vl_dsift_normalize_histogram`.

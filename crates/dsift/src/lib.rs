@@ -410,87 +410,268 @@ fn compute(
     num_y: usize,
     blocked: bool,
 ) -> Computed {
-    let smoothed;
-    let image = if cfg.smoothing {
-        smoothed = smooth::smooth(img, width, height, cfg.bin_size as f64 / cfg.magnif);
-        &smoothed[..]
-    } else {
-        img
-    };
-    let grads = gradient::oriented_gradients(image, width, height);
+    let binned = Binned::new(img, width, height, cfg, num_x, num_y);
+    let (contrast, values) =
+        descriptor::finish(num_x * num_y, cfg, blocked, |f0, lanes, blk| binned.fill(f0, lanes, blk));
+    let g = binned.grid;
+    Computed { num_x, num_y, x0: g.x0, y0: g.y0, step: g.step, contrast, values }
+}
 
-    let bs = cfg.bin_size;
-    let step = cfg.step;
-    let n_frames = num_x * num_y;
-    let (contrast, descriptors) = if cfg.fast {
-        let rows = sample_positions(num_y, cfg);
-        let cols = sample_positions(num_x, cfg);
-        let sampled = flat::flat_binning(&grads, width, height, bs, &rows, &cols);
-        let row_of = index_of(&rows, height);
-        let col_of = index_of(&cols, width);
-        let weights = descriptor::flat_window_weights(bs, cfg.window_size);
-        let (nr, nc) = (sampled.n_rows, sampled.n_cols);
-        let values = &sampled.values;
+/// Steps 1-3 of one image (smoothing, oriented gradients, spatial binning): what the
+/// descriptor blocks are cut from.
+struct Binned {
+    grid: DescriptorGrid,
+    bin_size: usize,
+    kind: BinnedKind,
+}
+
+enum BinnedKind {
+    /// Flat window: the filtered orientation planes at the sampled rows and columns.
+    Flat { sampled: flat::Sampled, row_of: Vec<usize>, col_of: Vec<usize>, weights: [f32; 16] },
+    /// Gaussian window: the raw descriptors, one after the other.
+    Gauss { raw: Vec<f32> },
+}
+
+impl Binned {
+    #[inline(always)]
+    fn new(img: &[f32], width: usize, height: usize, cfg: &DsiftConfig, num_x: usize, num_y: usize) -> Binned {
+        let smoothed;
+        let image = if cfg.smoothing {
+            smoothed = smooth::smooth(img, width, height, cfg.bin_size as f64 / cfg.magnif);
+            &smoothed[..]
+        } else {
+            img
+        };
+        let grads = gradient::oriented_gradients(image, width, height);
+        let bs = cfg.bin_size;
+        let step = cfg.step;
+        let kind = if cfg.fast {
+            let rows = sample_positions(num_y, cfg);
+            let cols = sample_positions(num_x, cfg);
+            let sampled = flat::flat_binning(&grads, width, height, bs, &rows, &cols);
+            let row_of = index_of(&rows, height);
+            let col_of = index_of(&cols, width);
+            let weights = descriptor::flat_window_weights(bs, cfg.window_size);
+            BinnedKind::Flat { sampled, row_of, col_of, weights }
+        } else {
+            let raw = gauss::gaussian_binning(&grads, width, height, bs, step, num_x, num_y, cfg.window_size);
+            BinnedKind::Gauss { raw }
+        };
+        let c = bs * (NUM_BINS_XY - 1) / 2;
+        Binned { grid: DescriptorGrid { num_x, num_y, x0: c, y0: c, step }, bin_size: bs, kind }
+    }
+
+    /// Writes the raw values of frames `f0 .. f0 + lanes` as `blk[bin * LANES + lane]`.
+    #[inline(always)]
+    fn fill(&self, f0: usize, lanes: usize, blk: &mut [f32]) {
         const L: usize = descriptor::LANES;
-        descriptor::finish(n_frames, cfg, blocked, |f0, lanes, blk| {
-            let (i0, j0) = (f0 % num_x, f0 / num_x);
-            // Common case: the block's frames are consecutive along one grid row and sample
-            // consecutive columns, so each (bin, orientation) row of the block is one slice.
-            let contiguous = lanes == L
-                && i0 + L <= num_x
-                && (0..NUM_BINS_XY).all(|bx| {
-                    let c0 = col_of[i0 * step + bx * bs];
-                    (0..L).all(|l| col_of[(i0 + l) * step + bx * bs] == c0 + l)
-                });
-            for biny in 0..NUM_BINS_XY {
-                for binx in 0..NUM_BINS_XY {
-                    let sb = biny * NUM_BINS_XY + binx;
-                    let w = weights[sb];
-                    if contiguous {
-                        let ri = row_of[j0 * step + biny * bs];
-                        let ci = col_of[i0 * step + binx * bs];
-                        for t in 0..NUM_ORIENTATIONS {
-                            let src = &values[(t * nr + ri) * nc + ci..][..L];
-                            let dst = &mut blk[(sb * NUM_ORIENTATIONS + t) * L..][..L];
-                            for (d, &v) in dst.iter_mut().zip(src) {
-                                *d = w * v;
-                            }
-                        }
-                    } else {
-                        for l in 0..lanes {
-                            let (i, j) = ((f0 + l) % num_x, (f0 + l) / num_x);
-                            let ri = row_of[j * step + biny * bs];
-                            let ci = col_of[i * step + binx * bs];
+        let (num_x, step, bs) = (self.grid.num_x, self.grid.step, self.bin_size);
+        match &self.kind {
+            BinnedKind::Flat { sampled, row_of, col_of, weights } => {
+                let (nr, nc) = (sampled.n_rows, sampled.n_cols);
+                let values = &sampled.values;
+                let (i0, j0) = (f0 % num_x, f0 / num_x);
+                // Common case: the block's frames are consecutive along one grid row and
+                // sample consecutive columns, so each (bin, orientation) row of the block is
+                // one slice.
+                let contiguous = lanes == L
+                    && i0 + L <= num_x
+                    && (0..NUM_BINS_XY).all(|bx| {
+                        let c0 = col_of[i0 * step + bx * bs];
+                        (0..L).all(|l| col_of[(i0 + l) * step + bx * bs] == c0 + l)
+                    });
+                for biny in 0..NUM_BINS_XY {
+                    for binx in 0..NUM_BINS_XY {
+                        let sb = biny * NUM_BINS_XY + binx;
+                        let w = weights[sb];
+                        if contiguous {
+                            let ri = row_of[j0 * step + biny * bs];
+                            let ci = col_of[i0 * step + binx * bs];
                             for t in 0..NUM_ORIENTATIONS {
-                                blk[(sb * NUM_ORIENTATIONS + t) * L + l] = w * values[(t * nr + ri) * nc + ci];
+                                let src = &values[(t * nr + ri) * nc + ci..][..L];
+                                let dst = &mut blk[(sb * NUM_ORIENTATIONS + t) * L..][..L];
+                                for (d, &v) in dst.iter_mut().zip(src) {
+                                    *d = w * v;
+                                }
+                            }
+                        } else {
+                            for l in 0..lanes {
+                                let (i, j) = ((f0 + l) % num_x, (f0 + l) / num_x);
+                                let ri = row_of[j * step + biny * bs];
+                                let ci = col_of[i * step + binx * bs];
+                                for t in 0..NUM_ORIENTATIONS {
+                                    blk[(sb * NUM_ORIENTATIONS + t) * L + l] = w * values[(t * nr + ri) * nc + ci];
+                                }
                             }
                         }
                     }
                 }
             }
-        })
-    } else {
-        let raw = gauss::gaussian_binning(&grads, width, height, bs, step, num_x, num_y, cfg.window_size);
-        descriptor::finish(n_frames, cfg, blocked, |f0, lanes, blk| {
-            const L: usize = descriptor::LANES;
-            for l in 0..lanes {
-                let src = &raw[(f0 + l) * DESCRIPTOR_LEN..(f0 + l + 1) * DESCRIPTOR_LEN];
-                for (b, &v) in src.iter().enumerate() {
-                    blk[b * L + l] = v;
+            BinnedKind::Gauss { raw } => {
+                for l in 0..lanes {
+                    let src = &raw[(f0 + l) * DESCRIPTOR_LEN..(f0 + l + 1) * DESCRIPTOR_LEN];
+                    for (b, &v) in src.iter().enumerate() {
+                        blk[b * L + l] = v;
+                    }
                 }
             }
-        })
-    };
-
-    Computed {
-        num_x,
-        num_y,
-        x0: bs * (NUM_BINS_XY - 1) / 2,
-        y0: bs * (NUM_BINS_XY - 1) / 2,
-        step,
-        contrast,
-        values: descriptors,
+        }
     }
+}
+
+/// The descriptor grid of an image: where descriptor `k` is centred (as in
+/// [`DenseDescriptors`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct DescriptorGrid {
+    /// Grid columns.
+    pub num_x: usize,
+    /// Grid rows.
+    pub num_y: usize,
+    /// Centre x of the first column, 0-based pixels.
+    pub x0: usize,
+    /// Centre y of the first row, 0-based pixels.
+    pub y0: usize,
+    /// Grid step in pixels.
+    pub step: usize,
+}
+
+impl DescriptorGrid {
+    /// Number of descriptors.
+    pub fn len(&self) -> usize {
+        self.num_x * self.num_y
+    }
+
+    /// True when the grid is empty.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Number of [`BLOCK_LANES`]-frame blocks.
+    pub fn num_blocks(&self) -> usize {
+        self.len().div_ceil(BLOCK_LANES)
+    }
+
+    /// 0-based centre pixel `(x, y)` of descriptor `k`.
+    pub fn centre(&self, k: usize) -> (usize, usize) {
+        let (i, j) = (k % self.num_x.max(1), k / self.num_x.max(1));
+        (self.x0 + i * self.step, self.y0 + j * self.step)
+    }
+}
+
+/// Dense SIFT of two images of the same size at once, without storing the descriptors: each
+/// block of [`BLOCK_LANES`] frames of both images is handed to `visit(block, a, b)` (the
+/// [`BlockedDescriptors`] block layout, the same values as [`try_dense_sift_blocked`]; padding
+/// lanes of the last block unspecified), blocks in increasing order. For comparing two images
+/// descriptor by descriptor without writing and re-reading two descriptor sets.
+pub fn try_dense_sift_pair_blocks(
+    a: &[f32],
+    b: &[f32],
+    width: usize,
+    height: usize,
+    cfg: &DsiftConfig,
+    visit: impl FnMut(usize, &[f32], &[f32]),
+) -> Result<DescriptorGrid, DsiftError> {
+    let (num_x, num_y) = check_input(a, width, height, cfg)?;
+    check_input(b, width, height, cfg)?;
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return Ok(unsafe { pair_blocks_avx2(a, b, width, height, cfg, num_x, num_y, visit) });
+    }
+    Ok(pair_blocks(a, b, width, height, cfg, num_x, num_y, visit))
+}
+
+/// Like [`try_dense_sift_pair_blocks`] for one image: each block goes to `visit(block, values)`.
+pub fn try_dense_sift_blocks(
+    img: &[f32],
+    width: usize,
+    height: usize,
+    cfg: &DsiftConfig,
+    mut visit: impl FnMut(usize, &[f32]),
+) -> Result<DescriptorGrid, DsiftError> {
+    let (num_x, num_y) = check_input(img, width, height, cfg)?;
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return Ok(unsafe { blocks_avx2(img, width, height, cfg, num_x, num_y, &mut visit) });
+    }
+    Ok(blocks(img, width, height, cfg, num_x, num_y, &mut visit))
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn pair_blocks_avx2(
+    a: &[f32],
+    b: &[f32],
+    width: usize,
+    height: usize,
+    cfg: &DsiftConfig,
+    num_x: usize,
+    num_y: usize,
+    visit: impl FnMut(usize, &[f32], &[f32]),
+) -> DescriptorGrid {
+    pair_blocks(a, b, width, height, cfg, num_x, num_y, visit)
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn pair_blocks(
+    a: &[f32],
+    b: &[f32],
+    width: usize,
+    height: usize,
+    cfg: &DsiftConfig,
+    num_x: usize,
+    num_y: usize,
+    mut visit: impl FnMut(usize, &[f32], &[f32]),
+) -> DescriptorGrid {
+    let ba = Binned::new(a, width, height, cfg, num_x, num_y);
+    let bb = Binned::new(b, width, height, cfg, num_x, num_y);
+    let (mut xa, mut xb) = (descriptor::Block::new(), descriptor::Block::new());
+    let n = num_x * num_y;
+    for (blk, f0) in (0..n).step_by(BLOCK_LANES).enumerate() {
+        let lanes = BLOCK_LANES.min(n - f0);
+        xa.compute(f0, lanes, cfg, &mut |f0, lanes, v| ba.fill(f0, lanes, v));
+        xb.compute(f0, lanes, cfg, &mut |f0, lanes, v| bb.fill(f0, lanes, v));
+        visit(blk, &xa.values, &xb.values);
+    }
+    ba.grid
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn blocks_avx2(
+    img: &[f32],
+    width: usize,
+    height: usize,
+    cfg: &DsiftConfig,
+    num_x: usize,
+    num_y: usize,
+    visit: &mut impl FnMut(usize, &[f32]),
+) -> DescriptorGrid {
+    blocks(img, width, height, cfg, num_x, num_y, visit)
+}
+
+#[inline(always)]
+fn blocks(
+    img: &[f32],
+    width: usize,
+    height: usize,
+    cfg: &DsiftConfig,
+    num_x: usize,
+    num_y: usize,
+    visit: &mut impl FnMut(usize, &[f32]),
+) -> DescriptorGrid {
+    let binned = Binned::new(img, width, height, cfg, num_x, num_y);
+    let mut x = descriptor::Block::new();
+    let n = num_x * num_y;
+    for (blk, f0) in (0..n).step_by(BLOCK_LANES).enumerate() {
+        let lanes = BLOCK_LANES.min(n - f0);
+        x.compute(f0, lanes, cfg, &mut |f0, lanes, v| binned.fill(f0, lanes, v));
+        visit(blk, &x.values);
+    }
+    binned.grid
 }
 
 /// Test hook: [`try_dense_sift`] restricted to the baseline instruction set, so tests can

@@ -252,3 +252,43 @@ fn block_comparison_is_bit_identical_to_pairwise_comparison() {
         }
     }
 }
+
+#[test]
+fn streamed_blocks_hold_the_same_bits() {
+    for pgm in ["indoor_504x378.pgm", "indoor_131x97.pgm"] {
+        let (pixels, w, h) = load_pgm(pgm);
+        for cfg in [DsiftConfig::default(), DsiftConfig { fast: false, ..DsiftConfig::default() }] {
+            let (a, b) = (input(&pixels, 0), input(&pixels, 1));
+            let (wa, wb) = (
+                rp_dsift::try_dense_sift_blocked(&a, w, h, &cfg).unwrap(),
+                rp_dsift::try_dense_sift_blocked(&b, w, h, &cfg).unwrap(),
+            );
+            let same = |x: &[f32], y: &[f32]| x.iter().zip(y).all(|(p, q)| p.to_bits() == q.to_bits());
+            // Padding lanes are unspecified: compare the lanes of real frames only.
+            let lanes = |blk: usize| BLOCK_LANES.min(wa.len() - blk * BLOCK_LANES);
+            let real = |v: &[f32], blk: usize| -> Vec<f32> {
+                v.chunks_exact(BLOCK_LANES).flat_map(|row| row[..lanes(blk)].to_vec()).collect()
+            };
+            let mut seen = 0;
+            let grid = rp_dsift::try_dense_sift_pair_blocks(&a, &b, w, h, &cfg, |blk, x, y| {
+                assert_eq!(blk, seen);
+                seen += 1;
+                assert!(same(&real(x, blk), &real(wa.block(blk).unwrap(), blk)));
+                assert!(same(&real(y, blk), &real(wb.block(blk).unwrap(), blk)));
+            })
+            .unwrap();
+            assert_eq!(seen, wa.num_blocks());
+            assert_eq!(
+                (grid.num_x, grid.num_y, grid.x0, grid.y0, grid.step),
+                (wa.num_x, wa.num_y, wa.x0, wa.y0, wa.step)
+            );
+            let mut seen = 0;
+            rp_dsift::try_dense_sift_blocks(&b, w, h, &cfg, |blk, y| {
+                seen += 1;
+                assert!(same(&real(y, blk), &real(wb.block(blk).unwrap(), blk)));
+            })
+            .unwrap();
+            assert_eq!(seen, wb.num_blocks());
+        }
+    }
+}

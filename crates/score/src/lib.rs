@@ -6,7 +6,7 @@
 mod median;
 
 use rp_core::Grid;
-use rp_dsift::{BLOCK_LANES, BlockedDescriptors, DESCRIPTOR_LEN, DsiftConfig, block_distances_and_dots, zscore_masked};
+use rp_dsift::{BlockedDescriptors, DsiftConfig, block_distances_and_dots, zscore_masked};
 use rp_semantics::{PscLevel, SuperclassTable, labels_agree};
 use serde::{Deserialize, Serialize};
 
@@ -113,9 +113,22 @@ impl Default for ScoreConfig {
 /// Grey value of MATLAB's `rgb2gray` followed by `im2single`: `round(0.2989 R + 0.5870 G +
 /// 0.1140 B) / 255`.
 pub fn rgb_to_gray(rgb: &Grid<u8>) -> Vec<f32> {
+    // The same f64 products and sum as `0.2989 * R + 0.5870 * G + 0.1140 * B` evaluated
+    // pixel by pixel, looked up; the rounded sum is an integer 0..=255 whose `/ 255` is
+    // looked up too.
+    let table = |c: f64| -> [f64; 256] { std::array::from_fn(|v| c * v as f64) };
+    let (tr, tg, tb) = (table(0.2989), table(0.5870), table(0.1140));
+    let out: [f32; 256] = std::array::from_fn(|k| (k as f64 / 255.0) as f32);
     rgb.data
         .chunks_exact(3)
-        .map(|p| ((0.2989 * p[0] as f64 + 0.5870 * p[1] as f64 + 0.1140 * p[2] as f64).round() / 255.0) as f32)
+        .map(|p| {
+            let s = tr[p[0] as usize] + tg[p[1] as usize] + tb[p[2] as usize];
+            // `s.round()` for 0 <= s < 256 without a library call: the fraction `s - trunc(s)`
+            // is exact, and halves round up (away from zero).
+            let t = s as usize;
+            let k = t + usize::from(s - t as f64 >= 0.5);
+            out[k.min(255)]
+        })
         .collect()
 }
 
@@ -228,17 +241,37 @@ pub fn score_candidate(
         HoleFill::Mean => stats.render_mean_f32(),
     };
     let rz = stats.zscore_render(r.gray, r.valid, fill);
-    let rd = dense_rootsift(&rz, w, h, dsift)?;
-    drop(rz);
-    let qd_own;
-    let qd = match (cfg.query_descriptors, query_once) {
-        (QueryDescriptors::PerQuery, Some(d)) => d,
+    // Distances and dot products of every descriptor pair, block by block as dense SIFT
+    // produces them (neither descriptor set is stored).
+    let mut dist = Vec::new();
+    let mut dot = Vec::new();
+    let dsift_err = |e: rp_dsift::DsiftError| ScoreError::Dsift(e.to_string());
+    let (grid, compared) = match (cfg.query_descriptors, query_once) {
+        (QueryDescriptors::PerQuery, Some(qd)) => {
+            let grid = rp_dsift::try_dense_sift_blocks(&rz, w, h, dsift, |blk, rb| {
+                // The query's grid matches the render's (same size, same settings); a shorter
+                // one would only compare the descriptors both have.
+                if let Some(qb) = qd.block(blk) {
+                    let (d, c) = block_distances_and_dots(qb, rb);
+                    dist.extend_from_slice(&d);
+                    dot.extend_from_slice(&c);
+                }
+            })
+            .map_err(dsift_err)?;
+            (grid, grid.len().min(qd.len()))
+        }
         _ => {
             let qz = stats.zscore_query(q.gray);
-            qd_own = dense_rootsift(&qz, w, h, dsift)?;
-            &qd_own
+            let grid = rp_dsift::try_dense_sift_pair_blocks(&qz, &rz, w, h, dsift, |_, qb, rb| {
+                let (d, c) = block_distances_and_dots(qb, rb);
+                dist.extend_from_slice(&d);
+                dot.extend_from_slice(&c);
+            })
+            .map_err(dsift_err)?;
+            (grid, grid.len())
         }
     };
+    drop(rz);
 
     // Normal agreement S_N per pixel (`normal_ok` false = no comparison possible).
     let mut sn_map = vec![f32::NAN; n];
@@ -249,42 +282,32 @@ pub fn score_candidate(
     let keep = |i: usize| q.keep.is_none_or(|k| k[i]);
 
     // Descriptor grid: a descriptor counts only if its centre pixel is valid in the render.
-    let (gx, gy) = (rd.num_x, rd.num_y);
+    let (gx, gy) = (grid.num_x, grid.num_y);
     let mut sd = vec![f32::NAN; gx * gy];
     let mut cosine = vec![0.0f32; gx * gy];
     let mut pv = Vec::with_capacity(gx * gy);
     let mut pv_s = Vec::new();
     let mut pnv = Vec::with_capacity(gx * gy);
     let mut pnv_s = Vec::new();
-    for (blk, rb) in rd.blocks.chunks_exact(DESCRIPTOR_LEN * BLOCK_LANES).enumerate() {
-        let k0 = blk * BLOCK_LANES;
-        // The query's grid matches the render's (same size, same settings); a shorter one
-        // would only compare the descriptors both have.
-        let Some(qb) = qd.block(blk) else { break };
-        let (dist, dot) = block_distances_and_dots(qb, rb);
-        let lanes = BLOCK_LANES.min(rd.len() - k0).min(qd.len().saturating_sub(k0));
-        for l in 0..lanes {
-            let k = k0 + l;
-            let (cx, cy) = rd.centre(k);
-            if cx >= w || cy >= h || !r.valid[cy * w + cx] {
-                continue;
-            }
-            let i = cy * w + cx;
-            let d = (dist[l] as f64).max(cfg.min_descriptor_distance);
-            let s = 1.0 / d;
-            sd[k] = s as f32;
-            cosine[k] = dot[l];
-            let wgt =
-                if normal_ok[i] { (1.0 + (sn_map[i].max(0.0)) as f64) / 2.0 } else { cfg.pnv_weight_without_normals };
-            pv.push(d);
-            pnv.push(wgt * s);
-            if keep(i) {
-                pv_s.push(d);
-                pnv_s.push(wgt * s);
-            }
+    for k in 0..compared {
+        let (cx, cy) = grid.centre(k);
+        if cx >= w || cy >= h || !r.valid[cy * w + cx] {
+            continue;
+        }
+        let i = cy * w + cx;
+        let d = (dist[k] as f64).max(cfg.min_descriptor_distance);
+        let s = 1.0 / d;
+        sd[k] = s as f32;
+        cosine[k] = dot[k];
+        let wgt = if normal_ok[i] { (1.0 + (sn_map[i].max(0.0)) as f64) / 2.0 } else { cfg.pnv_weight_without_normals };
+        pv.push(d);
+        pnv.push(wgt * s);
+        if keep(i) {
+            pv_s.push(d);
+            pnv_s.push(wgt * s);
         }
     }
-    let total_desc = rd.len().max(1) as f64;
+    let total_desc = grid.len().max(1) as f64;
 
     // Normals per pixel.
     let mut nv = Vec::new();
