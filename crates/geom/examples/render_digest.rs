@@ -203,6 +203,14 @@ fn main() {
         }
         d.f32s(&bake_image_normals(&xyz, &(db_views[0] * s.world_from_scan), &cfg).unwrap().data);
     }
+    // Exact planes (no noise), where covariance entries are exact zeros.
+    let clean = box_room_scan(&a, 300, 600);
+    d.f32s(&bake_scan_normals(&clean, &NormalsConfig::default()).unwrap().data);
+    d.f32s(
+        &bake_scan_normals(&clean, &NormalsConfig { wrap_columns: false, min_neighbors: 3, ..Default::default() })
+            .unwrap()
+            .data,
+    );
     println!("normals: {:016x}", d.0);
     all.bytes(&d.0.to_le_bytes());
     println!("all: {:016x}", all.0);

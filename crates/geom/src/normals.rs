@@ -113,15 +113,43 @@ fn bake(xyz: &Grid<f32>, cfg: &NormalsConfig, wrap: bool) -> Grid<f32> {
     if w == 0 || h == 0 {
         return out;
     }
-    out.data.par_chunks_mut(w * 3).enumerate().for_each(|(row, out_row)| {
+    let half = cfg.window_size / 2;
+    out.data.par_chunks_mut(w * 3 * ROWS_PER_TASK).enumerate().for_each(|(task, out_rows)| {
         let mut neighbours: Vec<[f64; 3]> = Vec::with_capacity(cfg.window_size * cfg.window_size);
-        for col in 0..w {
-            if let Some(n) = fit_at(xyz, row, col, cfg, wrap, &mut neighbours) {
-                out_row[col * 3..col * 3 + 3].copy_from_slice(&n);
+        // The task's rows and the window's reach above and below, in f64, NaN where no point.
+        let first_row = (task * ROWS_PER_TASK).saturating_sub(half);
+        let end_row = ((task + 1) * ROWS_PER_TASK + half).min(h);
+        let band: Vec<[f64; 3]> = xyz.data[first_row * w * 3..end_row * w * 3]
+            .chunks_exact(3)
+            .map(|p| {
+                if p[0].is_finite() && p[1].is_finite() && p[2].is_finite() {
+                    [p[0] as f64, p[1] as f64, p[2] as f64]
+                } else {
+                    [f64::NAN; 3]
+                }
+            })
+            .collect();
+        let band = Band { points: &band, first_row, width: w };
+        for (i, out_row) in out_rows.chunks_exact_mut(w * 3).enumerate() {
+            let row = task * ROWS_PER_TASK + i;
+            for col in 0..w {
+                if let Some(n) = fit_at(xyz, &band, row, col, cfg, wrap, &mut neighbours) {
+                    out_row[col * 3..col * 3 + 3].copy_from_slice(&n);
+                }
             }
         }
     });
     out
+}
+
+/// Grid rows per parallel task of [`bake`].
+const ROWS_PER_TASK: usize = 16;
+
+/// Consecutive grid rows converted to f64 (NaN where the point is missing).
+struct Band<'a> {
+    points: &'a [[f64; 3]],
+    first_row: usize,
+    width: usize,
 }
 
 #[inline]
@@ -138,6 +166,7 @@ fn point(xyz: &Grid<f32>, col: usize, row: usize) -> Option<[f64; 3]> {
 /// Plane fit at one grid cell; `None` where the normal is undetermined.
 fn fit_at(
     xyz: &Grid<f32>,
+    band: &Band,
     row: usize,
     col: usize,
     cfg: &NormalsConfig,
@@ -151,6 +180,26 @@ fn fit_at(
     let max_dist = cfg.max_neighbor_distance_m + cfg.max_neighbor_distance_rel * range;
     let max_dist2 = max_dist * max_dist;
     neighbours.clear();
+    let (col_i, half_u) = (col as isize, half as usize);
+    if col_i >= half && col_i + half < w {
+        // Away from the side edges no column wraps or leaves the grid: the same neighbours in the
+        // same order as the general loop below, with plain indexing.
+        let ws = 2 * half_u + 1;
+        for r in row.saturating_sub(half_u)..=(row + half_u).min(h as usize - 1) {
+            let first = (r - band.first_row) * band.width + col - half_u;
+            for p in &band.points[first..first + ws] {
+                if p[0].is_nan() {
+                    continue;
+                }
+                let d = [p[0] - centre[0], p[1] - centre[1], p[2] - centre[2]];
+                if cfg.reject_discontinuities && d[0] * d[0] + d[1] * d[1] + d[2] * d[2] > max_dist2 {
+                    continue;
+                }
+                neighbours.push(d);
+            }
+        }
+        return oriented_normal(neighbours, &centre, cfg);
+    }
     for dr in -half..=half {
         let r = row as isize + dr;
         if r < 0 || r >= h {
@@ -175,6 +224,12 @@ fn fit_at(
             neighbours.push(d);
         }
     }
+    oriented_normal(neighbours, &centre, cfg)
+}
+
+/// The plane normal of a gathered neighbourhood, oriented towards the sensor at the origin.
+#[inline]
+fn oriented_normal(neighbours: &[[f64; 3]], centre: &[f64; 3], cfg: &NormalsConfig) -> Option<[f32; 3]> {
     if neighbours.len() < cfg.min_neighbors {
         return None;
     }
@@ -198,12 +253,19 @@ pub(crate) fn plane_normal(offsets: &[[f64; 3]], max_planarity_ratio: f64) -> Op
     for m in &mut mean {
         *m /= n;
     }
-    let mut cov = Matrix3::zeros();
+    // The six distinct sums of the outer products v·vᵀ (each entry v_i·v_j, summed in order).
+    let mut c = [0.0f64; 6];
     for d in offsets {
-        let v = Vector3::new(d[0] - mean[0], d[1] - mean[1], d[2] - mean[2]);
-        cov += v * v.transpose();
+        let v = [d[0] - mean[0], d[1] - mean[1], d[2] - mean[2]];
+        c[0] += v[0] * v[0];
+        c[1] += v[0] * v[1];
+        c[2] += v[0] * v[2];
+        c[3] += v[1] * v[1];
+        c[4] += v[1] * v[2];
+        c[5] += v[2] * v[2];
     }
-    cov /= n;
+    let c = c.map(|x| x / n);
+    let cov = Matrix3::new(c[0], c[1], c[2], c[1], c[3], c[4], c[2], c[4], c[5]);
     let (values, vector) = smallest_eigen(&cov)?;
     let [l0, l1, l2] = values;
     if l2.is_nan() || l2 <= 0.0 || l1 <= MIN_LINE_SPREAD_RATIO * l2 {
