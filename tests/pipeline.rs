@@ -319,7 +319,6 @@ fn editing_a_normals_number_reruns_normals_and_what_depends_on_it() {
 /// a [normals] edit it says the downstream stages have nothing to recompute, though the rerun
 /// recomputes them.
 #[test]
-#[ignore = "rp-pipeline bug: `rp-inspect why` does not propagate upstream changes to downstream stages (see report)"]
 fn why_predicts_the_downstream_recomputation() {
     let b = baseline();
     let dir = tempfile::tempdir().unwrap();

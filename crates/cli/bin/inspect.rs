@@ -81,8 +81,22 @@ fn main() -> ExitCode {
             Command::Items { stage, prefix } => print!("{}", inspect::items(&store, stage, prefix)?),
             Command::Show { stage, item } => print!("{}", inspect::show(&store, stage, item)?),
             Command::Why { stages } => {
-                let all: Vec<String> = rp_pipeline::stage::ALL.iter().map(|s| s.to_string()).collect();
-                for s in if stages.is_empty() { &all } else { stages } {
+                // plan every stage in pipeline order so upstream changes reach downstream ones;
+                // print the stages asked for (all by default). Import reads the dataset folder
+                // named on rp-import's command line, which `why` does not know: it is planned
+                // (and propagated) only when asked for.
+                let mut changing = inspect::Changing::new();
+                for s in rp_pipeline::stage::ALL {
+                    let asked = stages.is_empty() || stages.iter().any(|x| x == s);
+                    if !asked && s == rp_pipeline::stage::IMPORT {
+                        continue;
+                    }
+                    let text = inspect::why_after(&ctx, s, &mut changing)?;
+                    if asked {
+                        print!("{text}");
+                    }
+                }
+                for s in stages.iter().filter(|s| !rp_pipeline::stage::ALL.contains(&s.as_str())) {
                     print!("{}", inspect::why(&ctx, s)?);
                 }
             }

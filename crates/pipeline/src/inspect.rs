@@ -131,11 +131,41 @@ pub fn show(store: &Store, stage_name: &str, item: &str) -> anyhow::Result<Strin
 
 /// Says, without computing anything, which items of a stage would be computed and why.
 pub fn why(ctx: &Ctx<'_>, stage_name: &str) -> anyhow::Result<String> {
+    why_after(ctx, stage_name, &mut Default::default())
+}
+
+/// Items (`(stage, key)`) whose head a rerun would replace.
+pub type Changing = std::collections::BTreeSet<(String, String)>;
+
+/// [`why`] for a stage planned after its upstream stages: an item that is up to date against the
+/// current heads but reads an item in `changing` is reported as recomputed ("input will
+/// change"), and every item this stage would replace is added to `changing`. Plan stages in
+/// pipeline order to predict a whole rerun.
+pub fn why_after(ctx: &Ctx<'_>, stage_name: &str, changing: &mut Changing) -> anyhow::Result<String> {
     let plan_ctx = Ctx { plan: Some(Default::default()), ..Ctx::new(ctx.store, ctx.cfg, ctx.config_path.clone()) };
     if let Err(e) = crate::run_stage(&plan_ctx, stage_name) {
         return Ok(format!("{stage_name}: cannot plan: {e:#}\n"));
     }
-    let entries = plan_ctx.plan.unwrap().into_inner().unwrap();
+    let mut entries = plan_ctx.plan.unwrap().into_inner().unwrap();
+    for e in &mut entries {
+        if matches!(e.status, PlanStatus::Fresh) {
+            let upstream: std::collections::BTreeSet<&str> = e
+                .inputs
+                .iter()
+                .filter(|i| changing.contains(&(i.stage.clone(), i.item.clone())))
+                .map(|i| i.stage.as_str())
+                .collect();
+            if !upstream.is_empty() {
+                let names: Vec<&str> = upstream.into_iter().collect();
+                e.status = PlanStatus::Compute(format!("input will change: {}", names.join(", ")));
+            }
+        }
+    }
+    for e in &entries {
+        if !matches!(e.status, PlanStatus::Fresh) {
+            changing.insert((stage_name.to_string(), e.key.clone()));
+        }
+    }
     let mut reasons: std::collections::BTreeMap<String, Vec<String>> = Default::default();
     let mut fresh = 0;
     for e in &entries {

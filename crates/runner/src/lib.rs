@@ -167,6 +167,8 @@ pub struct PlanEntry {
     pub key: String,
     pub fingerprint: String,
     pub status: PlanStatus,
+    /// The upstream items this one reads (so a planner can propagate changes downstream).
+    pub inputs: Vec<InputRef>,
 }
 
 /// What a run did.
@@ -325,7 +327,8 @@ pub fn plan<T>(store: &Store, spec: &StageSpec, items: &[WorkItem<T>]) -> Result
             } else {
                 PlanStatus::Compute(stale_reason(store, spec, &r.item.key, &r.inputs)?)
             };
-        out.push(PlanEntry { key: r.item.key.clone(), fingerprint: r.fingerprint, status });
+        let inputs = r.inputs.into_iter().map(|(i, _)| i).collect();
+        out.push(PlanEntry { key: r.item.key.clone(), fingerprint: r.fingerprint, status, inputs });
     }
     Ok(out)
 }
