@@ -64,4 +64,20 @@ fn trainpv_stages_on_the_tiny_preset() {
         let r = run_stage(&ctx, s).unwrap();
         assert_eq!(r.counts.computed, 0, "rerun of {s} computed {}", r.counts.computed);
     }
+
+    // the same inputs and config on one thread, in a fresh store: the same weights and table
+    let mut one = cfg.clone();
+    one.run.threads = 1;
+    let store1 = rp_store::Store::open(&tmp.path().join("cache1"), &one.store).unwrap();
+    let ctx1 = Ctx::new(&store1, &one, "pipeline.toml".into());
+    for s in stage::ALL {
+        run_stage(&ctx1, s).unwrap_or_else(|e| panic!("stage {s} on one thread: {e:#}"));
+    }
+    for v in rp_pipeline::trainpv::VARIANTS {
+        let a = store.load_head::<u8>(stage::TRAIN, v, "model").unwrap();
+        let b = store1.load_head::<u8>(stage::TRAIN, v, "model").unwrap();
+        assert!(a.data == b.data, "{v} weights differ between all threads and one");
+    }
+    let table1 = store1.load_head::<u8>(stage::EVAL, rp_pipeline::eval::ITEM, "table.txt").unwrap();
+    assert_eq!(String::from_utf8(table1.data).unwrap(), table, "the table differs between all threads and one");
 }
