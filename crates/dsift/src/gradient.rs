@@ -61,8 +61,12 @@ pub(crate) fn oriented_gradients(img: &[f32], width: usize, height: usize) -> Or
             let angle = fast_atan2(gy, gx);
             let modulus = fast_sqrt(gx * gx + gy * gy);
             let nt = (mod_2pi(angle) as f64 * bins_per_radian) as f32;
-            // nt >= 0, so truncation is vl_floor_f; nt may round up to exactly 8.
-            let bint = nt as i32;
+            // nt >= 0, so truncation is vl_floor_f; nt may round up to exactly 8. nt is in
+            // [0, 8] or NaN (a NaN gradient), where `nt as i32` gives 0; the select keeps
+            // exactly that and lets the conversion vectorise (`as` saturates lane by lane).
+            let in_range = if (0.0..=8.0).contains(&nt) { nt } else { 0.0 };
+            // SAFETY: `in_range` is finite and in [0, 8], so it fits an i32.
+            let bint: i32 = unsafe { in_range.to_int_unchecked() };
             let rbint = nt - bint as f32;
             bins[x] = (bint as u32 % NUM_ORIENTATIONS as u32) as u8;
             lo[x] = (1.0 - rbint) * modulus;
