@@ -19,18 +19,26 @@ pub fn median(values: &mut [f64]) -> Option<f64> {
 
 /// [`median`] of single-precision values, converted to f64 exactly as `median` of their f64
 /// conversions would be (the conversion keeps the order, so the same elements are picked).
+/// Selects on integer keys in `f32::total_cmp` order, which is cheaper than comparing floats.
 pub fn median_f32(values: &mut [f32]) -> Option<f64> {
     let n = values.len();
     if n == 0 || values.iter().any(|v| v.is_nan()) {
         return None;
     }
+    // `total_cmp`'s own key: flipping the magnitude bits of negatives orders the signed bits.
+    let key = |v: f32| {
+        let b = v.to_bits() as i32;
+        b ^ (((b >> 31) as u32) >> 1) as i32
+    };
+    let value = |k: i32| f32::from_bits((k ^ (((k >> 31) as u32) >> 1) as i32) as u32);
+    let mut keys: Vec<i32> = values.iter().map(|&v| key(v)).collect();
     let mid = n / 2;
-    let (lower, m, _) = values.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
-    let upper = *m as f64;
+    let (lower, m, _) = keys.select_nth_unstable(mid);
+    let upper = value(*m) as f64;
     if n % 2 == 1 {
         return Some(upper);
     }
-    let below = lower.iter().copied().fold(f32::NEG_INFINITY, f32::max) as f64;
+    let below = value(lower.iter().copied().max().expect("an even count has a lower half")) as f64;
     Some((below + upper) / 2.0)
 }
 
@@ -54,6 +62,12 @@ mod tests {
             let mut b: Vec<f64> = a.iter().map(|&x| x as f64).collect();
             assert_eq!(median_f32(&mut a), median(&mut b));
         }
+        // Signed zeros and infinities keep their order.
+        let mut z = [0.0f32, -0.0, 1.0, f32::NEG_INFINITY, -3.5, f32::INFINITY];
+        let mut zd: Vec<f64> = z.iter().map(|&x| x as f64).collect();
+        assert_eq!(median_f32(&mut z).map(f64::to_bits), median(&mut zd).map(f64::to_bits));
+        let mut z = [-0.0f32, 0.0];
+        assert_eq!(median_f32(&mut z).map(f64::to_bits), Some(0.0f64.to_bits()));
         assert_eq!(median_f32(&mut []), None);
         assert_eq!(median_f32(&mut [1.0, f32::NAN]), None);
     }
