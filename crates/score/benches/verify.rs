@@ -1,8 +1,12 @@
-//! Whole verification of one query: 10 candidates, both render modes (own scan; scan graph =
-//! own scan + a second scan), dense RootSIFT and every method, on 5 M-point scans at 504×378,
-//! candidates in parallel on all threads. Also the scoring part alone per candidate.
+//! Whole verification of one query (issue #5): 10 candidates, both render modes (own scan;
+//! scan graph = own scan + a second scan), dense RootSIFT and every method, on 5 M-point scans
+//! at 504×378; on one thread and on all threads (candidates in parallel). Also the scoring
+//! alone (the 20 renders made beforehand) and one render's scoring.
+//!
+//! Before the criterion runs, a summary prints the minimum over a few runs of each per-query
+//! figure in ms (minima are the robust statistic on a shared, loaded machine).
 
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::Criterion;
 use nalgebra::{Point3, Vector3};
 use rayon::prelude::*;
 use rp_core::{Grid, Intrinsics, Iso3};
@@ -12,10 +16,14 @@ use rp_geom::{PreparedScan, Render, RenderConfig, render};
 use rp_score::{QueryView, RenderView, ScoreConfig, rgb_to_gray, score_candidate};
 use rp_semantics::{PscLevel, SuperclassTable};
 use std::hint::black_box;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 const POINTS: usize = 5_000_000;
 const CANDIDATES: usize = 10;
+const WIDTH: usize = 504;
+const HEIGHT: usize = 378;
+/// Runs of each per-query figure in the summary.
+const SUMMARY_RUNS: usize = 5;
 
 fn scan(scanner: [f64; 3]) -> PreparedScan {
     let room = BoxRoom { min: [0.0, 0.0, 0.0], max: [10.0, 8.0, 3.0], scanner };
@@ -35,60 +43,144 @@ fn pose(i: usize) -> Iso3 {
     rp_core::pose::look_at(&eye, &(eye + Vector3::new(yaw.cos(), yaw.sin(), -0.05)), &-Vector3::z())
 }
 
+/// The query side, prepared once per query as the score stage does.
 struct Query {
     gray: Vec<f32>,
     normals: Grid<f32>,
     labels: Grid<u16>,
+    /// Semantic mask with a person-sized region left out, so the +S methods do their own work.
+    keep: Vec<bool>,
+    table: SuperclassTable,
 }
 
-fn score_render(q: &Query, k: &Intrinsics, r: &Render) -> usize {
-    let gray = rgb_to_gray(&r.rgb);
-    let valid: Vec<bool> = r.valid.data.clone();
-    let keep = vec![true; k.width * k.height];
-    let qv = QueryView {
-        width: k.width,
-        height: k.height,
-        gray: &q.gray,
-        normals: Some(&q.normals),
-        labels: Some(&q.labels),
-        keep: Some(&keep),
-    };
-    let rv = RenderView { gray: &gray, valid: &valid, normals: &r.normals, labels: &r.labels };
-    let table = SuperclassTable::builtin();
-    let (scores, _) =
-        score_candidate(&qv, &rv, None, &DsiftConfig::default(), &ScoreConfig::default(), &table, PscLevel::Superclass)
-            .unwrap();
-    scores.len()
+struct Scene {
+    k: Intrinsics,
+    cfg: RenderConfig,
+    own: PreparedScan,
+    other: PreparedScan,
+    poses: Vec<Iso3>,
+    query: Query,
 }
 
-fn bench(c: &mut Criterion) {
-    let k = Intrinsics::iphone7(504, 378);
-    let cfg = RenderConfig::default();
-    let own = scan([4.0, 3.5, 1.5]);
-    let other = scan([7.0, 4.5, 1.5]);
-    let truth = render(&[&own, &other], &pose(0), &k, &cfg).unwrap();
-    let q = Query { gray: rgb_to_gray(&truth.rgb), normals: truth.normals.clone(), labels: truth.labels.clone() };
-    let poses: Vec<Iso3> = (0..CANDIDATES).map(pose).collect();
+impl Scene {
+    fn new() -> Scene {
+        let k = Intrinsics::iphone7(WIDTH, HEIGHT);
+        let cfg = RenderConfig::default();
+        let own = scan([4.0, 3.5, 1.5]);
+        let other = scan([7.0, 4.5, 1.5]);
+        let truth = render(&[&own, &other], &pose(0), &k, &cfg).unwrap();
+        let keep = (0..WIDTH * HEIGHT).map(|i| !((100..180).contains(&(i % WIDTH)) && i / WIDTH >= 120)).collect();
+        let query = Query {
+            gray: rgb_to_gray(&truth.rgb),
+            normals: truth.normals.clone(),
+            labels: truth.labels.clone(),
+            keep,
+            table: SuperclassTable::builtin(),
+        };
+        Scene { k, cfg, own, other, poses: (0..CANDIDATES).map(pose).collect(), query }
+    }
 
+    /// Both renders of candidate `i`.
+    fn renders(&self, i: usize) -> [Render; 2] {
+        let p = &self.poses[i];
+        [
+            render(&[&self.own], p, &self.k, &self.cfg).unwrap(),
+            render(&[&self.own, &self.other], p, &self.k, &self.cfg).unwrap(),
+        ]
+    }
+
+    /// Every method on one render (grey conversion included, as the score stage does it).
+    fn score(&self, r: &Render) -> usize {
+        let q = &self.query;
+        let gray = rgb_to_gray(&r.rgb);
+        let qv = QueryView {
+            width: self.k.width,
+            height: self.k.height,
+            gray: &q.gray,
+            normals: Some(&q.normals),
+            labels: Some(&q.labels),
+            keep: Some(&q.keep),
+        };
+        let rv = RenderView { gray: &gray, valid: &r.valid.data, normals: &r.normals, labels: &r.labels };
+        let dsift = DsiftConfig::default();
+        let (scores, _) =
+            score_candidate(&qv, &rv, None, &dsift, &ScoreConfig::default(), &q.table, PscLevel::Superclass).unwrap();
+        scores.len()
+    }
+
+    /// The whole verification of the query: render and score every candidate in both modes,
+    /// candidates in parallel on the current rayon pool.
+    fn verify(&self) -> usize {
+        (0..CANDIDATES).into_par_iter().map(|i| self.renders(i).iter().map(|r| self.score(r)).sum::<usize>()).sum()
+    }
+
+    /// The scoring alone of the query's 20 renders, in parallel on the current rayon pool.
+    fn score_all(&self, renders: &[Render]) -> usize {
+        renders.par_iter().map(|r| self.score(r)).sum()
+    }
+}
+
+fn pool(threads: usize) -> rayon::ThreadPool {
+    rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap()
+}
+
+fn min_ms(runs: usize, mut f: impl FnMut()) -> f64 {
+    (0..runs)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+fn summary(scene: &Scene, renders: &[Render], one: &rayon::ThreadPool, all: &rayon::ThreadPool) {
+    let n = all.current_num_threads();
+    println!(
+        "verify_query_5M summary, min of {SUMMARY_RUNS} runs ({CANDIDATES} candidates x 2 modes, {WIDTH}x{HEIGHT}):"
+    );
+    let q1 = min_ms(SUMMARY_RUNS, || {
+        one.install(|| black_box(scene.verify()));
+    });
+    let qn = min_ms(SUMMARY_RUNS, || {
+        all.install(|| black_box(scene.verify()));
+    });
+    let s1 = min_ms(SUMMARY_RUNS, || {
+        one.install(|| black_box(scene.score_all(renders)));
+    });
+    let sn = min_ms(SUMMARY_RUNS, || {
+        all.install(|| black_box(scene.score_all(renders)));
+    });
+    let one_render = min_ms(4 * SUMMARY_RUNS, || {
+        black_box(scene.score(&renders[3]));
+    });
+    println!("  whole query (render + score), 1 thread:       {q1:8.1} ms per query");
+    println!("  whole query (render + score), {n} threads:      {qn:8.1} ms per query");
+    println!("  scoring only (20 renders given), 1 thread:    {s1:8.1} ms per query");
+    println!("  scoring only (20 renders given), {n} threads:   {sn:8.1} ms per query");
+    println!("  score_candidate of one render, 1 thread:      {one_render:8.1} ms");
+}
+
+fn main() {
+    let scene = Scene::new();
+    let renders: Vec<Render> = (0..CANDIDATES).flat_map(|i| scene.renders(i)).collect();
+    let one = pool(1);
+    let all = pool(rayon::current_num_threads());
+    summary(&scene, &renders, &one, &all);
+
+    let mut c = Criterion::default().configure_from_args();
     let mut g = c.benchmark_group("verify_query_5M");
     g.sample_size(10).measurement_time(Duration::from_secs(20));
-    g.bench_function("10 candidates x 2 modes, all methods, all threads", |b| {
-        b.iter(|| {
-            let n: usize = poses
-                .par_iter()
-                .map(|p| {
-                    let single = render(&[&own], p, &k, &cfg).unwrap();
-                    let graph = render(&[&own, &other], p, &k, &cfg).unwrap();
-                    score_render(&q, &k, &single) + score_render(&q, &k, &graph)
-                })
-                .sum();
-            black_box(n)
-        })
+    g.bench_function("query: 10 candidates x 2 modes, all methods, 1 thread", |b| {
+        b.iter(|| one.install(|| black_box(scene.verify())))
     });
-    let r = render(&[&own, &other], &poses[1], &k, &cfg).unwrap();
-    g.bench_function("score one render (all methods, 1 thread)", |b| b.iter(|| black_box(score_render(&q, &k, &r))));
+    g.bench_function("query: 10 candidates x 2 modes, all methods, all threads", |b| {
+        b.iter(|| all.install(|| black_box(scene.verify())))
+    });
+    g.bench_function("scoring only: 20 renders, all methods, all threads", |b| {
+        b.iter(|| all.install(|| black_box(scene.score_all(&renders))))
+    });
+    g.bench_function("score one render (all methods, 1 thread)", |b| b.iter(|| black_box(scene.score(&renders[3]))));
     g.finish();
+    c.final_summary();
 }
-
-criterion_group!(benches, bench);
-criterion_main!(benches);
