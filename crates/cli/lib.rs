@@ -46,7 +46,14 @@ impl Common {
 }
 
 /// Runs a binary's body: errors are printed once as `<binary>: error: <chain>` and give exit 1.
+/// A closed stdout (`rp-inspect items … | head`) ends the process quietly, as for other Unix tools.
 pub fn main_with(name: &str, body: impl FnOnce() -> anyhow::Result<()>) -> ExitCode {
+    #[cfg(unix)]
+    // SAFETY: restoring the default disposition of SIGPIPE before any thread starts; Rust's
+    // runtime ignores it, which turns a closed pipe into a panic inside `print!`.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     match body() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
