@@ -351,3 +351,16 @@ fn optimised_scores_are_bit_identical_to_the_reference_implementation() {
         }
     }
 }
+
+#[test]
+fn gray_lookup_equals_the_formula_for_every_colour() {
+    let formula =
+        |r: u8, g: u8, b: u8| ((0.2989 * r as f64 + 0.5870 * g as f64 + 0.1140 * b as f64).round() / 255.0) as f32;
+    for r in 0..=255u8 {
+        let data: Vec<u8> = (0..=255u8).flat_map(|g| (0..=255u8).flat_map(move |b| [r, g, b])).collect();
+        let gray = rgb_to_gray(&Grid::from_vec(256, 256, 3, data.clone()).unwrap());
+        for (p, &v) in data.chunks_exact(3).zip(&gray) {
+            assert_eq!(v.to_bits(), formula(p[0], p[1], p[2]).to_bits(), "{p:?}");
+        }
+    }
+}
