@@ -57,7 +57,7 @@ pub fn main_with(name: &str, body: impl FnOnce() -> anyhow::Result<()>) -> ExitC
     match body() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            let msg = format!("{e:#}").replace('\n', " ");
+            let msg = one_line(&e);
             eprintln!("{name}: error: {msg}");
             ExitCode::FAILURE
         }
@@ -74,4 +74,35 @@ pub fn stage_main(name: &str, common: &Common, stage: &str) -> ExitCode {
         rp_pipeline::report(&report);
         Ok(())
     })
+}
+
+/// An error and its causes on one line, `outer: inner: …`, leaving out a cause whose text the
+/// message already shows (errors that print their source would otherwise repeat it).
+pub fn one_line(e: &anyhow::Error) -> String {
+    let mut msg = e.to_string();
+    for cause in e.chain().skip(1) {
+        let c = cause.to_string();
+        if !msg.contains(&c) {
+            msg.push_str(": ");
+            msg.push_str(&c);
+        }
+    }
+    msg.replace('\n', " ")
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn causes_already_shown_are_not_repeated() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "No such file");
+        #[derive(Debug, thiserror::Error)]
+        #[error("x.toml: cannot read: {source}")]
+        struct Read {
+            source: std::io::Error,
+        }
+        let e = anyhow::Error::new(Read { source: io }).context("stage normals");
+        assert_eq!(super::one_line(&e), "stage normals: x.toml: cannot read: No such file");
+        let e = anyhow::anyhow!("inner").context("outer");
+        assert_eq!(super::one_line(&e), "outer: inner");
+    }
 }
