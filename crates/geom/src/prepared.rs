@@ -32,6 +32,8 @@ pub struct Block {
     pub radius: f32,
     pub lo: [f32; 3],
     pub hi: [f32; 3],
+    /// The largest sampling spacing of its points (see [`PreparedScan::spacing`]).
+    pub max_spacing: f32,
 }
 
 /// A scan ready to be rendered many times. Valid points only, in block-major scanner order (blocks
@@ -148,6 +150,7 @@ impl PreparedScan {
                     block.lo[a] = c.iter().copied().fold(f32::INFINITY, f32::min);
                     block.hi[a] = c.iter().copied().fold(f32::NEG_INFINITY, f32::max);
                 }
+                block.max_spacing = out.spacing[start..end].iter().copied().fold(0.0, f32::max);
                 out.blocks.push(block);
             }
         }
@@ -308,6 +311,7 @@ fn bounding_block(points: &[Vector3<f64>], start: u32, end: u32) -> Block {
         radius: (r + pad) as f32,
         lo: [0.0; 3],
         hi: [0.0; 3],
+        max_spacing: 0.0,
     }
 }
 
@@ -347,6 +351,7 @@ mod tests {
                 assert!(d <= b.radius);
                 assert!((0..3).all(|a| b.lo[a] <= p[a] && p[a] <= b.hi[a]));
             }
+            assert!(s.spacing()[b.start as usize..b.end as usize].iter().all(|&d| d <= b.max_spacing));
         }
         assert_eq!(next as usize, valid);
     }

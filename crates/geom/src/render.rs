@@ -331,6 +331,55 @@ impl Frustum {
         self.planes.iter().zip(&self.planes_abs_world).all(|(n, a)| n.dot(&c.coords) + a.dot(&half) + slack >= 0.0)
     }
 
+    /// True when the occluder pass would skip every point of the block (see [`occluder_depth`]):
+    /// the lowest occlusion limit any of its splats can have is at least the deepest winner of
+    /// the tiles its splats can reach. Bounds from the block's box: its nearest camera depth less
+    /// its largest splat radius and rounding slack, and its image rectangle widened by the largest
+    /// splat and a pixel. Never true for a box that comes within [`BLOCK_SPLAT_MIN_DEPTH_M`] of
+    /// the camera plane, where the perspective bounds would need more care.
+    fn block_splats_skipped(&self, b: &Block, sp: &SplatParams, tiles: &WinnerTiles) -> bool {
+        let (lo, hi) = (b.lo.map(f64::from), b.hi.map(f64::from));
+        let (mut z_lo, mut z_hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        let (mut u_lo, mut u_hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        let (mut v_lo, mut v_hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        let (fx, fy) = (self.fx as f64, self.fy as f64);
+        let (cu, cv) = (self.cx_half as f64, self.cy_half as f64);
+        for corner in 0..8 {
+            let p = Point3::new(
+                if corner & 1 == 0 { lo[0] } else { hi[0] },
+                if corner & 2 == 0 { lo[1] } else { hi[1] },
+                if corner & 4 == 0 { lo[2] } else { hi[2] },
+            );
+            let c = self.camera_from_world.transform_point(&p);
+            if c.z.is_nan() || c.z <= BLOCK_SPLAT_MIN_DEPTH_M {
+                return false;
+            }
+            (z_lo, z_hi) = (z_lo.min(c.z), z_hi.max(c.z));
+            let (u, v) = (fx * c.x / c.z + cu, fy * c.y / c.z + cv);
+            (u_lo, u_hi, v_lo, v_hi) = (u_lo.min(u), u_hi.max(u), v_lo.min(v), v_hi.max(v));
+        }
+        let reach = sp.max_half as f64 + 1.0;
+        let a0 = (u_lo - reach).floor().max(0.0) as i64;
+        let a1 = (u_hi + reach).floor().min(self.width_f as f64 - 1.0) as i64;
+        let b0 = (v_lo - reach).floor().max(0.0) as i64;
+        let b1 = (v_hi + reach).floor().min(self.height_f as f64 - 1.0) as i64;
+        if a0 > a1 || b0 > b1 {
+            // No splat of the block reaches the image.
+            return true;
+        }
+        let r_max = (sp.radius_scale * b.max_spacing) as f64;
+        let extent: f64 = (0..3).map(|a| ((lo[a] + hi[a]) / 2.0).abs() + (hi[a] - lo[a]) / 2.0).sum();
+        // The f32 camera depth of a point is within the box test's slack of the exact one; each
+        // point's own bound takes SPLAT_DEPTH_SLACK off, allowed for twice over here.
+        let slack = BOX_SLACK_REL * (extent + self.t_norm1)
+            + BOX_SLACK_M
+            + 2.0 * (SPLAT_DEPTH_SLACK_REL as f64 * (z_hi.abs() + r_max) + SPLAT_DEPTH_SLACK_M as f64);
+        let t_lb = (z_lo - r_max - slack) as f32;
+        // Rounding to f32 may have gone up by half an ulp.
+        let t_lb = t_lb - t_lb.abs() * 1e-6 - f32::MIN_POSITIVE;
+        occlusion_limit(t_lb, sp.tolerance_m, sp.tolerance_rel) >= tiles.max_depth(a0, a1, b0, b1)
+    }
+
     /// False when no point of the sphere can land in the image.
     fn sphere_visible(&self, center: &[f32; 3], radius: f32) -> bool {
         let c =
@@ -487,10 +536,111 @@ pub fn render(
         OcclusionTest::Always => true,
     };
     if occlude {
-        let occluders = occluder_depth(scans, camera_from_world, k, &opts, cfg);
+        let occluders = occluder_depth(scans, camera_from_world, k, &opts, cfg, &zb);
         drop_occluded(&mut zb, &occluders, cfg);
     }
     Ok(resolve(&zb, scans, camera_from_world))
+}
+
+/// A chunk of points as the occluder pass sees them, computed branch-free so that it vectorises,
+/// with the pass's arithmetic operation for operation: camera-frame x, y, z; `u = fx·x / z + cx + ½`
+/// (alike for v); the splat radius r; its half-extents in pixels `⌈f·r/(z − r)⌉` capped at
+/// `max_half` (the cap where z ≤ 2r); the point's pixel ⌊u⌋, ⌊v⌋; and the occlusion limit of the
+/// nearest depth its splat can write (see [`occluder_depth`]).
+struct SplatChunk {
+    x: [f32; CHUNK],
+    y: [f32; CHUNK],
+    z: [f32; CHUNK],
+    r: [f32; CHUNK],
+    limit: [f32; CHUNK],
+    /// `[hu, hv, pu, pv]`.
+    px: [[i32; 4]; CHUNK],
+    /// In the depth range and within `max_half` pixels of the image.
+    inside: [bool; CHUNK],
+}
+
+impl Default for SplatChunk {
+    fn default() -> Self {
+        SplatChunk {
+            x: [0.0; CHUNK],
+            y: [0.0; CHUNK],
+            z: [0.0; CHUNK],
+            r: [0.0; CHUNK],
+            limit: [0.0; CHUNK],
+            px: [[0; 4]; CHUNK],
+            inside: [false; CHUNK],
+        }
+    }
+}
+
+/// What [`SplatChunk::project`] needs besides the frustum.
+struct SplatParams {
+    max_half: f32,
+    radius_scale: f32,
+    tolerance_m: f32,
+    tolerance_rel: f32,
+}
+
+impl SplatChunk {
+    /// Fills the chunk from up to [`CHUNK`] points (`spacing` theirs); false when none is inside.
+    #[inline(always)]
+    fn project(&mut self, pts: [&[f32]; 4], f: &Frustum, sp: &SplatParams) -> bool {
+        let [xs, ys, zs, spacing] = pts;
+        let [r0, r1, r2, r3, r4, r5, r6, r7, r8] = f.r;
+        let [t0, t1, t2] = f.t;
+        let max_half = sp.max_half;
+        let (u_hi, v_hi) = (f.width_f + max_half, f.height_f + max_half);
+        let n = xs.len().min(ys.len()).min(zs.len()).min(spacing.len()).min(CHUNK);
+        let mut any = false;
+        for j in 0..n {
+            let (px, py, pz) = (xs[j], ys[j], zs[j]);
+            let z = r6 * px + r7 * py + r8 * pz + t2;
+            let x = r0 * px + r1 * py + r2 * pz + t0;
+            let y = r3 * px + r4 * py + r5 * pz + t1;
+            let u = f.fx * x / z + f.cx_half;
+            let v = f.fy * y / z + f.cy_half;
+            let inside = (z > f.near) & (z <= f.far) & (u > -max_half) & (u < u_hi) & (v > -max_half) & (v < v_hi);
+            let r = sp.radius_scale * spacing[j];
+            // The disc's image lies within f·r/(z − r) of the point's (the nearest it can come).
+            let reach = if z > 2.0 * r { r / (z - r) } else { f32::INFINITY };
+            let (hu, hv) = (ceil_capped(f.fx * reach, max_half), ceil_capped(f.fy * reach, max_half));
+            // Only inside points' pixels are used; the others are kept in range for the
+            // conversion.
+            let (u, v) = if inside { (u, v) } else { (0.0, 0.0) };
+            // Every depth the splat writes is at least z − r (|t − z| ≤ |X − P| ≤ r), less a
+            // generous allowance for the f32 rounding of t and of the distance test.
+            let t_min = (z - r) - (SPLAT_DEPTH_SLACK_REL * (z.abs() + r) + SPLAT_DEPTH_SLACK_M);
+            self.limit[j] = occlusion_limit(t_min, sp.tolerance_m, sp.tolerance_rel);
+            (self.x[j], self.y[j], self.z[j], self.r[j], self.inside[j]) = (x, y, z, r, inside);
+            self.px[j] = [hu, hv, floor_small(u), floor_small(v)];
+            any |= inside;
+        }
+        any
+    }
+}
+
+/// Largest magnitude [`ceil_capped`] and [`floor_small`] convert exactly (2²⁴).
+const SMALL_INT_F32: f32 = 16_777_216.0;
+
+/// `x.ceil().min(cap) as i32` for a whole `cap` in 0..2²⁴ and `x ≥ −2²⁴`, branch-free and without
+/// a libm call. NaN gives the cap, as `f32::min` does.
+#[inline(always)]
+fn ceil_capped(x: f32, cap: f32) -> i32 {
+    let below = x < cap;
+    let x = if below { x.max(-SMALL_INT_F32) } else { 0.0 };
+    // SAFETY: x is finite and in [−2²⁴, 2²⁴), which an i32 holds.
+    let t = unsafe { x.to_int_unchecked::<i32>() };
+    let c = t + ((t as f32) < x) as i32;
+    if below { c } else { cap as i32 }
+}
+
+/// `x.floor() as i32` for |x| ≤ 2²⁴ (pixel coordinates), branch-free and without a libm call.
+#[inline(always)]
+fn floor_small(x: f32) -> i32 {
+    let x = if x.is_nan() { 0.0 } else { x.clamp(-SMALL_INT_F32, SMALL_INT_F32) };
+    // SAFETY: x is finite and within ±2²⁴, which an i32 holds.
+    let t = unsafe { x.to_int_unchecked::<i32>() };
+    t - ((t as f32) > x) as i32
 }
 
 /// Per pixel, the nearest depth of any point's surface splat: a disc of radius
@@ -498,84 +648,105 @@ pub fn render(
 /// where it has no normal), rasterised exactly within at most `occlusion_max_splat_px` pixels of
 /// the point. Points are filtered as in the projection pass (frustum, depth range, back faces);
 /// `INFINITY` where no splat lands.
+///
+/// Only what [`drop_occluded`] decides from it is computed exactly: a point whose splat cannot
+/// hide any winner of the z-buffer `zb` under it (the nearest depth its disc can write still
+/// leaves every winner in its splat's tiles within the tolerance) is skipped. Since the tolerance
+/// test is monotone in the occluder depth, the decisions, and so the render, are the same as with
+/// every point splatted; the depths of pixels no decision depends on may stay larger.
 fn occluder_depth(
     scans: &[&PreparedScan],
     camera_from_world: &Iso3,
     k: &Intrinsics,
     opts: &RasterOptions,
     cfg: &RenderConfig,
+    zb: &ZBuffer,
 ) -> Vec<f32> {
+    let (tm, tr) = (cfg.occlusion_tolerance_m as f32, cfg.occlusion_tolerance_rel as f32);
+    let tiles = WinnerTiles::new(zb);
     // Points up to a largest splat outside the image still cover pixels inside.
     let f = Frustum::with_margin(camera_from_world, k, opts, cfg.occlusion_max_splat_px as f64 + CULL_MARGIN_PX);
     let (w, h) = (k.width as i64, k.height as i64);
     let mut out = vec![f32::INFINITY; k.width * k.height];
     let [r0, r1, r2, r3, r4, r5, r6, r7, r8] = f.r;
-    let [t0, t1, t2] = f.t;
+    let _ = f.t;
     let (cx, cy) = (k.cx as f32, k.cy as f32);
     let radius_scale = cfg.occlusion_splat_radius as f32;
     let max_half = cfg.occlusion_max_splat_px as f32;
+    let mut cam = SplatChunk::default();
+    let sp = SplatParams { max_half, radius_scale, tolerance_m: tm, tolerance_rel: tr };
     for scan in scans {
+        let [xs, ys, zs] = scan.coordinates_world();
         for block in &scan.blocks {
-            if !f.block_visible(block) {
+            if !f.block_visible(block) || f.block_splats_skipped(block, &sp, &tiles) {
                 continue;
             }
-            for i in block.start as usize..block.end as usize {
-                let p = &scan.point_world(i);
-                let z = r6 * p[0] + r7 * p[1] + r8 * p[2] + t2;
-                if !(z > f.near && z <= f.far) {
+            let (start, end) = (block.start as usize, block.end as usize);
+            for c0 in (start..end).step_by(CHUNK) {
+                let c1 = (c0 + CHUNK).min(end);
+                if !cam.project([&xs[c0..c1], &ys[c0..c1], &zs[c0..c1], &scan.spacing[c0..c1]], &f, &sp) {
                     continue;
                 }
-                let x = r0 * p[0] + r1 * p[1] + r2 * p[2] + t0;
-                let y = r3 * p[0] + r4 * p[1] + r5 * p[2] + t1;
-                let u = f.fx * x / z + f.cx_half;
-                let v = f.fy * y / z + f.cy_half;
-                if !(u > -max_half && u < f.width_f + max_half && v > -max_half && v < f.height_f + max_half) {
-                    continue;
-                }
-                if f.backface_cos.is_some() && !faces_camera(scan, i, p, &f) {
-                    continue;
-                }
-                // The disc of radius r around the point in its tangent plane n·X = n·P (camera
-                // frame; the view plane z = const where the point has no normal). Along the ray
-                // of pixel (a, b), X = t·d with d = ((a − cx)/fx, (b − cy)/fy, 1); the pixel is
-                // covered where t > near and |X − P| ≤ r.
-                let r = radius_scale * scan.spacing[i];
-                let n = scan.attrs[i].normal;
-                let nc = if n == [0, 0, 0] {
-                    [0.0, 0.0, 1.0]
-                } else {
-                    let n = n.map(|c| c as f32);
-                    [
-                        r0 * n[0] + r1 * n[1] + r2 * n[2],
-                        r3 * n[0] + r4 * n[1] + r5 * n[2],
-                        r6 * n[0] + r7 * n[1] + r8 * n[2],
-                    ]
-                };
-                let np = nc[0] * x + nc[1] * y + nc[2] * z;
-                // The disc's image lies within f·r/(z − r) of the point's (the nearest it can come).
-                let reach = if z > 2.0 * r { r / (z - r) } else { f32::INFINITY };
-                let hu = (f.fx * reach).ceil().min(max_half) as i64;
-                let hv = (f.fy * reach).ceil().min(max_half) as i64;
-                // Pixel of the point (possibly outside the image, its disc reaching in).
-                let (pu, pv) = (u.floor() as i64, v.floor() as i64);
-                let r2 = r * r;
-                for b in (pv - hv).max(0)..=(pv + hv).min(h - 1) {
-                    let dy = (b as f32 - cy) / f.fy;
-                    for a in (pu - hu).max(0)..=(pu + hu).min(w - 1) {
-                        let cell = &mut out[(b * w + a) as usize];
-                        if a == pu && b == pv {
-                            // The point's own pixel: its own depth, whatever the disc.
-                            *cell = cell.min(z);
-                            continue;
-                        }
-                        let dx = (a as f32 - cx) / f.fx;
-                        let t = np / (nc[0] * dx + nc[1] * dy + nc[2]);
-                        if !(t > f.near && t < *cell) {
-                            continue;
-                        }
-                        let e = [t * dx - x, t * dy - y, t - z];
-                        if e[0] * e[0] + e[1] * e[1] + e[2] * e[2] <= r2 {
-                            *cell = t;
+                for j in 0..c1 - c0 {
+                    if !cam.inside[j] {
+                        continue;
+                    }
+                    let i = c0 + j;
+                    let (x, y, z, r, limit) = (cam.x[j], cam.y[j], cam.z[j], cam.r[j], cam.limit[j]);
+                    let [hu, hv, pu, pv] = cam.px[j].map(i64::from);
+                    let (b0, b1) = ((pv - hv).max(0), (pv + hv).min(h - 1));
+                    let (a0, a1) = ((pu - hu).max(0), (pu + hu).min(w - 1));
+                    if b0 > b1 || a0 > a1 {
+                        continue;
+                    }
+                    // The disc of radius r around the point in its tangent plane n·X = n·P (camera
+                    // frame; the view plane z = const where the point has no normal). Along the ray
+                    // of pixel (a, b), X = t·d with d = ((a − cx)/fx, (b − cy)/fy, 1); the pixel is
+                    // covered where t > near and |X − P| ≤ r. Skipped when nothing it writes can
+                    // hide a winner of its tiles.
+                    if limit >= tiles.max_depth(a0, a1, b0, b1) {
+                        continue;
+                    }
+                    if f.backface_cos.is_some() && !faces_camera(scan, i, &scan.point_world(i), &f) {
+                        continue;
+                    }
+                    let n = scan.attrs[i].normal;
+                    let nc = if n == [0, 0, 0] {
+                        [0.0, 0.0, 1.0]
+                    } else {
+                        let n = n.map(|c| c as f32);
+                        [
+                            r0 * n[0] + r1 * n[1] + r2 * n[2],
+                            r3 * n[0] + r4 * n[1] + r5 * n[2],
+                            r6 * n[0] + r7 * n[1] + r8 * n[2],
+                        ]
+                    };
+                    let np = nc[0] * x + nc[1] * y + nc[2] * z;
+                    let r2 = r * r;
+                    for b in b0..=b1 {
+                        let dy = (b as f32 - cy) / f.fy;
+                        for a in a0..=a1 {
+                            let pixel = (b * w + a) as usize;
+                            // Nothing this splat writes here can hide the pixel's winner (or it has
+                            // none): no decision depends on the write.
+                            if limit >= tiles.winner_depth[pixel] {
+                                continue;
+                            }
+                            let cell = &mut out[pixel];
+                            if a == pu && b == pv {
+                                // The point's own pixel: its own depth, whatever the disc.
+                                *cell = cell.min(z);
+                                continue;
+                            }
+                            let dx = (a as f32 - cx) / f.fx;
+                            let t = np / (nc[0] * dx + nc[1] * dy + nc[2]);
+                            if !(t > f.near && t < *cell) {
+                                continue;
+                            }
+                            let e = [t * dx - x, t * dy - y, t - z];
+                            if e[0] * e[0] + e[1] * e[1] + e[2] * e[2] <= r2 {
+                                *cell = t;
+                            }
                         }
                     }
                 }
@@ -594,9 +765,69 @@ fn drop_occluded(zb: &mut ZBuffer, occluders: &[f32], cfg: &RenderConfig) {
             continue;
         }
         let z = f32::from_bits((*key >> 32) as u32);
-        if z > d + tm + tr * d {
+        if z > occlusion_limit(d, tm, tr) {
             *key = EMPTY_KEY;
         }
+    }
+}
+
+/// The deepest a winner may lie behind occluder depth `d` and stay: `d + tm + tr·d` in f32, in
+/// this order. Non-decreasing in `d` (every f32 operation rounds monotonically and tm, tr ≥ 0),
+/// which lets [`occluder_depth`] skip splats that cannot lower it below any winner.
+#[inline]
+fn occlusion_limit(d: f32, tm: f32, tr: f32) -> f32 {
+    d + tm + tr * d
+}
+
+/// Relative and absolute (metres) allowance for f32 rounding in the lower bound of a splat's
+/// depths (see [`occluder_depth`]); a hundred times the rounding, and tiny next to any tolerance.
+const SPLAT_DEPTH_SLACK_REL: f32 = 1e-5;
+const SPLAT_DEPTH_SLACK_M: f32 = 1e-6;
+
+/// Nearest camera depth (metres) of a block's box for [`Frustum::block_splats_skipped`] to bound
+/// its splats.
+const BLOCK_SPLAT_MIN_DEPTH_M: f64 = 0.1;
+
+/// Side, in pixels, of the square tiles of [`WinnerTiles`].
+const WINNER_TILE: usize = 8;
+
+/// The z-buffer winners' depths per pixel and the deepest per square tile of the image (−∞ where
+/// a pixel or tile has none).
+struct WinnerTiles {
+    winner_depth: Vec<f32>,
+    tiles_w: usize,
+    max: Vec<f32>,
+}
+
+impl WinnerTiles {
+    fn new(zb: &ZBuffer) -> WinnerTiles {
+        let winner_depth: Vec<f32> = zb
+            .keys
+            .iter()
+            .map(|&key| if key == EMPTY_KEY { f32::NEG_INFINITY } else { f32::from_bits((key >> 32) as u32) })
+            .collect();
+        let tiles_w = zb.width.div_ceil(WINNER_TILE);
+        let mut max = vec![f32::NEG_INFINITY; tiles_w * zb.height.div_ceil(WINNER_TILE)];
+        for (y, row) in winner_depth.chunks_exact(zb.width).enumerate() {
+            let tile_row = &mut max[y / WINNER_TILE * tiles_w..(y / WINNER_TILE + 1) * tiles_w];
+            for (x, &d) in row.iter().enumerate() {
+                let m = &mut tile_row[x / WINNER_TILE];
+                *m = m.max(d);
+            }
+        }
+        WinnerTiles { winner_depth, tiles_w, max }
+    }
+
+    /// The deepest winner of the tiles meeting pixels `a0..=a1` × `b0..=b1` (all in the image).
+    fn max_depth(&self, a0: i64, a1: i64, b0: i64, b1: i64) -> f32 {
+        let (a0, a1) = (a0 as usize / WINNER_TILE, a1 as usize / WINNER_TILE);
+        let mut m = f32::NEG_INFINITY;
+        for ty in b0 as usize / WINNER_TILE..=b1 as usize / WINNER_TILE {
+            for &t in &self.max[ty * self.tiles_w + a0..=ty * self.tiles_w + a1] {
+                m = m.max(t);
+            }
+        }
+        m
     }
 }
 
@@ -661,4 +892,36 @@ fn resolve(zb: &ZBuffer, scans: &[&PreparedScan], camera_from_world: &Iso3) -> R
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn integer_roundings_match_std() {
+        let mut values = vec![0.0f32, -0.0, 0.5, 1.0, 1.5, -0.5, -1.0, -1.5, 15.999, 16.0, 16.001, 503.999, 1e-30];
+        values.extend((0..20_000).map(|i| (i as f32 - 10_000.0) * 0.0137));
+        for &x in &values {
+            assert_eq!(floor_small(x), x.floor() as i32, "floor {x}");
+            if x >= -SMALL_INT_F32 {
+                assert_eq!(ceil_capped(x, 16.0), x.ceil().min(16.0) as i32, "ceil {x}");
+            }
+        }
+        for x in [f32::INFINITY, f32::NAN, 1e30] {
+            assert_eq!(ceil_capped(x, 16.0), x.ceil().min(16.0) as i32, "ceil {x}");
+        }
+    }
+
+    #[test]
+    fn occlusion_limit_is_monotone() {
+        let (tm, tr) = (0.05f32, 0.03f32);
+        let mut prev = f32::NEG_INFINITY;
+        for i in 0..100_000 {
+            let d = i as f32 * 1e-4;
+            let l = occlusion_limit(d, tm, tr);
+            assert!(l >= prev);
+            prev = l;
+        }
+    }
 }
