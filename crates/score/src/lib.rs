@@ -125,9 +125,11 @@ pub fn rgb_to_gray(rgb: &Grid<u8>) -> Vec<f32> {
             let s = tr[p[0] as usize] + tg[p[1] as usize] + tb[p[2] as usize];
             // `s.round()` for 0 <= s < 256 without a library call: the fraction `s - trunc(s)`
             // is exact, and halves round up (away from zero).
-            let t = s as usize;
-            let k = t + usize::from(s - t as f64 >= 0.5);
-            out[k.min(255)]
+            // SAFETY: 0 <= s < 256 (non-negative weights summing to 0.9999, u8 channels), so
+            // the truncation fits a u32.
+            let t: u32 = unsafe { s.to_int_unchecked() };
+            let k = t + u32::from(s - t as f64 >= 0.5);
+            out[(k as usize).min(255)]
         })
         .collect()
 }
