@@ -64,15 +64,42 @@ pub fn main_with(name: &str, body: impl FnOnce() -> anyhow::Result<()>) -> ExitC
     }
 }
 
-/// Runs one stage binary: load config and store, run the stage, print its report.
-pub fn stage_main(name: &str, common: &Common, stage: &str) -> ExitCode {
+/// The command line of a stage binary: the common flags and nothing else.
+#[derive(clap::Parser, Debug)]
+#[command(version)]
+pub struct StageCli {
+    #[command(flatten)]
+    pub common: Common,
+}
+
+/// `main` of a stage binary: parses [`StageCli`] (with `about` as its help text), then runs
+/// `stages` in order, printing each report.
+pub fn stage_main(name: &'static str, about: &'static str, stages: &[&str]) -> ExitCode {
+    stage_main_then(name, about, stages, |_| Ok(()))
+}
+
+/// [`stage_main`], then `after` on the store (e.g. rp-train's epoch table).
+pub fn stage_main_then(
+    name: &'static str,
+    about: &'static str,
+    stages: &[&str],
+    after: impl FnOnce(&Store) -> anyhow::Result<()>,
+) -> ExitCode {
+    use clap::{CommandFactory, FromArgMatches};
+    let matches = StageCli::command().name(name).about(about).get_matches();
+    let cli = match StageCli::from_arg_matches(&matches) {
+        Ok(c) => c,
+        Err(e) => e.exit(),
+    };
     main_with(name, || {
-        let cfg = common.config()?;
-        let store = common.store(&cfg)?;
-        let ctx = rp_pipeline::Ctx::new(&store, &cfg, common.config.clone());
-        let report = rp_pipeline::run_stage(&ctx, stage).with_context(|| format!("stage {stage}"))?;
-        rp_pipeline::report(&report);
-        Ok(())
+        let cfg = cli.common.config()?;
+        let store = cli.common.store(&cfg)?;
+        let ctx = rp_pipeline::Ctx::new(&store, &cfg, cli.common.config.clone());
+        for &stage in stages {
+            let report = rp_pipeline::run_stage(&ctx, stage).with_context(|| format!("stage {stage}"))?;
+            rp_pipeline::report(&report);
+        }
+        after(&store)
     })
 }
 

@@ -2,17 +2,10 @@
 
 use std::process::ExitCode;
 
-use clap::Parser;
-
-/// Scores every candidate render with DensePV, DenseNV, DensePNV, their +S variants and PSC.
-#[derive(Parser)]
-#[command(version)]
-struct Cli {
-    #[command(flatten)]
-    common: rightplace::Common,
-}
-
 fn main() -> ExitCode {
-    let cli = Cli::parse();
-    rightplace::stage_main("rp-score", &cli.common, rp_pipeline::stage::SCORE)
+    rightplace::stage_main(
+        "rp-score",
+        "Scores every candidate render with DensePV, DenseNV, DensePNV, their +S variants and PSC.",
+        &[rp_pipeline::stage::SCORE],
+    )
 }
