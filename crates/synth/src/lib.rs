@@ -82,7 +82,11 @@ pub fn scan_response(cfg: &SynthConfig) -> Response {
 
 /// Renders one panoramic scan of the building (for timing single scans of large presets).
 pub fn render_one_scan(cfg: &SynthConfig, building: &Building, index: usize) -> Scan {
-    let site = &building.scans[index];
+    scan_of(building, index, panorama(cfg, building, index))
+}
+
+/// Captures scan `index`'s panorama at scan time.
+fn panorama(cfg: &SynthConfig, building: &Building, index: usize) -> capture::Panorama {
     let resp = scan_response(cfg);
     let cap = ScanCapture {
         rows: cfg.scans.rows,
@@ -92,7 +96,12 @@ pub fn render_one_scan(cfg: &SynthConfig, building: &Building, index: usize) -> 
         response: &resp,
         noise_key: hash(cfg.seed, &[stream::SCAN_NOISE, index as u64]),
     };
-    let pano = capture::render_scan(building, site, &cap);
+    capture::render_scan(building, &building.scans[index], &cap)
+}
+
+/// The dataset's scan `index` from its panorama (which it consumes).
+fn scan_of(building: &Building, index: usize, pano: capture::Panorama) -> Scan {
+    let site = &building.scans[index];
     Scan {
         name: site.name.clone(),
         floor: building.floors[site.floor].name.clone(),
@@ -173,21 +182,12 @@ fn produce(
 ) -> Result<Option<(Summary, Truth)>, SynthError> {
     let mut summary = Summary::default();
     let mut truth = Truth::default();
-    let resp = scan_response(cfg);
     let mut dbs: Vec<DbMeta> = vec![];
     let k = Intrinsics::from_hfov(cfg.cutouts.width, cfg.cutouts.height, cfg.cutouts.hfov_deg.to_radians());
     let views: Vec<(usize, usize)> =
         (0..cfg.cutouts.pitches_deg.len()).flat_map(|p| (0..cfg.cutouts.yaws).map(move |y| (p, y))).collect();
     for (si, site) in building.scans.iter().enumerate() {
-        let cap = ScanCapture {
-            rows: cfg.scans.rows,
-            cols: cfg.scans.cols,
-            max_range_m: cfg.scans.max_range_m,
-            range_noise_m: cfg.scans.range_noise_m,
-            response: &resp,
-            noise_key: hash(cfg.seed, &[stream::SCAN_NOISE, si as u64]),
-        };
-        let pano = capture::render_scan(building, site, &cap);
+        let mut pano = panorama(cfg, building, si);
         summary.scans += 1;
         summary.scan_points += (pano.xyz.width * pano.xyz.height) as u64;
         truth.scans.push(ScanTruth {
@@ -195,18 +195,12 @@ fn produce(
             zone: building.zones[site.zone].name.clone(),
             true_world_from_scan: site.true_world_from_scan,
             misregistered: site.misregistered,
-            visible_objects: pano.seen.clone(),
+            visible_objects: std::mem::take(&mut pano.seen),
         });
         // database cut-outs, resampled from the panorama as InLoc's are
         let images: Vec<(DbImage, DbMeta)> =
             views.par_iter().map(|&(pi, yi)| cutout(cfg, building, si, pi, yi, &k, &pano)).collect();
-        let scan = Scan {
-            name: site.name.clone(),
-            floor: building.floors[site.floor].name.clone(),
-            world_from_scan: site.stored_world_from_scan,
-            xyz: pano.xyz,
-            rgb: pano.rgb,
-        };
+        let scan = scan_of(building, si, pano);
         summary.valid_scan_points += scan.valid_points() as u64;
         if tx.send(Entity::Scan(scan)).is_err() {
             return Ok(None);
