@@ -2,10 +2,9 @@
 //! points at 504×378 (InLoc's iPhone query size), against a plain copy of the same point bytes.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use nalgebra::{Point3, Vector3};
 use rayon::prelude::*;
-use rp_core::{Grid, Intrinsics, Iso3};
-use rp_geom::synthetic::{BoxRoom, box_room_normals, box_room_scan};
+use rp_core::Intrinsics;
+use rp_geom::synthetic::{bench_candidates, bench_room, bench_scan, box_room_scan, equirect_shape};
 use rp_geom::{NormalsConfig, PreparedScan, RenderConfig, bake_scan_normals, points_in_visible_blocks, render};
 use std::hint::black_box;
 use std::time::Duration;
@@ -13,36 +12,8 @@ use std::time::Duration;
 const SIZES_MPTS: [usize; 3] = [1, 5, 20];
 const CANDIDATES: usize = 8;
 
-fn room() -> BoxRoom {
-    BoxRoom { min: [0.0, 0.0, 0.0], max: [10.0, 8.0, 3.0], scanner: [4.0, 3.5, 1.5] }
-}
-
-/// Equirectangular `rows × 2·rows` grid with about `points` cells.
-fn grid_shape(points: usize) -> (usize, usize) {
-    let rows = ((points / 2) as f64).sqrt().round() as usize;
-    (rows, 2 * rows)
-}
-
 fn prepared(points: usize, cfg: &RenderConfig) -> PreparedScan {
-    let (rows, cols) = grid_shape(points);
-    let r = room();
-    let xyz = box_room_scan(&r, rows, cols);
-    let normals = box_room_normals(&r, rows, cols);
-    let rgb = Grid::filled(cols, rows, 3, 128u8);
-    let world_from_scan = Iso3::translation(r.scanner[0], r.scanner[1], r.scanner[2]);
-    PreparedScan::new(&xyz, &rgb, &normals, None, &world_from_scan, cfg).unwrap()
-}
-
-/// Candidates near the scanner, each looking roughly horizontally at one wall.
-fn candidates() -> Vec<Iso3> {
-    (0..CANDIDATES)
-        .map(|i| {
-            let yaw = i as f64 * std::f64::consts::TAU / CANDIDATES as f64 + 0.3;
-            let eye = Point3::new(4.3 + 0.2 * (i % 3) as f64, 3.2 + 0.1 * (i % 2) as f64, 1.4);
-            let target = eye + Vector3::new(yaw.cos(), yaw.sin(), -0.1);
-            rp_core::pose::look_at(&eye, &target, &-Vector3::z())
-        })
-        .collect()
+    bench_scan(points, cfg, [0.0, 0.0]).unwrap()
 }
 
 fn bench_render(c: &mut Criterion) {
@@ -50,7 +21,7 @@ fn bench_render(c: &mut Criterion) {
     let cfg = RenderConfig::default();
     // One block per scan: no culling, every point projected (the pass to compare with a copy).
     let unculled = RenderConfig { block_size_cells: u16::MAX as usize, ..cfg.clone() };
-    let poses = candidates();
+    let poses = bench_candidates(CANDIDATES);
     let mut group = c.benchmark_group("render");
     group.sample_size(10).warm_up_time(Duration::from_millis(500)).measurement_time(Duration::from_secs(3));
     for mpts in SIZES_MPTS {
@@ -104,8 +75,8 @@ fn bench_render(c: &mut Criterion) {
 }
 
 fn bench_normals(c: &mut Criterion) {
-    let (rows, cols) = grid_shape(5_000_000);
-    let xyz = box_room_scan(&room(), rows, cols);
+    let (rows, cols) = equirect_shape(5_000_000);
+    let xyz = box_room_scan(&bench_room(), rows, cols);
     let cfg = NormalsConfig::default();
     let mut group = c.benchmark_group("normals");
     group.sample_size(10).warm_up_time(Duration::from_millis(500)).measurement_time(Duration::from_secs(10));

@@ -3,10 +3,10 @@
 //! threads, against a plain copy of the point bytes. Quicker and steadier than the criterion bench
 //! on a loaded machine. `cargo run --release -p rp-geom --example render_timing [-- SIZES...]`.
 
-use nalgebra::{Point3, Vector3};
+use nalgebra::Point3;
 use rayon::prelude::*;
-use rp_core::{Grid, Intrinsics, Iso3};
-use rp_geom::synthetic::{BoxRoom, box_room_normals, box_room_scan};
+use rp_core::{Intrinsics, Iso3};
+use rp_geom::synthetic::{bench_candidates, bench_scan};
 use rp_geom::{PreparedScan, RenderConfig, points_in_visible_blocks, render};
 use std::hint::black_box;
 use std::time::Instant;
@@ -14,35 +14,13 @@ use std::time::Instant;
 const CANDIDATES: usize = 8;
 const REPEATS: usize = 7;
 
-fn room() -> BoxRoom {
-    BoxRoom { min: [0.0, 0.0, 0.0], max: [10.0, 8.0, 3.0], scanner: [4.0, 3.5, 1.5] }
-}
-
 fn prepared(points: usize, cfg: &RenderConfig) -> PreparedScan {
     prepared_at(points, cfg, [0.0, 0.0])
 }
 
-/// The room scan with the room shifted by `offset` (x, y metres).
+/// The benchmark's room scan with the room shifted by `offset` (x, y metres).
 fn prepared_at(points: usize, cfg: &RenderConfig, offset: [f64; 2]) -> PreparedScan {
-    let rows = ((points / 2) as f64).sqrt().round() as usize;
-    let cols = 2 * rows;
-    let r = room();
-    let xyz = box_room_scan(&r, rows, cols);
-    let normals = box_room_normals(&r, rows, cols);
-    let rgb = Grid::filled(cols, rows, 3, 128u8);
-    let world_from_scan = Iso3::translation(r.scanner[0] + offset[0], r.scanner[1] + offset[1], r.scanner[2]);
-    PreparedScan::new(&xyz, &rgb, &normals, None, &world_from_scan, cfg).unwrap()
-}
-
-fn candidates() -> Vec<Iso3> {
-    (0..CANDIDATES)
-        .map(|i| {
-            let yaw = i as f64 * std::f64::consts::TAU / CANDIDATES as f64 + 0.3;
-            let eye = Point3::new(4.3 + 0.2 * (i % 3) as f64, 3.2 + 0.1 * (i % 2) as f64, 1.4);
-            let target = eye + Vector3::new(yaw.cos(), yaw.sin(), -0.1);
-            rp_core::pose::look_at(&eye, &target, &-Vector3::z())
-        })
-        .collect()
+    bench_scan(points, cfg, offset).unwrap()
 }
 
 /// On-CPU time of the calling thread so far, milliseconds (NaN without /proc).
@@ -92,7 +70,7 @@ fn main() {
     let k = Intrinsics::iphone7(504, 378);
     let cfg = RenderConfig::default();
     let unculled = RenderConfig { block_size_cells: u16::MAX as usize, ..cfg.clone() };
-    let poses = candidates();
+    let poses = bench_candidates(CANDIDATES);
     let threads = rayon::current_num_threads();
     println!("threads: {threads}");
     for mpts in sizes {

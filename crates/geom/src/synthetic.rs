@@ -78,3 +78,43 @@ pub fn box_room_rgb(room: &BoxRoom, xyz: &Grid<f32>) -> Grid<u8> {
     }
     g
 }
+
+/// The room of the render benchmarks: 10 × 8 × 3 m, the scanner near its middle.
+pub fn bench_room() -> BoxRoom {
+    BoxRoom { min: [0.0, 0.0, 0.0], max: [10.0, 8.0, 3.0], scanner: [4.0, 3.5, 1.5] }
+}
+
+/// An equirectangular `rows × 2·rows` grid with about `points` cells.
+pub fn equirect_shape(points: usize) -> (usize, usize) {
+    let rows = ((points / 2) as f64).sqrt().round() as usize;
+    (rows, 2 * rows)
+}
+
+/// [`bench_room`] scanned on an [`equirect_shape`] grid of about `points` cells, grey, with its
+/// world frame shifted by `offset` (x, y metres), prepared for rendering.
+pub fn bench_scan(
+    points: usize,
+    cfg: &crate::RenderConfig,
+    offset: [f64; 2],
+) -> Result<crate::PreparedScan, crate::GeomError> {
+    let (rows, cols) = equirect_shape(points);
+    let r = bench_room();
+    let xyz = box_room_scan(&r, rows, cols);
+    let normals = box_room_normals(&r, rows, cols);
+    let rgb = Grid::filled(cols, rows, 3, 128u8);
+    let world_from_scan = rp_core::Iso3::translation(r.scanner[0] + offset[0], r.scanner[1] + offset[1], r.scanner[2]);
+    crate::PreparedScan::new(&xyz, &rgb, &normals, None, &world_from_scan, cfg)
+}
+
+/// `n` candidate poses near [`bench_room`]'s scanner, each looking roughly horizontally at a wall.
+pub fn bench_candidates(n: usize) -> Vec<rp_core::Iso3> {
+    use nalgebra::{Point3, Vector3};
+    (0..n)
+        .map(|i| {
+            let yaw = i as f64 * TAU / n as f64 + 0.3;
+            let eye = Point3::new(4.3 + 0.2 * (i % 3) as f64, 3.2 + 0.1 * (i % 2) as f64, 1.4);
+            let target = eye + Vector3::new(yaw.cos(), yaw.sin(), -0.1);
+            rp_core::pose::look_at(&eye, &target, &-Vector3::z())
+        })
+        .collect()
+}
