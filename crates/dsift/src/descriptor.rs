@@ -6,7 +6,7 @@
 //! across descriptors without reassociating any sum.
 
 use crate::vlmath::{EPSILON_F32, fast_sqrt};
-use crate::{DESCRIPTOR_LEN, DsiftConfig, NUM_BINS_XY, bin_offset};
+use crate::{DESCRIPTOR_LEN, DsiftConfig, DsiftReference, NUM_BINS_XY, NUM_ORIENTATIONS, bin_offset};
 
 /// Descriptors normalised side by side.
 pub(crate) const LANES: usize = 8;
@@ -15,6 +15,35 @@ const CLAMP: f32 = 0.2;
 /// `vl_phow` converts descriptors to uint8 as `min(255, 512 x)`.
 const U8_SCALE: f32 = 512.0;
 const U8_MAX: f32 = 255.0;
+
+/// Where each bin of a descriptor VLFeat computed on the transposed image goes in ours.
+///
+/// On the transposed image VLFeat's x axis is our y and its y axis our x, so its spatial bin
+/// `(bx', by')` is our `(by', bx')`: its bin index `(bx * 4 + by) * 8 + t'` in our spatial
+/// bins `bx, by`. Its angle is `atan2` of our (x, y) gradient with the arguments swapped, the
+/// reflection `pi/2 - angle`, which maps its orientation bin centre `t' * 45` degrees to ours,
+/// `t = (2 - t') mod 8`. This is the rearrangement the `vl_dsift` MEX applies to every
+/// descriptor before returning it.
+const TRANSPOSED_BIN_TARGETS: [u8; DESCRIPTOR_LEN] = {
+    let mut targets = [0u8; DESCRIPTOR_LEN];
+    let (nb, nt) = (NUM_BINS_XY, NUM_ORIENTATIONS);
+    let mut by = 0;
+    while by < nb {
+        let mut bx = 0;
+        while bx < nb {
+            let mut t = 0;
+            while t < nt {
+                let theirs = (bx * nb + by) * nt + t;
+                let ours = (by * nb + bx) * nt + (nt / 4 + nt - t) % nt;
+                targets[theirs] = ours as u8;
+                t += 1;
+            }
+            bx += 1;
+        }
+        by += 1;
+    }
+    targets
+};
 
 /// `_vl_dsift_get_bin_window_mean`: the mean of the Gaussian window over bin `bin_index`.
 fn bin_window_mean(bin_size: usize, bin_index: usize, window_size: f64) -> f32 {
@@ -78,17 +107,22 @@ pub(crate) fn finish(
 /// One block of `LANES` descriptors, `values[bin * LANES + lane]`.
 pub(crate) struct Block {
     pub values: Vec<f32>,
+    /// Where the finished values are written before they become `values`.
+    scratch: Vec<f32>,
 }
 
 impl Block {
     pub fn new() -> Block {
-        Block { values: vec![0.0f32; DESCRIPTOR_LEN * LANES] }
+        Block { values: vec![0.0f32; DESCRIPTOR_LEN * LANES], scratch: vec![0.0f32; DESCRIPTOR_LEN * LANES] }
     }
 
-    /// Fills the block with frames `f0 .. f0 + lanes` (`fill` as in [`finish`]; the other
-    /// lanes are zero) and finishes them. Each lane goes through VLFeat's steps in VLFeat's
-    /// order (mass, L2 normalisation, clamp, L2 normalisation, quantisation, then RootSIFT);
-    /// steps that read the values once are fused into one sweep over the block, which
+    /// Fills the block with frames `f0 .. f0 + lanes` (`fill` as in [`finish`], bins in
+    /// VLFeat's order for the image it worked on; the other lanes are zero) and finishes
+    /// them. Each lane goes through VLFeat's steps in VLFeat's order (mass, L2 normalisation,
+    /// clamp, L2 normalisation, quantisation), its sums running over VLFeat's bin order; the
+    /// last of these sweeps writes each bin to its place in our order (for
+    /// [`DsiftReference::VlPhow`], [`TRANSPOSED_BIN_TARGETS`]); RootSIFT then sums in our
+    /// order. Steps that read the values once are fused into one sweep over the block, which
     /// changes no operation and no sum order. Returns the lanes' contrast (mass).
     #[inline(always)]
     pub fn compute(
@@ -98,6 +132,10 @@ impl Block {
         cfg: &DsiftConfig,
         fill: &mut impl FnMut(usize, usize, &mut [f32]),
     ) -> [f32; LANES] {
+        let targets = match cfg.reference {
+            DsiftReference::VlPhow => Some(&TRANSPOSED_BIN_TARGETS),
+            DsiftReference::CApi => None,
+        };
         let blk = &mut self.values[..];
         if lanes < LANES {
             blk.fill(0.0);
@@ -132,15 +170,20 @@ impl Block {
                 norm[l] += v * v;
             }
         }
-        // Second normalisation, uint8 conversion, contrast zeroing, and the L1 mass
-        // RootSIFT divides by.
+        // Second normalisation, uint8 conversion and contrast zeroing, each bin written to
+        // its place in our order.
         let div = norm.map(l2_divisor);
         let mut keep = [false; LANES];
         for l in 0..lanes {
             keep[l] = (mass[l] as f64) >= cfg.contrast_threshold;
         }
-        let mut l1 = [0.0f32; LANES];
-        for row in blk.chunks_exact_mut(LANES) {
+        let out = &mut self.scratch[..];
+        for (bin, row) in blk.chunks_exact(LANES).enumerate() {
+            let to = match targets {
+                Some(t) => t[bin] as usize,
+                None => bin,
+            };
+            let dst = &mut out[to * LANES..(to + 1) * LANES];
             for l in 0..LANES {
                 let x = U8_SCALE * (row[l] / div[l]);
                 let x = if x < U8_MAX { x } else { U8_MAX };
@@ -154,11 +197,19 @@ impl Block {
                     0.0
                 };
                 let x = if keep[l] { x } else { 0.0 };
-                row[l] = x;
-                l1[l] += x.abs();
+                dst[l] = x;
             }
         }
+        std::mem::swap(&mut self.values, &mut self.scratch);
+        let blk = &mut self.values[..];
         if cfg.root_sift {
+            // The L1 mass RootSIFT divides by, summed in our bin order.
+            let mut l1 = [0.0f32; LANES];
+            for row in blk.chunks_exact(LANES) {
+                for l in 0..LANES {
+                    l1[l] += row[l].abs();
+                }
+            }
             // x / (l1 + eps) as a product with the reciprocal: RootSIFT is not part of the
             // VLFeat-exact pipeline, and the divide would be the costliest step here.
             let s = l1.map(|v| 1.0 / (v + cfg.root_sift_eps));
@@ -250,6 +301,21 @@ pub fn block_distances_and_dots(a: &[f32], b: &[f32]) -> ([f32; LANES], [f32; LA
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn transposed_bin_targets_are_a_permutation_and_an_involution() {
+        let mut seen = [false; DESCRIPTOR_LEN];
+        for (theirs, &ours) in TRANSPOSED_BIN_TARGETS.iter().enumerate() {
+            assert!(!seen[ours as usize]);
+            seen[ours as usize] = true;
+            // Transposing twice is the identity (t -> 2 - t is its own inverse).
+            assert_eq!(TRANSPOSED_BIN_TARGETS[ours as usize] as usize, theirs);
+        }
+        // VLFeat's bin (its y 1, its x 2, orientation 0: along its x axis, which is our y
+        // axis) is our spatial bin (x 1, y 2) with orientation 2 (90 degrees, pointing down).
+        let theirs = (NUM_BINS_XY + 2) * NUM_ORIENTATIONS;
+        assert_eq!(TRANSPOSED_BIN_TARGETS[theirs] as usize, (2 * NUM_BINS_XY + 1) * NUM_ORIENTATIONS + 2);
+    }
 
     #[test]
     fn window_means_are_symmetric_and_below_one() {

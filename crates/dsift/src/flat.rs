@@ -101,6 +101,24 @@ pub(crate) struct Sampled {
     pub n_cols: usize,
 }
 
+impl Sampled {
+    /// The same samples for the transposed image: each orientation plane transposed, rows
+    /// becoming columns.
+    pub(crate) fn transposed(&self) -> Sampled {
+        let (nr, nc) = (self.n_rows, self.n_cols);
+        let plane = nr * nc;
+        let mut values = vec![0.0f32; self.values.len()];
+        for (src, dst) in self.values.chunks_exact(plane).zip(values.chunks_exact_mut(plane)) {
+            for (r, row) in src.chunks_exact(nc).enumerate() {
+                for (c, &v) in row.iter().enumerate() {
+                    dst[c * nr + r] = v;
+                }
+            }
+        }
+        Sampled { values, n_rows: nc, n_cols: nr }
+    }
+}
+
 /// Triangular filtering (half-width `bin_size`) of the 8 orientation planes along columns
 /// then rows, sampled at `rows` x `cols` (sorted, unique, inside the image).
 #[inline(always)]

@@ -47,10 +47,30 @@ pub const BLOCK_LANES: usize = descriptor::LANES;
 /// Upper bound on `bin_size` and `step`, so no size arithmetic can overflow.
 const MAX_PIXELS_PARAM: usize = 1 << 16;
 
+/// Which VLFeat 0.9.21 computation [`dense_sift`] reproduces bit for bit. The two differ in
+/// the smoothing kernel and in the float summation order (which axis each pass runs along),
+/// so their descriptors differ by one or two in a fraction of a percent of the uint8 entries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DsiftReference {
+    /// `vl_phow` as MATLAB/Octave run it (InLoc's DensePV): the MEX `vl_imsmooth` (Gaussian
+    /// of half-width `ceil(4 sigma)`) and the `vl_dsift` MEX, both on MATLAB's column-major
+    /// buffer, i.e. VLFeat's C code run on the transposed image, its descriptors transposed
+    /// back. Checked against fixtures written by `vl_phow` itself (`tests/phow_golden.rs`).
+    #[default]
+    VlPhow,
+    /// VLFeat's C API on the row-major image: `vl_imsmooth_f` (half-width `ceil(3 sigma)`)
+    /// then `vl_dsift_process`, with `vl_phow`'s settings and uint8 conversion. Checked against
+    /// data written by a C program linking VLFeat (`tests/golden.rs`).
+    CApi,
+}
+
 /// Dense SIFT parameters. `Default` gives InLoc's DensePV settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DsiftConfig {
+    /// The VLFeat computation reproduced: `vl_phow` as MATLAB calls it (InLoc) or the C API.
+    pub reference: DsiftReference,
     /// Spatial bin size in pixels (`vl_phow` 'sizes'; InLoc: 8).
     pub bin_size: usize,
     /// Grid step in pixels (InLoc: 4).
@@ -78,6 +98,7 @@ pub struct DsiftConfig {
 impl Default for DsiftConfig {
     fn default() -> Self {
         Self {
+            reference: DsiftReference::VlPhow,
             bin_size: 8,
             step: 4,
             magnif: 6.0,
@@ -96,6 +117,12 @@ impl DsiftConfig {
     /// The configuration VLFeat's `vl_phow(im, 'sizes', 8, 'step', 4)` uses, without RootSIFT.
     pub fn vl_phow() -> Self {
         Self { root_sift: false, ..Self::default() }
+    }
+
+    /// [`DsiftConfig::vl_phow`]'s settings computed as VLFeat's C API does
+    /// ([`DsiftReference::CApi`]).
+    pub fn c_api() -> Self {
+        Self { reference: DsiftReference::CApi, ..Self::vl_phow() }
     }
 
     /// Checks that the parameters describe a computable descriptor.
@@ -422,50 +449,84 @@ fn compute(
 struct Binned {
     grid: DescriptorGrid,
     bin_size: usize,
+    /// VLFeat worked on the transposed image ([`DsiftReference::VlPhow`]): its bins are
+    /// ordered with image x before image y, and its frames with y fastest.
+    transposed: bool,
     kind: BinnedKind,
 }
 
 enum BinnedKind {
-    /// Flat window: the filtered orientation planes at the sampled rows and columns.
+    /// Flat window: the filtered orientation planes at the sampled rows and columns (image
+    /// rows and columns, whichever image VLFeat worked on; the planes are in VLFeat's
+    /// orientation order).
     Flat { sampled: flat::Sampled, row_of: Vec<usize>, col_of: Vec<usize>, weights: [f32; 16] },
-    /// Gaussian window: the raw descriptors, one after the other.
+    /// Gaussian window: the raw descriptors, one after the other, in VLFeat's frame order.
     Gauss { raw: Vec<f32> },
 }
 
 impl Binned {
     #[inline(always)]
     fn new(img: &[f32], width: usize, height: usize, cfg: &DsiftConfig, num_x: usize, num_y: usize) -> Binned {
-        let smoothed;
-        let image = if cfg.smoothing {
-            smoothed = smooth::smooth(img, width, height, cfg.bin_size as f64 / cfg.magnif);
-            &smoothed[..]
+        // VLFeat's C code sees a `vw x vh` row-major buffer: the image itself (C API) or, for
+        // vl_phow, MATLAB's column-major array, which is the transposed image.
+        let transposed = cfg.reference == DsiftReference::VlPhow;
+        let transposed_img;
+        let (src, vw, vh, vnum_x, vnum_y) = if transposed {
+            transposed_img = transpose(img, width, height);
+            (&transposed_img[..], height, width, num_y, num_x)
         } else {
-            img
+            (img, width, height, num_x, num_y)
         };
-        let grads = gradient::oriented_gradients(image, width, height);
+        let sigma = cfg.bin_size as f64 / cfg.magnif;
+        let taps = match cfg.reference {
+            DsiftReference::VlPhow if sigma < smooth::MEX_MIN_SIGMA => None,
+            DsiftReference::VlPhow => Some(smooth::mex_taps(sigma)),
+            DsiftReference::CApi => Some(smooth::c_api_taps(sigma)),
+        };
+        let smoothed;
+        let image = match taps {
+            Some(taps) if cfg.smoothing => {
+                smoothed = smooth::smooth(src, vw, vh, &taps);
+                &smoothed[..]
+            }
+            _ => src,
+        };
+        let grads = gradient::oriented_gradients(image, vw, vh);
         let bs = cfg.bin_size;
         let step = cfg.step;
         let kind = if cfg.fast {
-            let rows = sample_positions(num_y, cfg);
-            let cols = sample_positions(num_x, cfg);
-            let sampled = flat::flat_binning(&grads, width, height, bs, &rows, &cols);
-            let row_of = index_of(&rows, height);
-            let col_of = index_of(&cols, width);
+            let rows = sample_positions(vnum_y, cfg);
+            let cols = sample_positions(vnum_x, cfg);
+            let mut sampled = flat::flat_binning(&grads, vw, vh, bs, &rows, &cols);
+            if transposed {
+                // Back to image rows and columns, so neighbouring frames of a grid row read
+                // neighbouring values.
+                sampled = sampled.transposed();
+            }
+            let row_of = index_of(&sample_positions(num_y, cfg), height);
+            let col_of = index_of(&sample_positions(num_x, cfg), width);
             let weights = descriptor::flat_window_weights(bs, cfg.window_size);
             BinnedKind::Flat { sampled, row_of, col_of, weights }
         } else {
-            let raw = gauss::gaussian_binning(&grads, width, height, bs, step, num_x, num_y, cfg.window_size);
+            let raw = gauss::gaussian_binning(&grads, vw, vh, bs, step, vnum_x, vnum_y, cfg.window_size);
             BinnedKind::Gauss { raw }
         };
         let c = bs * (NUM_BINS_XY - 1) / 2;
-        Binned { grid: DescriptorGrid { num_x, num_y, x0: c, y0: c, step }, bin_size: bs, kind }
+        Binned { grid: DescriptorGrid { num_x, num_y, x0: c, y0: c, step }, bin_size: bs, transposed, kind }
     }
 
-    /// Writes the raw values of frames `f0 .. f0 + lanes` as `blk[bin * LANES + lane]`.
+    /// Writes the raw values of frames `f0 .. f0 + lanes` (our row-major frame order) as
+    /// `blk[bin * LANES + lane]`, with `bin` in VLFeat's order for the image it worked on:
+    /// `(biny * 4 + binx) * 8 + t`, or for the transposed image `(binx * 4 + biny) * 8 + t`,
+    /// `t` always VLFeat's orientation. [`descriptor::Block::compute`] normalises in that
+    /// order and then puts the bins in ours.
     #[inline(always)]
     fn fill(&self, f0: usize, lanes: usize, blk: &mut [f32]) {
         const L: usize = descriptor::LANES;
-        let (num_x, step, bs) = (self.grid.num_x, self.grid.step, self.bin_size);
+        let (num_x, num_y, step, bs) = (self.grid.num_x, self.grid.num_y, self.grid.step, self.bin_size);
+        let transposed = self.transposed;
+        let vl_bin =
+            |biny: usize, binx: usize| if transposed { binx * NUM_BINS_XY + biny } else { biny * NUM_BINS_XY + binx };
         match &self.kind {
             BinnedKind::Flat { sampled, row_of, col_of, weights } => {
                 let (nr, nc) = (sampled.n_rows, sampled.n_cols);
@@ -482,7 +543,7 @@ impl Binned {
                     });
                 for biny in 0..NUM_BINS_XY {
                     for binx in 0..NUM_BINS_XY {
-                        let sb = biny * NUM_BINS_XY + binx;
+                        let sb = vl_bin(biny, binx);
                         let w = weights[sb];
                         if contiguous {
                             let ri = row_of[j0 * step + biny * bs];
@@ -509,7 +570,9 @@ impl Binned {
             }
             BinnedKind::Gauss { raw } => {
                 for l in 0..lanes {
-                    let src = &raw[(f0 + l) * DESCRIPTOR_LEN..(f0 + l + 1) * DESCRIPTOR_LEN];
+                    let (i, j) = ((f0 + l) % num_x, (f0 + l) / num_x);
+                    let k = if transposed { i * num_y + j } else { j * num_x + i };
+                    let src = &raw[k * DESCRIPTOR_LEN..(k + 1) * DESCRIPTOR_LEN];
                     for (b, &v) in src.iter().enumerate() {
                         blk[b * L + l] = v;
                     }
@@ -706,6 +769,22 @@ fn sample_positions(num_frames: usize, cfg: &DsiftConfig) -> Vec<usize> {
     v.sort_unstable();
     v.dedup();
     v
+}
+
+/// The `height x width` row-major transpose of the `width x height` row-major image `img`.
+fn transpose(img: &[f32], width: usize, height: usize) -> Vec<f32> {
+    const TILE: usize = 32;
+    let mut out = vec![0.0f32; width * height];
+    for y0 in (0..height).step_by(TILE) {
+        for x0 in (0..width).step_by(TILE) {
+            for y in y0..(y0 + TILE).min(height) {
+                for x in x0..(x0 + TILE).min(width) {
+                    out[x * height + y] = img[y * width + x];
+                }
+            }
+        }
+    }
+    out
 }
 
 pub(crate) fn index_of(positions: &[usize], len: usize) -> Vec<usize> {

@@ -1,13 +1,17 @@
-//! Separable Gaussian smoothing reproducing VLFeat's `vl_imsmooth_f` bit for bit.
+//! Separable Gaussian smoothing reproducing VLFeat's two Gaussian smoothers bit for bit: the
+//! C API's `vl_imsmooth_f` and the MATLAB/Octave MEX `vl_imsmooth` that `vl_phow` calls.
 //!
-//! VLFeat builds a float kernel of half-width `ceil(3 sigma)` (taps from double `exp`, mass
-//! accumulated in float), convolves the columns first and the rows second, padding by
-//! continuity, accumulating each output tap by tap from the top/left neighbour to the
-//! bottom/right one. The loops here keep that per-pixel order but run across whole rows, so
-//! the compiler vectorises them without changing a single rounding.
+//! Both convolve the buffer they are given along its columns first and along its rows second,
+//! padding by continuity, accumulating each output tap by tap (from zero) from the top/left
+//! neighbour to the bottom/right one; they differ only in the kernel ([`c_api_taps`],
+//! [`mex_taps`]). The loops here keep that per-pixel order but run across whole rows, so the
+//! compiler vectorises them without changing a single rounding.
+
+/// Below this sigma the MEX `vl_imsmooth` returns its input unchanged.
+pub(crate) const MEX_MIN_SIGMA: f64 = 0.01;
 
 /// The normalised Gaussian taps `vl_imsmooth_f` uses for `sigma` (length `2 ceil(3 sigma) + 1`).
-pub(crate) fn gaussian_taps(sigma: f64) -> Vec<f32> {
+pub(crate) fn c_api_taps(sigma: f64) -> Vec<f32> {
     // The kernel of a non-positive sigma degenerates to the single tap 1 (a copy).
     let width = (sigma * 3.0).ceil().max(0.0) as usize;
     let mut taps = vec![0.0f32; 2 * width + 1];
@@ -27,12 +31,37 @@ pub(crate) fn gaussian_taps(sigma: f64) -> Vec<f32> {
     taps
 }
 
-/// Smooths the `width x height` row-major image `img` with the VLFeat Gaussian of `sigma`.
+/// The normalised Gaussian taps of the MEX `vl_imsmooth` for `sigma`: half-width
+/// `W = ceil(4 sigma)`, tap `j` (0-based, `2 W + 1` of them) is `exp(-z^2 / 2)` for
+/// `z = (j - W) / (sigma + FLT_EPSILON)`, and the taps are divided by their float sum.
+///
+/// The rounding steps are the MEX's: `j - W` in float, divided in double and stored as a
+/// float `z`; `z * z` in float, the exponential in double, stored as a float; the sum
+/// accumulated in float from the first tap to the last.
+pub(crate) fn mex_taps(sigma: f64) -> Vec<f32> {
+    let half = (4.0 * sigma).ceil().max(0.0) as usize;
+    let denom = sigma + f32::EPSILON as f64;
+    let mut taps = Vec::with_capacity(2 * half + 1);
+    let mut sum = 0.0f32;
+    for j in 0..=2 * half {
+        let offset = j as f32 - half as f32;
+        let z = (offset as f64 / denom) as f32;
+        let g = (-0.5 * (z * z) as f64).exp() as f32;
+        taps.push(g);
+        sum += g;
+    }
+    for t in &mut taps {
+        *t /= sum;
+    }
+    taps
+}
+
+/// Smooths the `width x height` row-major image `img` with the symmetric kernel `taps`
+/// (odd length), columns first.
 ///
 /// `width` and `height` must be at least 1 and `img.len() == width * height`.
 #[inline(always)]
-pub(crate) fn smooth(img: &[f32], width: usize, height: usize, sigma: f64) -> Vec<f32> {
-    let taps = gaussian_taps(sigma);
+pub(crate) fn smooth(img: &[f32], width: usize, height: usize, taps: &[f32]) -> Vec<f32> {
     let half = taps.len() / 2;
     let n_taps = taps.len();
 
@@ -72,20 +101,36 @@ mod tests {
 
     #[test]
     fn taps_are_normalised_and_symmetric() {
-        let taps = gaussian_taps(8.0 / 6.0);
-        assert_eq!(taps.len(), 9);
-        let sum: f32 = taps.iter().sum();
-        assert!((sum - 1.0).abs() < 1e-6);
-        for i in 0..taps.len() {
-            assert_eq!(taps[i], taps[taps.len() - 1 - i]);
+        for (taps, len) in [(c_api_taps(8.0 / 6.0), 9), (mex_taps(8.0 / 6.0), 13)] {
+            assert_eq!(taps.len(), len);
+            let sum: f32 = taps.iter().sum();
+            assert!((sum - 1.0).abs() < 1e-6);
+            for i in 0..taps.len() {
+                assert_eq!(taps[i], taps[taps.len() - 1 - i]);
+            }
+            // Peak in the middle, decreasing outwards.
+            assert!(taps.windows(2).take(len / 2).all(|w| w[0] < w[1]));
+        }
+    }
+
+    #[test]
+    fn mex_taps_follow_the_gaussian() {
+        let sigma = 8.0 / 6.0;
+        let taps = mex_taps(sigma);
+        let total: f64 = (-6..=6i32).map(|j| (-0.5 * (j as f64 / sigma).powi(2)).exp()).sum();
+        for (j, &t) in (-6..=6i32).zip(&taps) {
+            let want = (-0.5 * (j as f64 / sigma).powi(2)).exp() / total;
+            assert!((t as f64 - want).abs() < 1e-6, "tap {j}: {t} vs {want}");
         }
     }
 
     #[test]
     fn constant_image_stays_constant() {
         let img = vec![0.25f32; 13 * 7];
-        for v in smooth(&img, 13, 7, 8.0 / 6.0) {
-            assert!((v - 0.25).abs() < 1e-6);
+        for taps in [c_api_taps(8.0 / 6.0), mex_taps(8.0 / 6.0)] {
+            for v in smooth(&img, 13, 7, &taps) {
+                assert!((v - 0.25).abs() < 1e-6);
+            }
         }
     }
 }

@@ -1,9 +1,11 @@
-//! Agreement with VLFeat 0.9.21: compares rp-dsift with golden data written by
-//! `tools/make_golden.sh` (VLFeat's vl_imsmooth_f + vl_dsift with vl_phow's settings).
+//! Agreement with VLFeat 0.9.21's C API ([`DsiftReference::CApi`]): compares rp-dsift with
+//! golden data written by `tools/make_golden.sh` (VLFeat's vl_imsmooth_f + vl_dsift on the
+//! row-major image, with vl_phow's settings). The default, `vl_phow` as MATLAB runs it, is
+//! checked in `phow_golden.rs`. The layout and dispatch tests at the end cover both.
 //!
 //! Run with `--nocapture` to see the agreement figures.
 
-use rp_dsift::{BLOCK_LANES, DESCRIPTOR_LEN, DenseDescriptors, DsiftConfig, dense_sift};
+use rp_dsift::{BLOCK_LANES, DESCRIPTOR_LEN, DenseDescriptors, DsiftConfig, DsiftReference, dense_sift};
 use std::path::{Path, PathBuf};
 
 /// Minimum fraction of uint8 entries that must equal VLFeat's exactly.
@@ -101,7 +103,7 @@ fn input(pixels: &[u8], kind: u32) -> Vec<f32> {
 fn run(g: &Golden, pgm: &str, quantize_u8: bool) -> DenseDescriptors {
     let (pixels, w, h) = load_pgm(pgm);
     assert_eq!((w, h), (g.width, g.height));
-    let cfg = DsiftConfig { fast: g.flat_window, quantize_u8, root_sift: false, ..DsiftConfig::default() };
+    let cfg = DsiftConfig { fast: g.flat_window, quantize_u8, ..DsiftConfig::c_api() };
     dense_sift(&input(&pixels, g.input_kind), w, h, &cfg)
 }
 
@@ -195,10 +197,23 @@ fn indoor_131x97_gaussian_window_matches_vlfeat() {
     check("indoor_131x97_unit_gauss", "indoor_131x97.pgm");
 }
 
+/// The configurations the layout and dispatch tests run: both references, RootSIFT or uint8,
+/// flat or Gaussian window.
+fn configs() -> Vec<DsiftConfig> {
+    let mut v = Vec::new();
+    for reference in [DsiftReference::VlPhow, DsiftReference::CApi] {
+        let base = DsiftConfig { reference, ..DsiftConfig::default() };
+        v.push(base.clone());
+        v.push(DsiftConfig { root_sift: false, ..base.clone() });
+        v.push(DsiftConfig { fast: false, ..base });
+    }
+    v
+}
+
 #[test]
 fn simd_dispatch_is_bit_identical_to_the_baseline_path() {
     let (pixels, w, h) = load_pgm("indoor_504x378.pgm");
-    for cfg in [DsiftConfig::default(), DsiftConfig::vl_phow()] {
+    for cfg in configs() {
         let img = input(&pixels, 0);
         let a = dense_sift(&img, w, h, &cfg);
         let b = rp_dsift::try_dense_sift_baseline(&img, w, h, &cfg).unwrap();
@@ -211,9 +226,7 @@ fn simd_dispatch_is_bit_identical_to_the_baseline_path() {
 fn blocked_layout_holds_the_same_bits() {
     for pgm in ["indoor_504x378.pgm", "indoor_131x97.pgm"] {
         let (pixels, w, h) = load_pgm(pgm);
-        for cfg in
-            [DsiftConfig::default(), DsiftConfig::vl_phow(), DsiftConfig { fast: false, ..DsiftConfig::default() }]
-        {
+        for cfg in configs() {
             let img = input(&pixels, 1);
             let a = dense_sift(&img, w, h, &cfg);
             for b in [
@@ -257,7 +270,7 @@ fn block_comparison_is_bit_identical_to_pairwise_comparison() {
 fn streamed_blocks_hold_the_same_bits() {
     for pgm in ["indoor_504x378.pgm", "indoor_131x97.pgm"] {
         let (pixels, w, h) = load_pgm(pgm);
-        for cfg in [DsiftConfig::default(), DsiftConfig { fast: false, ..DsiftConfig::default() }] {
+        for cfg in configs() {
             let (a, b) = (input(&pixels, 0), input(&pixels, 1));
             let (wa, wb) = (
                 rp_dsift::try_dense_sift_blocked(&a, w, h, &cfg).unwrap(),
