@@ -15,7 +15,9 @@ use crate::import::{candidates_key, query_key};
 use crate::semantics::mask_name;
 use crate::{Ctx, check_upstream, stage, stage_spec};
 
-pub const CODE_VERSION: u32 = 1;
+/// 2: InLoc's normalisation (photo and render with the render's mask, outside pixels 0, N − 1
+/// std), MATLAB's rgb2gray constants, no minimum frame count.
+pub const CODE_VERSION: u32 = 2;
 
 /// One candidate's score rows and its kept maps (named by artifact prefix).
 type CandidateScores = (Vec<ScoreRow>, Vec<(String, rp_score::SimilarityMaps)>);
@@ -72,7 +74,7 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
             keep: keep.as_deref(),
         };
         let once = if scfg.query_descriptors == QueryDescriptors::PerQuery {
-            Some(rp_score::query_descriptors_once(&qv, dsift)?)
+            rp_score::query_descriptors_once(&qv, dsift)?
         } else {
             None
         };

@@ -6,7 +6,7 @@
 mod median;
 
 use rp_core::Grid;
-use rp_dsift::{BlockedDescriptors, DsiftConfig, block_distances_and_dots, zscore_masked};
+use rp_dsift::{BlockedDescriptors, DsiftConfig, block_distances_and_dots};
 use rp_semantics::{PscLevel, SuperclassTable, labels_agree};
 use serde::{Deserialize, Serialize};
 
@@ -62,21 +62,13 @@ impl Method {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum QueryDescriptors {
-    /// InLoc's way: the photo is z-scored over each render's valid pixels, so its descriptors
-    /// are recomputed for every candidate.
+    /// InLoc's way (exact, the default): the photo is normalised with each render's valid
+    /// mask (pixels outside it set to 0), so its descriptors are recomputed for every candidate.
     PerCandidate,
-    /// Faster: the photo is z-scored over all its pixels once per query.
+    /// A faster approximation: the photo is normalised over all its pixels once per query and
+    /// its descriptors are shared by every candidate. Not InLoc's DensePV; its agreement with
+    /// the exact path is printed by `cargo run --release -p rp-score --example per_query_agreement`.
     PerQuery,
-}
-
-/// What a hole (pixel no point projects to) looks like in the render before features.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum HoleFill {
-    /// Black, as InLoc's renderer leaves them.
-    Black,
-    /// The mean of the valid render pixels (zero after z-scoring).
-    Mean,
 }
 
 /// The `[score]` section of `pipeline.toml`.
@@ -84,11 +76,11 @@ pub enum HoleFill {
 #[serde(deny_unknown_fields)]
 pub struct ScoreConfig {
     pub query_descriptors: QueryDescriptors,
-    pub hole_fill: HoleFill,
-    /// Fewer valid descriptors (or pixels, for DenseNV) than this gives no score.
+    /// Fewer evaluated descriptors (or pixels, for DenseNV and PSC) than this gives no score.
+    /// InLoc has no minimum: 0 or 1 score any candidate with at least one evaluated frame.
     pub min_valid: usize,
     /// Descriptor distances are clamped below at this value so identical descriptors give a
-    /// finite similarity `1/d`.
+    /// finite similarity `1/d` (InLoc's `1/median` is infinite there).
     pub min_descriptor_distance: f64,
     /// Weight used by DensePNV where no normal comparison is possible at a descriptor centre
     /// (0.5 = the weight of orthogonal normals, `w = (1 + 0) / 2`).
@@ -101,8 +93,7 @@ impl Default for ScoreConfig {
     fn default() -> Self {
         ScoreConfig {
             query_descriptors: QueryDescriptors::PerCandidate,
-            hole_fill: HoleFill::Black,
-            min_valid: 16,
+            min_valid: 1,
             min_descriptor_distance: 1e-6,
             pnv_weight_without_normals: 0.5,
             keep_maps: false,
@@ -110,26 +101,30 @@ impl Default for ScoreConfig {
     }
 }
 
-/// Grey value of MATLAB's `rgb2gray` followed by `im2single`: `round(0.2989 R + 0.5870 G +
-/// 0.1140 B) / 255`.
+/// MATLAB's `rgb2gray` weights (the exact constants behind its documented 0.2989, 0.5870,
+/// 0.1140).
+pub const RGB2GRAY_WEIGHTS: [f64; 3] = [0.298936021293775, 0.587043074451121, 0.114020904255103];
+
+/// `double(rgb2gray(I))` of MATLAB on a uint8 image: `round(wr R + wg G + wb B)` with
+/// [`RGB2GRAY_WEIGHTS`] evaluated in double precision, halves rounded away from zero; grey
+/// values 0..=255 (exact in `f32`).
 pub fn rgb_to_gray(rgb: &Grid<u8>) -> Vec<f32> {
-    // The same f64 products and sum as `0.2989 * R + 0.5870 * G + 0.1140 * B` evaluated
-    // pixel by pixel, looked up; the rounded sum is an integer 0..=255 whose `/ 255` is
-    // looked up too.
+    // The same f64 products and sum as `wr * R + wg * G + wb * B` evaluated pixel by pixel,
+    // looked up.
     let table = |c: f64| -> [f64; 256] { std::array::from_fn(|v| c * v as f64) };
-    let (tr, tg, tb) = (table(0.2989), table(0.5870), table(0.1140));
-    let out: [f32; 256] = std::array::from_fn(|k| (k as f64 / 255.0) as f32);
+    let [wr, wg, wb] = RGB2GRAY_WEIGHTS;
+    let (tr, tg, tb) = (table(wr), table(wg), table(wb));
     rgb.data
         .chunks_exact(3)
         .map(|p| {
             let s = tr[p[0] as usize] + tg[p[1] as usize] + tb[p[2] as usize];
             // `s.round()` for 0 <= s < 256 without a library call: the fraction `s - trunc(s)`
             // is exact, and halves round up (away from zero).
-            // SAFETY: 0 <= s < 256 (non-negative weights summing to 0.9999, u8 channels), so
-            // the truncation fits a u32.
+            // SAFETY: 0 <= s < 256 (non-negative weights summing to 1 up to rounding, u8
+            // channels), so the truncation fits a u32.
             let t: u32 = unsafe { s.to_int_unchecked() };
             let k = t + u32::from(s - t as f64 >= 0.5);
-            out[(k as usize).min(255)]
+            k.min(255) as f32
         })
         .collect()
 }
@@ -139,7 +134,7 @@ pub fn rgb_to_gray(rgb: &Grid<u8>) -> Vec<f32> {
 pub struct QueryView<'a> {
     pub width: usize,
     pub height: usize,
-    /// Grey values in 0..1, `width × height`.
+    /// Grey values as [`rgb_to_gray`] gives them (0..=255), `width × height`.
     pub gray: &'a [f32],
     /// Predicted camera-frame unit normals; a zero or non-finite vector = no prediction.
     pub normals: Option<&'a Grid<f32>>,
@@ -152,7 +147,7 @@ pub struct QueryView<'a> {
 /// The render side of a comparison.
 #[derive(Clone, Copy, Debug)]
 pub struct RenderView<'a> {
-    /// Grey values in 0..1 (holes arbitrary), same size as the query.
+    /// Grey values as [`rgb_to_gray`] gives them (holes arbitrary), same size as the query.
     pub gray: &'a [f32],
     pub valid: &'a [bool],
     /// Camera-frame normals of the rendered points; NaN = none.
@@ -165,7 +160,8 @@ pub struct RenderView<'a> {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Score {
     pub method: Method,
-    /// `None` where too few valid pixels remained.
+    /// `None` where no score is defined (too few evaluated frames or pixels, a constant image,
+    /// a missing input): such a candidate ranks last.
     pub value: Option<f64>,
     pub valid_fraction: f64,
 }
@@ -195,29 +191,9 @@ fn check_len(what: &'static str, found: usize, expected: usize) -> Result<(), Sc
     if found != expected { Err(ScoreError::SizeMismatch { what, found, expected }) } else { Ok(()) }
 }
 
-/// Descriptors of the query computed once (for [`QueryDescriptors::PerQuery`]).
-pub fn query_descriptors_once(q: &QueryView<'_>, dsift: &DsiftConfig) -> Result<BlockedDescriptors, ScoreError> {
-    let all = vec![true; q.width * q.height];
-    let z = zscore_masked(q.gray, &all);
-    dense_rootsift(&z, q.width, q.height, dsift)
-}
-
-fn dense_rootsift(img: &[f32], w: usize, h: usize, dsift: &DsiftConfig) -> Result<BlockedDescriptors, ScoreError> {
-    rp_dsift::try_dense_sift_blocked(img, w, h, dsift).map_err(|e| ScoreError::Dsift(e.to_string()))
-}
-
-/// Scores one render against its query with every method.
-pub fn score_candidate(
-    q: &QueryView<'_>,
-    r: &RenderView<'_>,
-    query_once: Option<&BlockedDescriptors>,
-    dsift: &DsiftConfig,
-    cfg: &ScoreConfig,
-    table: &SuperclassTable,
-    psc_level: PscLevel,
-) -> Result<(Vec<Score>, Option<SimilarityMaps>), ScoreError> {
-    let (w, h) = (q.width, q.height);
-    let n = w * h;
+/// Checks that every array of a comparison has the query's size.
+fn check_inputs(q: &QueryView<'_>, r: &RenderView<'_>) -> Result<(), ScoreError> {
+    let n = q.width * q.height;
     check_len("query grey image", q.gray.len(), n)?;
     check_len("render grey image", r.gray.len(), n)?;
     check_len("render valid mask", r.valid.len(), n)?;
@@ -232,58 +208,192 @@ pub fn score_candidate(
     if let Some(ql) = q.labels {
         check_len("query labels", ql.data.len(), n)?;
     }
+    Ok(())
+}
 
-    // Appearance: z-score both images over the render's valid pixels (holes of the render
-    // filled first), dense RootSIFT on both.
-    let need_query = !(cfg.query_descriptors == QueryDescriptors::PerQuery && query_once.is_some());
-    let stats = MaskedStats::of(r.gray, need_query.then_some(q.gray), r.valid);
-    let fill = match cfg.hole_fill {
-        HoleFill::Black => 0.0,
-        // The mean of the valid render pixels, as the z-score's own sum gives it.
-        HoleFill::Mean => stats.render_mean_f32(),
+/// InLoc's `image_normalization(I, mask)`: centred on the mean of the mask's pixels, every
+/// pixel outside the mask set to 0, divided by the standard deviation (N − 1) of the centred
+/// mask pixels; the result in single precision, as `im2single` makes it. `None` where it is
+/// undefined (fewer than two mask pixels, a constant or non-finite image over the mask), where
+/// InLoc's code would divide by zero and feed NaN to dense SIFT.
+pub fn image_normalization(img: &[f32], mask: &[bool]) -> Option<Vec<f32>> {
+    let stats = MaskStats::of(img, mask)?;
+    Some(stats.apply(img, mask))
+}
+
+/// Mean and N − 1 standard deviation of an image over a mask, in double precision.
+#[derive(Clone, Copy, Debug)]
+struct MaskStats {
+    mean: f64,
+    std: f64,
+}
+
+impl MaskStats {
+    /// The statistics, or `None` where the normalisation is undefined.
+    fn of(img: &[f32], mask: &[bool]) -> Option<MaskStats> {
+        if img.len() != mask.len() {
+            return None;
+        }
+        // Adding +0.0 for a pixel outside the mask leaves a sum unchanged (a sum that starts at
+        // +0.0 never becomes -0.0), so the sums need no branch.
+        let count = mask.iter().filter(|&&m| m).count();
+        if count < 2 {
+            return None;
+        }
+        let sum = img.iter().zip(mask).fold(0.0f64, |s, (&v, &m)| s + if m { v as f64 } else { 0.0 });
+        let mean = sum / count as f64;
+        let ss = img.iter().zip(mask).fold(0.0f64, |s, (&v, &m)| {
+            let d = v as f64 - mean;
+            s + if m { d * d } else { 0.0 }
+        });
+        let std = (ss / (count - 1) as f64).sqrt();
+        (mean.is_finite() && std.is_finite() && std > 0.0).then_some(MaskStats { mean, std })
+    }
+
+    /// The normalised image: `(v − mean) / std` on the mask, 0 elsewhere.
+    fn apply(&self, img: &[f32], mask: &[bool]) -> Vec<f32> {
+        let MaskStats { mean, std } = *self;
+        img.iter().zip(mask).map(|(&v, &m)| if m { ((v as f64 - mean) / std) as f32 } else { 0.0 }).collect()
+    }
+}
+
+/// Descriptors of the query computed once (for [`QueryDescriptors::PerQuery`]): the photo
+/// normalised over all its pixels. `Ok(None)` for a constant photo (no score can be defined).
+pub fn query_descriptors_once(
+    q: &QueryView<'_>,
+    dsift: &DsiftConfig,
+) -> Result<Option<BlockedDescriptors>, ScoreError> {
+    let all = vec![true; q.width * q.height];
+    let Some(z) = image_normalization(q.gray, &all) else { return Ok(None) };
+    rp_dsift::try_dense_sift_blocked(&z, q.width, q.height, dsift)
+        .map(Some)
+        .map_err(|e| ScoreError::Dsift(e.to_string()))
+}
+
+/// Scores one render against its query with every method, in four steps: [`prepare`] the
+/// images as InLoc's DensePV does, [`describe`] both with dense RootSIFT and compare the
+/// descriptors frame by frame as they are made, compare the normals and labels, and
+/// [`aggregate`] the per-frame and per-pixel values into the scores.
+pub fn score_candidate(
+    q: &QueryView<'_>,
+    r: &RenderView<'_>,
+    query_once: Option<&BlockedDescriptors>,
+    dsift: &DsiftConfig,
+    cfg: &ScoreConfig,
+    table: &SuperclassTable,
+    psc_level: PscLevel,
+) -> Result<(Vec<Score>, Option<SimilarityMaps>), ScoreError> {
+    check_inputs(q, r)?;
+    let query_once = match cfg.query_descriptors {
+        QueryDescriptors::PerQuery => query_once,
+        QueryDescriptors::PerCandidate => None,
     };
-    let rz = stats.zscore_render(r.gray, r.valid, fill);
-    // Distances and dot products of every descriptor pair, block by block as dense SIFT
-    // produces them (neither descriptor set is stored).
-    let mut dist = Vec::new();
+    let frames = match prepare(q, r, query_once.is_some()) {
+        Some(p) => describe(&p, query_once, q.width, q.height, dsift)?,
+        None => Frames::none(q.width, q.height, dsift)?,
+    };
+    let normals = q.normals.map(|qn| normal_agreement(&qn.data, &r.normals.data, r.valid));
+    let psc = q.labels.map(|ql| label_agreement(&ql.data, &r.labels.data, r.valid, table, psc_level));
+    Ok(aggregate(q, r, &frames, normals.as_ref(), psc, cfg))
+}
+
+/// The images dense SIFT sees.
+pub struct Prepared {
+    /// The photo normalised with the render's mask (`None`: descriptors computed once per query).
+    pub query: Option<Vec<f32>>,
+    /// The render normalised with its own mask (holes 0).
+    pub render: Vec<f32>,
+}
+
+/// Step 1: the photo and the render normalised as InLoc's `parfor_densePV` does, both with the
+/// render's valid mask ([`image_normalization`]); with `query_once` only the render. `None`
+/// where the normalisation is undefined for either image (no or a single valid pixel, a
+/// constant image over the mask): appearance then has no score.
+pub fn prepare(q: &QueryView<'_>, r: &RenderView<'_>, query_once: bool) -> Option<Prepared> {
+    let render = image_normalization(r.gray, r.valid)?;
+    let query = if query_once { None } else { Some(image_normalization(q.gray, r.valid)?) };
+    Some(Prepared { query, render })
+}
+
+/// What the comparison of the two descriptor sets gives, frame by frame.
+pub struct Frames {
+    pub grid: rp_dsift::DescriptorGrid,
+    /// Frames compared (the whole grid, or the shorter of two grids).
+    pub compared: usize,
+    /// L2 distance of the RootSIFT descriptors of each frame (single precision, as InLoc).
+    pub distance: Vec<f32>,
+    /// Their dot product (the cosine: RootSIFT descriptors have unit L2 norm or are 0).
+    pub dot: Vec<f32>,
+}
+
+impl Frames {
+    /// No frame compared (appearance undefined), on the grid the image size gives.
+    fn none(w: usize, h: usize, dsift: &DsiftConfig) -> Result<Frames, ScoreError> {
+        let zeros = vec![0.0f32; w * h];
+        let grid = rp_dsift::try_dense_sift_blocks(&zeros, w, h, dsift, |_, _| {})
+            .map_err(|e| ScoreError::Dsift(e.to_string()))?;
+        Ok(Frames { grid, compared: 0, distance: Vec::new(), dot: Vec::new() })
+    }
+}
+
+/// Steps 2 and 3: dense RootSIFT of both prepared images (or the render only, against the
+/// query's descriptors computed once), compared block by block as dense SIFT produces them, so
+/// that neither descriptor set is stored.
+pub fn describe(
+    p: &Prepared,
+    query_once: Option<&BlockedDescriptors>,
+    w: usize,
+    h: usize,
+    dsift: &DsiftConfig,
+) -> Result<Frames, ScoreError> {
+    let mut distance = Vec::new();
     let mut dot = Vec::new();
     let dsift_err = |e: rp_dsift::DsiftError| ScoreError::Dsift(e.to_string());
-    let (grid, compared) = match (cfg.query_descriptors, query_once) {
-        (QueryDescriptors::PerQuery, Some(qd)) => {
-            let grid = rp_dsift::try_dense_sift_blocks(&rz, w, h, dsift, |blk, rb| {
+    let (grid, compared) = match (&p.query, query_once) {
+        (Some(qz), _) => {
+            let grid = rp_dsift::try_dense_sift_pair_blocks(qz, &p.render, w, h, dsift, |_, qb, rb| {
+                let (d, c) = block_distances_and_dots(qb, rb);
+                distance.extend_from_slice(&d);
+                dot.extend_from_slice(&c);
+            })
+            .map_err(dsift_err)?;
+            (grid, grid.len())
+        }
+        (None, Some(qd)) => {
+            let grid = rp_dsift::try_dense_sift_blocks(&p.render, w, h, dsift, |blk, rb| {
                 // The query's grid matches the render's (same size, same settings); a shorter
                 // one would only compare the descriptors both have.
                 if let Some(qb) = qd.block(blk) {
                     let (d, c) = block_distances_and_dots(qb, rb);
-                    dist.extend_from_slice(&d);
+                    distance.extend_from_slice(&d);
                     dot.extend_from_slice(&c);
                 }
             })
             .map_err(dsift_err)?;
             (grid, grid.len().min(qd.len()))
         }
-        _ => {
-            let qz = stats.zscore_query(q.gray);
-            let grid = rp_dsift::try_dense_sift_pair_blocks(&qz, &rz, w, h, dsift, |_, qb, rb| {
-                let (d, c) = block_distances_and_dots(qb, rb);
-                dist.extend_from_slice(&d);
-                dot.extend_from_slice(&c);
-            })
-            .map_err(dsift_err)?;
-            (grid, grid.len())
-        }
+        (None, None) => unreachable!("prepare normalises the query unless its descriptors are given"),
     };
-    drop(rz);
+    Ok(Frames { grid, compared, distance, dot })
+}
 
-    // Normal agreement S_N per pixel (`normal_ok` false = no comparison possible).
-    let mut sn_map = vec![f32::NAN; n];
-    let mut normal_ok = vec![false; n];
-    if let Some(qn) = q.normals {
-        normal_agreement(&qn.data, &r.normals.data, r.valid, &mut sn_map, &mut normal_ok);
-    }
+/// Step 4: the scores from the frame comparisons (DensePV, DensePNV and their +S variants:
+/// the frames whose centre pixel is valid in the render, and kept by the semantic mask for
+/// +S), the normal agreement (DenseNV, its +S variant) and the label agreement (PSC).
+fn aggregate(
+    q: &QueryView<'_>,
+    r: &RenderView<'_>,
+    frames: &Frames,
+    normals: Option<&NormalAgreement>,
+    psc: Option<(usize, usize)>,
+    cfg: &ScoreConfig,
+) -> (Vec<Score>, Option<SimilarityMaps>) {
+    let (w, h) = (q.width, q.height);
+    let n = w * h;
     let keep = |i: usize| q.keep.is_none_or(|k| k[i]);
 
     // Descriptor grid: a descriptor counts only if its centre pixel is valid in the render.
+    let grid = frames.grid;
     let (gx, gy) = (grid.num_x, grid.num_y);
     let mut sd = vec![f32::NAN; gx * gy];
     let mut cosine = vec![0.0f32; gx * gy];
@@ -291,17 +401,20 @@ pub fn score_candidate(
     let mut pv_s = Vec::new();
     let mut pnv = Vec::with_capacity(gx * gy);
     let mut pnv_s = Vec::new();
-    for k in 0..compared {
+    for k in 0..frames.compared {
         let (cx, cy) = grid.centre(k);
         if cx >= w || cy >= h || !r.valid[cy * w + cx] {
             continue;
         }
         let i = cy * w + cx;
-        let d = (dist[k] as f64).max(cfg.min_descriptor_distance);
+        let d = (frames.distance[k] as f64).max(cfg.min_descriptor_distance);
         let s = 1.0 / d;
         sd[k] = s as f32;
-        cosine[k] = dot[k];
-        let wgt = if normal_ok[i] { (1.0 + (sn_map[i].max(0.0)) as f64) / 2.0 } else { cfg.pnv_weight_without_normals };
+        cosine[k] = frames.dot[k];
+        let wgt = match normals {
+            Some(na) if na.ok[i] => (1.0 + (na.sn[i].max(0.0)) as f64) / 2.0,
+            _ => cfg.pnv_weight_without_normals,
+        };
         pv.push(d);
         pnv.push(wgt * s);
         if keep(i) {
@@ -314,9 +427,9 @@ pub fn score_candidate(
     // Normals per pixel.
     let mut nv = Vec::new();
     let mut nv_s = Vec::new();
-    if q.normals.is_some() {
+    if let Some(na) = normals {
         nv.reserve(n);
-        for (i, (&s, &ok)) in sn_map.iter().zip(&normal_ok).enumerate() {
+        for (i, (&s, &ok)) in na.sn.iter().zip(&na.ok).enumerate() {
             if ok {
                 nv.push(s);
                 if keep(i) {
@@ -326,24 +439,7 @@ pub fn score_candidate(
         }
     }
 
-    // PSC: labelled points projected into the query whose label agrees with the query's.
-    let psc = q.labels.map(|ql| {
-        let mut labelled = 0usize;
-        let mut agree = 0usize;
-        for ((&rl, &qlab), &v) in r.labels.data.iter().zip(&ql.data).zip(r.valid) {
-            if !v || rl == 0 || qlab == 0 {
-                continue;
-            }
-            labelled += 1;
-            // Equal labels agree at either level.
-            if rl == qlab || labels_agree(rl, qlab, table, psc_level) {
-                agree += 1;
-            }
-        }
-        (agree, labelled)
-    });
-
-    let min = cfg.min_valid;
+    let min = cfg.min_valid.max(1);
     // A +S list holds a subset of its full list; with as many entries it holds the same
     // values, so its median is the full list's.
     let inv_median = |v: &mut Vec<f64>| if v.len() >= min { median(v).map(|m| 1.0 / m) } else { None };
@@ -382,106 +478,66 @@ pub fn score_candidate(
     };
     scores.push(Score { method: Method::PSC, value: psc_value, valid_fraction: psc_frac });
 
-    let maps = cfg.keep_maps.then_some(SimilarityMaps {
+    let maps = cfg.keep_maps.then(|| SimilarityMaps {
         descriptor: Grid { width: gx, height: gy, channels: 1, data: sd },
         cosine: Grid { width: gx, height: gy, channels: 1, data: cosine },
-        normal: Grid { width: w, height: h, channels: 1, data: sn_map },
+        normal: Grid {
+            width: w,
+            height: h,
+            channels: 1,
+            data: normals.map_or_else(|| vec![f32::NAN; n], |na| na.sn.clone()),
+        },
     });
-    Ok((scores, maps))
+    (scores, maps)
 }
 
-/// Sums over the render's valid pixels of the render and (optionally) the query image, for
-/// z-scores bit-identical to [`rp_dsift::zscore_masked`] (the same f64 sums in the same pixel
-/// order), the two images in one pass and the render's hole filling folded in.
-struct MaskedStats {
-    count: usize,
-    render: (f64, f64),
-    query: Option<(f64, f64)>,
-}
-
-impl MaskedStats {
-    fn of(render: &[f32], query: Option<&[f32]>, valid: &[bool]) -> MaskedStats {
-        // Adding +0.0 for an invalid pixel leaves a sum unchanged (a sum that starts at +0.0
-        // never becomes -0.0), so the sums need no branch. Both images go in the same pass,
-        // each with its own sums in pixel order.
-        let pick = |v: f32, m: bool| if m { v as f64 } else { 0.0 };
-        let square = |v: f32, mean: f64, m: bool| {
-            let d = v as f64 - mean;
-            if m { d * d } else { 0.0 }
-        };
-        let count = valid.iter().filter(|&&v| v).count();
-        if count == 0 {
-            return MaskedStats { count, render: (0.0, 0.0), query: query.map(|_| (0.0, 0.0)) };
+/// PSC's counts: labelled points projected into the query whose label agrees with the
+/// query's, and labelled points (both labels known).
+fn label_agreement(
+    query: &[u16],
+    render: &[u16],
+    valid: &[bool],
+    table: &SuperclassTable,
+    level: PscLevel,
+) -> (usize, usize) {
+    let mut labelled = 0usize;
+    let mut agree = 0usize;
+    for ((&rl, &qlab), &v) in render.iter().zip(query).zip(valid) {
+        if !v || rl == 0 || qlab == 0 {
+            continue;
         }
-        let c = count as f64;
-        match query {
-            None => {
-                let sum = render.iter().zip(valid).fold(0.0f64, |s, (&v, &m)| s + pick(v, m));
-                let mean = sum / c;
-                let ss = render.iter().zip(valid).fold(0.0f64, |s, (&v, &m)| s + square(v, mean, m));
-                MaskedStats { count, render: (mean, ss), query: None }
-            }
-            Some(query) => {
-                let (mut sr, mut sq) = (0.0f64, 0.0f64);
-                for ((&r, &q), &m) in render.iter().zip(query).zip(valid) {
-                    sr += pick(r, m);
-                    sq += pick(q, m);
-                }
-                let (mr, mq) = (sr / c, sq / c);
-                let (mut ssr, mut ssq) = (0.0f64, 0.0f64);
-                for ((&r, &q), &m) in render.iter().zip(query).zip(valid) {
-                    ssr += square(r, mr, m);
-                    ssq += square(q, mq, m);
-                }
-                MaskedStats { count, render: (mr, ssr), query: Some((mq, ssq)) }
-            }
+        labelled += 1;
+        // Equal labels agree at either level.
+        if rl == qlab || labels_agree(rl, qlab, table, level) {
+            agree += 1;
         }
     }
-
-    /// `(mean, 1 / std)`, or `None` where `zscore_masked` returns the image unchanged.
-    fn normaliser(&self, (mean, ss): (f64, f64)) -> Option<(f64, f64)> {
-        if self.count == 0 {
-            return None;
-        }
-        let std = (ss / self.count as f64).sqrt();
-        if !mean.is_finite() || !std.is_finite() {
-            return None;
-        }
-        Some((mean, if std > 0.0 { 1.0 / std } else { 1.0 }))
-    }
-
-    /// The mean of the valid render pixels in single precision (0 without any).
-    fn render_mean_f32(&self) -> f32 {
-        if self.count > 0 { self.render.0 as f32 } else { 0.0 }
-    }
-
-    /// `zscore_masked` of the render with its invalid pixels set to `fill`.
-    fn zscore_render(&self, gray: &[f32], valid: &[bool], fill: f32) -> Vec<f32> {
-        let filled = gray.iter().zip(valid).map(|(&g, &v)| if v { g } else { fill });
-        match self.normaliser(self.render) {
-            Some((mean, inv)) => filled.map(|g| ((g as f64 - mean) * inv) as f32).collect(),
-            None => filled.collect(),
-        }
-    }
-
-    /// `zscore_masked` of the query over the render's valid pixels.
-    fn zscore_query(&self, gray: &[f32]) -> Vec<f32> {
-        match self.query.and_then(|s| self.normaliser(s)) {
-            Some((mean, inv)) => gray.iter().map(|&g| ((g as f64 - mean) * inv) as f32).collect(),
-            None => gray.to_vec(),
-        }
-    }
+    (agree, labelled)
 }
 
 /// Pixels whose normals are compared side by side.
 const NORMAL_LANES: usize = 8;
+
+/// `S_N` per pixel and whether it is defined there.
+struct NormalAgreement {
+    sn: Vec<f32>,
+    ok: Vec<bool>,
+}
+
+fn normal_agreement(a: &[f32], b: &[f32], valid: &[bool]) -> NormalAgreement {
+    let n = valid.len();
+    let mut sn = vec![f32::NAN; n];
+    let mut ok = vec![false; n];
+    normal_agreement_into(a, b, valid, &mut sn, &mut ok);
+    NormalAgreement { sn, ok }
+}
 
 /// `S_N` per pixel: the cosine of the query's and the render's normals (`a`, `b`: 3 values a
 /// pixel), clamped to [-1, 1], where the render pixel is valid and both vectors are finite
 /// and longer than 1e-6 (`ok`); NaN elsewhere. Pixels go `NORMAL_LANES` at a time with the
 /// coordinates de-interleaved, so the arithmetic vectorises (each lane's operations are the
 /// scalar ones, so the values are the same).
-fn normal_agreement(a: &[f32], b: &[f32], valid: &[bool], sn: &mut [f32], ok: &mut [bool]) {
+fn normal_agreement_into(a: &[f32], b: &[f32], valid: &[bool], sn: &mut [f32], ok: &mut [bool]) {
     const L: usize = NORMAL_LANES;
     let n = valid.len();
     let full = n / L * L;

@@ -15,14 +15,37 @@ fn sorted_median(v: &mut [f64]) -> Option<f64> {
     Some(if v.len() % 2 == 1 { v[m] } else { (v[m - 1] + v[m]) / 2.0 })
 }
 
-/// Descriptors of the query computed once, in the dense layout.
+/// InLoc's `image_normalization`, written out plainly: mean over the mask, centred, outside
+/// pixels 0, divided by the N − 1 standard deviation of the mask's centred pixels.
+fn normalise_plainly(img: &[f32], mask: &[bool]) -> Option<Vec<f32>> {
+    let inside: Vec<f64> = img.iter().zip(mask).filter(|(_, m)| **m).map(|(v, _)| *v as f64).collect();
+    if inside.len() < 2 {
+        return None;
+    }
+    let mut sum = 0.0;
+    for v in &inside {
+        sum += v;
+    }
+    let mean = sum / inside.len() as f64;
+    let mut ss = 0.0;
+    for v in &inside {
+        ss += (v - mean) * (v - mean);
+    }
+    let std = (ss / (inside.len() - 1) as f64).sqrt();
+    if !(mean.is_finite() && std.is_finite() && std > 0.0) {
+        return None;
+    }
+    Some(img.iter().zip(mask).map(|(&v, &m)| if m { ((v as f64 - mean) / std) as f32 } else { 0.0 }).collect())
+}
+
+/// Descriptors of the query computed once, in the dense layout (`None`: a constant photo).
 pub fn query_descriptors_once_reference(
     q: &QueryView<'_>,
     dsift: &DsiftConfig,
-) -> Result<DenseDescriptors, ScoreError> {
+) -> Result<Option<DenseDescriptors>, ScoreError> {
     let all = vec![true; q.width * q.height];
-    let z = zscore_masked(q.gray, &all);
-    rp_dsift::try_dense_sift(&z, q.width, q.height, dsift).map_err(|e| ScoreError::Dsift(e.to_string()))
+    let Some(z) = normalise_plainly(q.gray, &all) else { return Ok(None) };
+    rp_dsift::try_dense_sift(&z, q.width, q.height, dsift).map(Some).map_err(|e| ScoreError::Dsift(e.to_string()))
 }
 
 /// Scores one render against its query with every method.
@@ -52,29 +75,20 @@ pub fn score_candidate_reference(
         check_len("query labels", ql.data.len(), n)?;
     }
 
-    // Appearance: z-score both images over the render's valid pixels, dense RootSIFT on both.
-    let mut render_gray = r.gray.to_vec();
-    let valid_count = r.valid.iter().filter(|&&v| v).count();
-    let fill = match cfg.hole_fill {
-        HoleFill::Black => 0.0,
-        HoleFill::Mean => {
-            let s: f64 = render_gray.iter().zip(r.valid).filter(|(_, v)| **v).map(|(g, _)| *g as f64).sum();
-            if valid_count > 0 { (s / valid_count as f64) as f32 } else { 0.0 }
-        }
-    };
-    for (g, v) in render_gray.iter_mut().zip(r.valid) {
-        if !*v {
-            *g = fill;
-        }
-    }
-    let rz = zscore_masked(&render_gray, r.valid);
-    let rd = rp_dsift::try_dense_sift(&rz, w, h, dsift).map_err(|e| ScoreError::Dsift(e.to_string()))?;
+    // Appearance: both images normalised with the render's mask, dense RootSIFT on both; an
+    // undefined normalisation leaves no frame to compare.
+    let dsift_err = |e: rp_dsift::DsiftError| ScoreError::Dsift(e.to_string());
+    let query_once = if cfg.query_descriptors == QueryDescriptors::PerQuery { query_once } else { None };
+    let rz = normalise_plainly(r.gray, r.valid);
+    let qz = if query_once.is_some() { None } else { normalise_plainly(q.gray, r.valid) };
+    let appearance = rz.is_some() && (query_once.is_some() || qz.is_some());
+    let zeros = vec![0.0f32; n];
+    let rd = rp_dsift::try_dense_sift(rz.as_deref().unwrap_or(&zeros), w, h, dsift).map_err(dsift_err)?;
     let qd_own;
-    let qd = match (cfg.query_descriptors, query_once) {
-        (QueryDescriptors::PerQuery, Some(d)) => d,
-        _ => {
-            let qz = zscore_masked(q.gray, r.valid);
-            qd_own = rp_dsift::try_dense_sift(&qz, w, h, dsift).map_err(|e| ScoreError::Dsift(e.to_string()))?;
+    let qd = match query_once {
+        Some(d) => d,
+        None => {
+            qd_own = rp_dsift::try_dense_sift(qz.as_deref().unwrap_or(&zeros), w, h, dsift).map_err(dsift_err)?;
             &qd_own
         }
     };
@@ -104,7 +118,7 @@ pub fn score_candidate_reference(
     let mut pv_s = Vec::new();
     let mut pnv = Vec::with_capacity(gx * gy);
     let mut pnv_s = Vec::new();
-    for k in 0..rd.len() {
+    for k in 0..if appearance { rd.len() } else { 0 } {
         let (cx, cy) = rd.centre(k);
         if cx >= w || cy >= h || !r.valid[cy * w + cx] {
             continue;
@@ -159,7 +173,7 @@ pub fn score_candidate_reference(
         (agree, labelled)
     });
 
-    let min = cfg.min_valid;
+    let min = cfg.min_valid.max(1);
     let inv_median = |v: &mut Vec<f64>| if v.len() >= min { sorted_median(v).map(|m| 1.0 / m) } else { None };
     let med = |v: &mut Vec<f64>| if v.len() >= min { sorted_median(v) } else { None };
     let frac_px = |c: usize| c as f64 / n.max(1) as f64;

@@ -174,10 +174,113 @@ fn holes_and_missing_inputs() {
 
 #[test]
 fn gray_matches_matlab_rgb2gray() {
-    let rgb = Grid::from_vec(2, 1, 3, vec![255, 255, 255, 10, 200, 30]).unwrap();
+    let rgb = Grid::from_vec(3, 1, 3, vec![255, 255, 255, 10, 200, 30, 1, 2, 3]).unwrap();
     let g = rgb_to_gray(&rgb);
-    assert_eq!(g[0], 1.0);
-    assert_eq!(g[1], (0.2989f64 * 10.0 + 0.5870 * 200.0 + 0.1140 * 30.0).round() as f32 / 255.0);
+    assert_eq!(g[0], 255.0);
+    // 0.298936021293775 * 10 + 0.587043074451121 * 200 + 0.114020904255103 * 30 = 123.80
+    assert_eq!(g[1], 124.0);
+    // 0.2989 + 1.1741 + 0.3421 = 1.815
+    assert_eq!(g[2], 2.0);
+}
+
+#[test]
+fn image_normalization_is_inlocs() {
+    // Mask pixels 2, 4, 6, 8: mean 5, centred -3 -1 1 3, N - 1 std = sqrt(20 / 3).
+    let img = [2.0f32, 100.0, 4.0, 6.0, -7.0, 8.0];
+    let mask = [true, false, true, true, false, true];
+    let z = image_normalization(&img, &mask).unwrap();
+    let std = (20.0f64 / 3.0).sqrt();
+    let want = [-3.0 / std, 0.0, -1.0 / std, 1.0 / std, 0.0, 3.0 / std].map(|v| v as f32);
+    assert_eq!(z, want);
+    // Undefined: no pixel, one pixel, a constant region.
+    assert_eq!(image_normalization(&img, &[false; 6]), None);
+    assert_eq!(image_normalization(&img, &[false, true, false, false, false, false]), None);
+    assert_eq!(image_normalization(&[3.0, 3.0, 9.0], &[true, true, false]), None);
+    assert_eq!(image_normalization(&[f32::NAN, 3.0, 9.0], &[true, true, true]), None);
+}
+
+/// The appearance methods of a score list.
+fn appearance(s: &[Score]) -> Vec<Option<f64>> {
+    [Method::DensePV, Method::DensePVS, Method::DensePNV, Method::DensePNVS]
+        .iter()
+        .map(|&m| score_of(s, m).value)
+        .collect()
+}
+
+#[test]
+fn degenerate_inputs_give_no_score_never_nan() {
+    let photo = textured(6, 0);
+    let labels = Grid::filled(W, H, 1, WALL);
+    let keep = vec![true; W * H];
+    let qn = flat_normals([0.0, 0.0, -1.0]);
+    let q = QueryView { width: W, height: H, gray: &photo, normals: Some(&qn), labels: Some(&labels), keep: Some(&keep) };
+    let check = |q: &QueryView<'_>, f: &Fixture, what: &str| {
+        let s = run(q, &view(f));
+        assert!(appearance(&s).iter().all(Option::is_none), "{what}: {s:?}");
+        assert!(s.iter().all(|s| s.value.is_none_or(f64::is_finite) && s.valid_fraction.is_finite()), "{what}: {s:?}");
+        s
+    };
+    // A constant render (std 0 over its mask).
+    let flat = fixture(vec![0.5; W * H]);
+    let s = check(&q, &flat, "constant render");
+    // The other methods still score: normals and labels do not depend on grey values.
+    assert!(score_of(&s, Method::DenseNV).value.is_some() && score_of(&s, Method::PSC).value.is_some());
+    // A constant photo.
+    let const_photo = vec![0.25f32; W * H];
+    let cq = QueryView { gray: &const_photo, ..q };
+    check(&cq, &fixture(photo.clone()), "constant photo");
+    // An empty render.
+    let mut empty = fixture(photo.clone());
+    empty.valid = vec![false; W * H];
+    let s = check(&q, &empty, "empty render");
+    assert!(s.iter().all(|s| s.value.is_none()), "{s:?}");
+    // A single valid pixel (no N - 1 standard deviation).
+    let mut one = fixture(photo.clone());
+    one.valid = vec![false; W * H];
+    one.valid[H / 2 * W + W / 2] = true;
+    check(&q, &one, "one valid pixel");
+    // Valid pixels, but none at a descriptor centre (centres at 12 + 4k: odd columns only).
+    let mut off = fixture(photo.clone());
+    off.valid = (0..W * H).map(|i| (i % W) % 2 == 1).collect();
+    let s = check(&q, &off, "no descriptor centre");
+    assert_eq!(score_of(&s, Method::DensePV).valid_fraction, 0.0);
+    // The per-query approximation with a constant photo has no descriptors to share.
+    assert!(query_descriptors_once(&cq, &DsiftConfig::default()).unwrap().is_none());
+}
+
+#[test]
+fn one_evaluated_frame_is_enough_by_default() {
+    // InLoc scores any candidate with at least one evaluated frame.
+    let photo = textured(7, 0);
+    let q = QueryView { width: W, height: H, gray: &photo, normals: None, labels: None, keep: None };
+    let mut f = fixture(textured(7, 3));
+    // A 3 x 3 valid patch around the descriptor centre (12, 12) and nothing else.
+    f.valid = (0..W * H).map(|i| (11..=13).contains(&(i % W)) && (11..=13).contains(&(i / W))).collect();
+    let s = run(&q, &view(&f));
+    let pv = score_of(&s, Method::DensePV);
+    assert!(pv.value.is_some_and(|v| v.is_finite() && v > 0.0), "{pv:?}");
+    let d = rp_dsift::dense_sift(&photo, W, H, &DsiftConfig::default());
+    assert_eq!(pv.valid_fraction, 1.0 / d.len() as f64);
+}
+
+#[test]
+fn the_photo_outside_the_render_mask_does_not_matter() {
+    // InLoc zeroes the photo outside the render's mask, so what the photo shows there cannot
+    // change any appearance score.
+    let photo = textured(8, 0);
+    let mut other = photo.clone();
+    let mut f = fixture(textured(8, 2));
+    f.valid = (0..W * H).map(|i| i % W < W / 2).collect();
+    for (i, v) in other.iter_mut().enumerate() {
+        if i % W >= W / 2 {
+            *v = 1.0 - *v * 0.3;
+        }
+    }
+    let qa = QueryView { width: W, height: H, gray: &photo, normals: None, labels: None, keep: None };
+    let qb = QueryView { gray: &other, ..qa };
+    let (a, b) = (run(&qa, &view(&f)), run(&qb, &view(&f)));
+    assert!(score_of(&a, Method::DensePV).value.is_some());
+    assert_eq!(appearance(&a), appearance(&b));
 }
 
 /// Bitwise equality of two score lists and their maps.
@@ -299,7 +402,7 @@ fn optimised_scores_are_bit_identical_to_the_reference_implementation() {
             let mut level = PscLevel::Superclass;
             match variant {
                 1 => {
-                    cfg.hole_fill = HoleFill::Mean;
+                    cfg.min_valid = 0;
                     level = PscLevel::Class;
                 }
                 2 => cfg.query_descriptors = QueryDescriptors::PerQuery,
@@ -318,8 +421,8 @@ fn optimised_scores_are_bit_identical_to_the_reference_implementation() {
                 }
                 _ => {}
             }
-            let once = query_descriptors_once(&q, &dsift).unwrap();
-            let once_ref = query_descriptors_once_reference(&q, &dsift).unwrap();
+            let once = query_descriptors_once(&q, &dsift).unwrap().unwrap();
+            let once_ref = query_descriptors_once_reference(&q, &dsift).unwrap().unwrap();
             for with_once in [false, true] {
                 let what = format!("seed {seed}, variant {variant}, once {with_once}");
                 let got = score_candidate(&q, &rv, with_once.then_some(&once), &dsift, &cfg, &table, level).unwrap();
@@ -343,19 +446,17 @@ fn optimised_scores_are_bit_identical_to_the_reference_implementation() {
             labels: Some(&sc.ql),
             keep: Some(&sc.keep),
         };
-        for fill in [HoleFill::Black, HoleFill::Mean] {
-            let cfg = ScoreConfig { keep_maps: true, hole_fill: fill, ..ScoreConfig::default() };
-            let got = score_candidate(&q, &rv, None, &dsift, &cfg, &table, PscLevel::Superclass).unwrap();
-            let want = score_candidate_reference(&q, &rv, None, &dsift, &cfg, &table, PscLevel::Superclass).unwrap();
-            assert_same_bits(&got, &want, &format!("seed {seed}, no valid pixel, {fill:?}"));
-        }
+        let cfg = ScoreConfig { keep_maps: true, ..ScoreConfig::default() };
+        let got = score_candidate(&q, &rv, None, &dsift, &cfg, &table, PscLevel::Superclass).unwrap();
+        let want = score_candidate_reference(&q, &rv, None, &dsift, &cfg, &table, PscLevel::Superclass).unwrap();
+        assert_same_bits(&got, &want, &format!("seed {seed}, no valid pixel"));
     }
 }
 
 #[test]
 fn gray_lookup_equals_the_formula_for_every_colour() {
-    let formula =
-        |r: u8, g: u8, b: u8| ((0.2989 * r as f64 + 0.5870 * g as f64 + 0.1140 * b as f64).round() / 255.0) as f32;
+    let [wr, wg, wb] = RGB2GRAY_WEIGHTS;
+    let formula = |r: u8, g: u8, b: u8| (wr * r as f64 + wg * g as f64 + wb * b as f64).round() as f32;
     for r in 0..=255u8 {
         let data: Vec<u8> = (0..=255u8).flat_map(|g| (0..=255u8).flat_map(move |b| [r, g, b])).collect();
         let gray = rgb_to_gray(&Grid::from_vec(256, 256, 3, data.clone()).unwrap());
