@@ -1,9 +1,10 @@
 //! Dense SIFT / RootSIFT on a regular grid, matching VLFeat 0.9.21 `vl_phow` as InLoc's
-//! DensePV calls it: `vl_phow(im, 'sizes', 8, 'step', 4)` then RootSIFT.
+//! DensePV calls it from MATLAB: `vl_phow(single(I), 'sizes', 8, 'step', 4)` then RootSIFT.
 //!
 //! The pipeline, with every number a field of [`DsiftConfig`] (defaults = InLoc's values):
 //!
-//! 1. Gaussian smoothing with `sigma = bin_size / magnif` (`vl_imsmooth_f`);
+//! 1. Gaussian smoothing with `sigma = bin_size / magnif` (the MEX `vl_imsmooth`, or the C
+//!    API's `vl_imsmooth_f`, see [`DsiftReference`]);
 //! 2. gradients split into 8 orientation bins (`vl_dsift_process`);
 //! 3. spatial binning into 4 x 4 bins of `bin_size` pixels, with the 'Fast' flat window
 //!    (triangular kernels by running sums, each bin reweighted by the mean of a Gaussian
@@ -14,12 +15,20 @@
 //!    contrast is below `contrast_threshold`;
 //! 6. RootSIFT: `sqrt(x / (sum |x| + eps))`.
 //!
-//! Steps 1-5 reproduce VLFeat's float arithmetic operation by operation; the golden test
-//! (`tests/golden.rs`, data from `tools/make_golden.sh`) checks it against VLFeat itself.
+//! Steps 1-5 reproduce VLFeat's float arithmetic operation by operation. MATLAB stores images
+//! column by column, so under `vl_phow` VLFeat's C code runs on the *transposed* image, which
+//! fixes which axis each filter pass runs along and so every rounding; the default
+//! ([`DsiftReference::VlPhow`]) therefore transposes the image, runs VLFeat's steps on it
+//! (MEX smoothing kernel), and maps frames and bins back as the `vl_dsift` MEX does. Checked
+//! bit for bit against fixtures written by `vl_phow` itself under Octave
+//! (`tests/phow_golden.rs`, `tools/make_golden_phow.sh`); [`DsiftReference::CApi`] against
+//! data written by VLFeat's C API (`tests/golden.rs`, `tools/make_golden.sh`).
 //!
-//! Descriptors use VLFeat's C bin ordering: index `(biny * 4 + binx) * 8 + orientation`,
-//! orientation `t` covering angle `t * 45` degrees of `atan2(gy, gx)` in image coordinates
-//! (x right, y down). The core is single-threaded; callers parallelise across images.
+//! Descriptors use the image's axes (x right, y down), which are also `vl_phow`'s output
+//! layout: index `(biny * 4 + binx) * 8 + orientation`, orientation `t` covering angle
+//! `t * 45` degrees of `atan2(gy, gx)`; entry `b` of our descriptor `k` is row `b + 1` of
+//! `vl_phow`'s descriptor column for the same frame. The core is single-threaded; callers
+//! parallelise across images.
 
 mod descriptor;
 mod flat;
