@@ -334,6 +334,12 @@ pub fn plan<T>(store: &Store, spec: &StageSpec, items: &[WorkItem<T>]) -> Result
 }
 
 /// Runs a stage: reuses what is stored, computes the rest, commits item by item.
+/// `(name, blob hash, dtype, shape)` of an artifact written for a commit.
+type ArtifactRef = (String, String, rp_store::DType, Vec<usize>);
+
+/// How often an item's commit is retried after a concurrent `gc` removed one of its blobs.
+const COMMIT_RETRIES: usize = 5;
+
 pub fn run<T, F>(
     store: &Store,
     spec: &StageSpec,
@@ -425,16 +431,19 @@ where
                             Outcome::Done(o) => (ItemStatus::Ok, o),
                             Outcome::Skip(msg) => (ItemStatus::Skipped(msg), Output::default()),
                         };
-                        let mut artifacts = Vec::with_capacity(output.arrays.len());
-                        for (name, raw) in &output.arrays {
-                            let hash = store.put_blob(raw)?;
-                            artifacts.push((name.clone(), hash, raw.dtype, raw.shape.clone()));
-                        }
                         let skipped = match &status {
                             ItemStatus::Skipped(m) => Some(m.clone()),
                             ItemStatus::Ok => None,
                         };
-                        store.commit_item(&ItemCommit {
+                        let put_all = || -> Result<Vec<ArtifactRef>, StoreError> {
+                            let mut artifacts = Vec::with_capacity(output.arrays.len());
+                            for (name, raw) in &output.arrays {
+                                let hash = store.put_blob(raw)?;
+                                artifacts.push((name.clone(), hash, raw.dtype, raw.shape.clone()));
+                            }
+                            Ok(artifacts)
+                        };
+                        let mut commit = ItemCommit {
                             stage: spec.name.clone(),
                             item: r.item.key.clone(),
                             fingerprint: r.fingerprint.clone(),
@@ -443,7 +452,7 @@ where
                             code_version: spec.code_version,
                             status,
                             compute_ms: t0.elapsed().as_millis() as u64,
-                            artifacts,
+                            artifacts: put_all()?,
                             inputs: r
                                 .inputs
                                 .iter()
@@ -451,7 +460,20 @@ where
                                 .collect(),
                             records: output.records,
                             reason: why.clone(),
-                        })?;
+                        };
+                        // A concurrent `gc` may have removed a blob this item reuses between its
+                        // write and the commit (the commit checks inside its transaction): write
+                        // the blobs again and retry.
+                        let mut attempts = 0;
+                        loop {
+                            match store.commit_item(&commit) {
+                                Err(StoreError::BlobGone { .. }) if attempts < COMMIT_RETRIES => {
+                                    attempts += 1;
+                                    commit.artifacts = put_all()?;
+                                }
+                                other => break other?,
+                            }
+                        }
                         Ok(skipped)
                     });
                 match committed {

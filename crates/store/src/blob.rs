@@ -192,7 +192,12 @@ pub fn write_blob(
     let hash = raw.checksum();
     let hex = hash.to_hex().to_string();
     let path = blob_path(blob_dir, &hex);
-    if path.exists() {
+    // Already there (identical content): refresh its time instead, so that `gc`, which spares
+    // recently written unreferenced blobs while a run is live, treats it as just written. If it
+    // vanished meanwhile it is written afresh.
+    if path.exists()
+        && File::options().write(true).open(&path).and_then(|f| f.set_modified(std::time::SystemTime::now())).is_ok()
+    {
         return Ok(hex);
     }
     let mut header = Vec::with_capacity(64);
@@ -215,9 +220,17 @@ pub fn write_blob(
         f.write_all(&compressed)?;
         if sync { f.sync_all() } else { Ok(()) }
     };
-    write(&mut tmp.1).map_err(|e| StoreError::io(&tmp.0, e))?;
+    // A failed write (out of space, …) leaves no temporary file behind.
+    if let Err(e) = write(&mut tmp.1) {
+        drop(tmp.1);
+        let _ = fs::remove_file(&tmp.0);
+        return Err(StoreError::io(&tmp.0, e));
+    }
     drop(tmp.1);
-    fs::rename(&tmp.0, &path).map_err(|e| StoreError::io(&path, e))?;
+    if let Err(e) = fs::rename(&tmp.0, &path) {
+        let _ = fs::remove_file(&tmp.0);
+        return Err(StoreError::io(&path, e));
+    }
     if sync {
         sync_dir(parent);
     }

@@ -55,6 +55,13 @@ pub enum StoreError {
     Invalid(String),
     #[error("{path}: database: {source}")]
     Sqlite { path: PathBuf, source: rusqlite::Error },
+    /// A blob an item is about to name is not there (never written, or removed after it was).
+    #[error("blob {hash} of artifact '{name}' is not in the store (not written, or removed before its commit)")]
+    BlobGone { hash: String, name: String },
+    #[error(
+        "{path}: the index database is damaged ({details}); `rp-inspect check` lists the problems; move the cache folder away and rerun the stages"
+    )]
+    DamagedIndex { path: PathBuf, details: String },
 }
 
 impl StoreError {
@@ -196,6 +203,7 @@ pub struct Store {
     db_path: PathBuf,
     options: StoreOptions,
     conn: Mutex<Connection>,
+    read_only: bool,
 }
 
 impl std::fmt::Debug for Store {
@@ -255,7 +263,42 @@ impl Store {
             db_path,
             options: options.clone(),
             conn: Mutex::new(conn),
+            read_only: false,
         })
+    }
+
+    /// Opens an existing store for reading only: nothing is created or written in the cache
+    /// folder (no probe file, no folders, no schema migration), so a cache on a full disk or a
+    /// read-only medium can still be inspected. Writing through it fails.
+    pub fn open_read_only(root: &Path, options: &StoreOptions) -> Result<Store> {
+        if cfg!(target_endian = "big") {
+            return Err(StoreError::Invalid(
+                "the store format is little-endian; big-endian hosts are not supported".into(),
+            ));
+        }
+        let db_path = root.join(INDEX_FILE);
+        if !db_path.is_file() {
+            return Err(StoreError::NoStore { path: root.to_path_buf() });
+        }
+        let conn = open_index_read_only(&db_path, options)?;
+        let found = schema::current_version(&conn).map_err(sql(&db_path))?;
+        if found > SCHEMA_VERSION {
+            return Err(StoreError::NewerFormat { path: db_path, what: "index", found, supported: SCHEMA_VERSION });
+        }
+        Ok(Store {
+            root: root.to_path_buf(),
+            blob_dir: root.join("blobs"),
+            tmp_dir: root.join("tmp"),
+            db_path,
+            options: options.clone(),
+            conn: Mutex::new(conn),
+            read_only: true,
+        })
+    }
+
+    /// Whether this store was opened with [`Store::open_read_only`].
+    pub fn is_read_only(&self) -> bool {
+        self.read_only
     }
 
     /// Opens an existing store; an error if there is none at `root`.
@@ -291,6 +334,9 @@ impl Store {
 
     /// Writes a blob (no index row yet) and returns its hash.
     pub fn put_blob(&self, raw: &RawArray) -> Result<String> {
+        if self.read_only {
+            return Err(StoreError::Invalid(format!("{}: store opened read-only", self.root.display())));
+        }
         blob::write_blob(&self.blob_dir, &self.tmp_dir, raw, self.options.zstd_level, self.options.sync_blobs)
     }
 
@@ -309,6 +355,12 @@ impl Store {
         config_json: &str,
         threads: usize,
     ) -> Result<i64> {
+        // A damaged index is refused before a stage writes into it (the quick check reads every
+        // page once; `check_consistency` runs the full integrity check).
+        let damage = self.with_conn(|c| integrity_problems(c, "quick_check"))?;
+        if !damage.is_empty() {
+            return Err(StoreError::DamagedIndex { path: self.db_path.clone(), details: summarise(&damage) });
+        }
         let stale = self.with_conn(|c| {
             let mut st = c.prepare("SELECT id, pid FROM runs WHERE status = 'running'")?;
             let rows = st.query_map([], |r| Ok((r.get::<_, i64>(0)?, r.get::<_, i64>(1)?)))?;
@@ -499,6 +551,17 @@ impl Store {
                     reason: "blob file is missing".into(),
                 }
             }
+            // A blob's version byte is covered by no checksum: an unknown version is as likely
+            // a damaged byte as a newer writer, and the item can be recomputed either way.
+            StoreError::NewerFormat { path, found, supported, .. } => StoreError::CorruptArtifact {
+                stage,
+                item,
+                name: name.to_string(),
+                path,
+                reason: format!(
+                    "blob format version {found} is unknown to this build (it reads versions up to {supported}): a damaged header, or a blob of a newer rightplace"
+                ),
+            },
             other => other,
         })
     }
@@ -556,14 +619,18 @@ impl Store {
     /// transaction. An item whose fingerprint is already stored (another process made it) only
     /// moves the head.
     pub fn commit_item(&self, commit: &ItemCommit) -> Result<()> {
-        // Blobs must be in place before any row names them.
-        for (name, hash, _, _) in &commit.artifacts {
-            if !self.blob_path(hash).exists() {
-                return Err(StoreError::Missing(format!("blob {hash} of artifact '{name}' was not written")));
-            }
-        }
-        self.with_conn(|c| {
+        let mut gone = None;
+        let r = self.with_conn(|c| {
             let tx = c.transaction_with_behavior(TransactionBehavior::Immediate)?;
+            // Blobs must be in place before any row names them. Checked inside the transaction:
+            // `gc` deletes only while holding the same write lock, so a blob found here stays
+            // until the rows naming it are committed.
+            for (name, hash, _, _) in &commit.artifacts {
+                if !self.blob_path(hash).exists() {
+                    gone = Some(StoreError::BlobGone { hash: hash.clone(), name: name.clone() });
+                    return Ok(());
+                }
+            }
             let (status, message) = match &commit.status {
                 ItemStatus::Ok => ("ok", None),
                 ItemStatus::Skipped(m) => ("skipped", Some(m.as_str())),
@@ -618,7 +685,11 @@ impl Store {
             let action = if matches!(commit.status, ItemStatus::Skipped(_)) { "skipped" } else { "computed" };
             log_event_tx(&tx, commit.run_id, &commit.stage, &commit.item, &commit.fingerprint, action, &commit.reason, commit.compute_ms)?;
             tx.commit()
-        })
+        });
+        match gone {
+            Some(e) => Err(e),
+            None => r,
+        }
     }
 
     /// Points `(stage, item)` at an already stored fingerprint (a cache hit) and logs the event.
@@ -683,33 +754,63 @@ impl Store {
 
     /// Deletes items no head refers to (with `prune_items`), then blobs no artifact row refers to
     /// and temp files of dead processes.
+    ///
+    /// Safe while stages run in other processes: a writer puts an item's blobs in place first and
+    /// commits the rows naming them afterwards, so an unreferenced blob may be one that is about
+    /// to be committed. gc therefore (1) holds the index's write lock from reading the referenced
+    /// set to its last deletion, so no commit interleaves, and (2) while any run of a live process
+    /// is in progress, deletes only unreferenced blobs last written (or re-written, see
+    /// [`blob::write_blob`]) more than [`GC_MARGIN`] before the oldest such run started. The rare
+    /// blob that still goes (an old orphan a writer reuses at that very moment) is caught by
+    /// [`Store::commit_item`], which checks its blobs inside its own transaction and fails with
+    /// [`StoreError::BlobGone`]; the runner then writes them again and retries.
     pub fn gc(&self, prune_items: bool) -> Result<GcReport> {
         let mut report = GcReport::default();
-        if prune_items {
-            report.items_removed = self.with_conn(|c| {
-                let tx = c.transaction_with_behavior(TransactionBehavior::Immediate)?;
-                let n = tx.execute(
+        let blob_dir = self.blob_dir.clone();
+        self.with_conn(|c| {
+            let tx = c.transaction_with_behavior(TransactionBehavior::Immediate)?;
+            if prune_items {
+                report.items_removed = tx.execute(
                     "DELETE FROM items WHERE fingerprint NOT IN (SELECT fingerprint FROM heads)
                        AND fingerprint NOT IN (SELECT input_fingerprint FROM lineage l JOIN heads h ON h.fingerprint = l.fingerprint)",
                     [],
                 )?;
-                tx.commit()?;
-                Ok(n)
-            })?;
-        }
-        let referenced: std::collections::HashSet<String> = self.with_conn(|c| {
-            let mut st = c.prepare("SELECT DISTINCT blob FROM artifacts")?;
-            let rows = st.query_map([], |r| r.get::<_, String>(0))?;
-            rows.collect()
-        })?;
-        if let Ok(dirs) = fs::read_dir(&self.blob_dir) {
-            for d in dirs.flatten() {
-                let prefix = d.file_name().to_string_lossy().to_string();
-                let Ok(files) = fs::read_dir(d.path()) else { continue };
-                for f in files.flatten() {
-                    let hash = format!("{prefix}{}", f.file_name().to_string_lossy());
-                    if !referenced.contains(&hash) {
-                        let len = f.metadata().map(|m| m.len()).unwrap_or(0);
+            }
+            let referenced: std::collections::HashSet<String> = {
+                let mut st = tx.prepare("SELECT DISTINCT blob FROM artifacts")?;
+                let rows = st.query_map([], |r| r.get::<_, String>(0))?;
+                rows.collect::<rusqlite::Result<_>>()?
+            };
+            // Unix time of the start of the oldest run of a live process, if any.
+            let live_since: Option<f64> = {
+                let mut st = tx.prepare(
+                    "SELECT pid, (julianday(started_at) - 2440587.5) * 86400.0 FROM runs WHERE status = 'running'",
+                )?;
+                let rows = st.query_map([], |r| Ok((r.get::<_, i64>(0)?, r.get::<_, f64>(1)?)))?;
+                let rows: Vec<(i64, f64)> = rows.collect::<rusqlite::Result<_>>()?;
+                rows.into_iter().filter(|(pid, _)| process_alive(*pid)).map(|(_, t)| t).reduce(f64::min)
+            };
+            let cutoff = live_since.map(|t| {
+                std::time::UNIX_EPOCH + Duration::from_secs_f64((t - GC_MARGIN.as_secs_f64()).max(0.0))
+            });
+            if let Ok(dirs) = fs::read_dir(&blob_dir) {
+                for d in dirs.flatten() {
+                    let prefix = d.file_name().to_string_lossy().to_string();
+                    let Ok(files) = fs::read_dir(d.path()) else { continue };
+                    for f in files.flatten() {
+                        let hash = format!("{prefix}{}", f.file_name().to_string_lossy());
+                        if referenced.contains(&hash) {
+                            continue;
+                        }
+                        let meta = f.metadata().ok();
+                        if let Some(cutoff) = cutoff {
+                            // Unknown age: keep.
+                            let old = meta.as_ref().and_then(|m| m.modified().ok()).is_some_and(|t| t < cutoff);
+                            if !old {
+                                continue;
+                            }
+                        }
+                        let len = meta.map(|m| m.len()).unwrap_or(0);
                         if fs::remove_file(f.path()).is_ok() {
                             report.blobs_removed += 1;
                             report.bytes_removed += len;
@@ -717,7 +818,8 @@ impl Store {
                     }
                 }
             }
-        }
+            tx.commit()
+        })?;
         if let Ok(files) = fs::read_dir(&self.tmp_dir) {
             for f in files.flatten() {
                 let name = f.file_name().to_string_lossy().to_string();
@@ -734,6 +836,14 @@ impl Store {
     /// file whose header parses; every head names a stored item. Returns the problems found.
     pub fn check_consistency(&self) -> Result<Vec<String>> {
         let mut problems = Vec::new();
+        // The database itself first: damaged pages may sit where the queries below never look.
+        let damage = self.with_conn(|c| integrity_problems(c, "integrity_check"))?;
+        if !damage.is_empty() {
+            problems.push(format!("{}: index database is damaged: {}", self.db_path.display(), summarise(&damage)));
+            for d in damage.iter().take(20) {
+                problems.push(format!("  {d}"));
+            }
+        }
         let rows: Vec<(String, String, String)> = self.with_conn(|c| {
             let mut st = c.prepare("SELECT fingerprint, name, blob FROM artifacts ORDER BY fingerprint, name")?;
             let rows = st.query_map([], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))?;
@@ -793,6 +903,82 @@ impl Store {
             Ok((names, rows.collect::<rusqlite::Result<Vec<_>>>()?))
         })
     }
+}
+
+/// How long before the oldest live run started a blob must have been written for `gc` to treat
+/// it as garbage (covers clock granularity between the index's clock and file times).
+pub const GC_MARGIN: Duration = Duration::from_secs(60);
+
+/// The problems `PRAGMA integrity_check` / `quick_check` reports (empty: none). A database too
+/// damaged to run the check at all is one problem.
+fn integrity_problems(c: &Connection, pragma: &str) -> rusqlite::Result<Vec<String>> {
+    let run = || -> rusqlite::Result<Vec<String>> {
+        let mut st = c.prepare(&format!("PRAGMA {pragma}"))?;
+        let rows = st.query_map([], |r| r.get::<_, String>(0))?;
+        rows.collect()
+    };
+    match run() {
+        Ok(rows) if rows.len() == 1 && rows[0] == "ok" => Ok(Vec::new()),
+        Ok(rows) => Ok(rows),
+        Err(e)
+            if matches!(
+                e.sqlite_error_code(),
+                Some(rusqlite::ErrorCode::DatabaseCorrupt | rusqlite::ErrorCode::NotADatabase)
+            ) =>
+        {
+            Ok(vec![e.to_string()])
+        }
+        Err(e) => Err(e),
+    }
+}
+
+fn summarise(problems: &[String]) -> String {
+    let first = problems.first().map(String::as_str).unwrap_or("");
+    if problems.len() > 1 { format!("{first}; {} problems in all", problems.len()) } else { first.to_string() }
+}
+
+/// Opens the index read-only. Where a normal read-only open fails because SQLite cannot set up
+/// the WAL's shared-memory file (a full disk), and there is no WAL content to lose, the file is
+/// opened as immutable (no locking, no shared memory).
+fn open_index_read_only(db_path: &Path, options: &StoreOptions) -> Result<Connection> {
+    let plain = || -> rusqlite::Result<Connection> {
+        let c = Connection::open_with_flags(db_path, OpenFlags::SQLITE_OPEN_READ_ONLY)?;
+        c.busy_timeout(Duration::from_millis(options.busy_timeout_ms))?;
+        schema::current_version(&c)?;
+        Ok(c)
+    };
+    match plain() {
+        Ok(c) => Ok(c),
+        Err(e) if !is_busy(&e) => {
+            let mut wal = db_path.as_os_str().to_owned();
+            wal.push("-wal");
+            let wal_empty = fs::metadata(PathBuf::from(wal)).map(|m| m.len() == 0).unwrap_or(true);
+            if !wal_empty {
+                return Err(sql(db_path)(e));
+            }
+            let uri = format!("file:{}?immutable=1", uri_path(db_path));
+            let c = Connection::open_with_flags(
+                &uri,
+                OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_URI | OpenFlags::SQLITE_OPEN_NO_MUTEX,
+            )
+            .map_err(|_| sql(db_path)(e))?;
+            Ok(c)
+        }
+        Err(e) => Err(sql(db_path)(e)),
+    }
+}
+
+/// A path as the path part of an SQLite `file:` URI (percent-encoding what the URI syntax uses).
+fn uri_path(p: &Path) -> String {
+    let abs = std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
+    let mut out = String::new();
+    for b in abs.to_string_lossy().bytes() {
+        match b {
+            b'%' | b'?' | b'#' | b' ' => out.push_str(&format!("%{b:02X}")),
+            _ => out.push(b as char),
+        }
+    }
+    out
 }
 
 fn is_busy(e: &rusqlite::Error) -> bool {

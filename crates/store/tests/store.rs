@@ -222,6 +222,9 @@ fn gc_removes_only_unreferenced_blobs() {
     let orphan = RawArray { dtype: DType::U8, shape: vec![2], bytes: vec![9, 9] };
     let orphan_hash = store.put_blob(&orphan).unwrap();
     std::fs::write(dir.path().join("tmp").join("blob-999999999-0.tmp"), b"half").unwrap();
+    // While a run of a live process is in progress its uncommitted blobs are spared (see
+    // tests/hardening.rs); once it has finished, an unreferenced blob is garbage.
+    store.finish_run(run, Default::default(), 1, None).unwrap();
     let report = store.gc(false).unwrap();
     assert_eq!(report.blobs_removed, 1);
     assert_eq!(report.temp_files_removed, 1);
