@@ -11,6 +11,7 @@ fn main() {
     for (name, cfg) in [
         ("rootsift (default)", DsiftConfig::default()),
         ("vl_phow u8", DsiftConfig::vl_phow()),
+        ("c_api u8", DsiftConfig::c_api()),
         ("no smoothing", DsiftConfig { smoothing: false, ..DsiftConfig::vl_phow() }),
     ] {
         let mut best = f64::INFINITY;

@@ -2,8 +2,8 @@
 //! configuration parsing.
 
 use rp_dsift::{
-    DESCRIPTOR_LEN, DsiftConfig, DsiftError, NUM_BINS_XY, NUM_ORIENTATIONS, dense_sift, descriptor_distance, root_sift,
-    try_dense_sift, zscore_masked,
+    DESCRIPTOR_LEN, DsiftConfig, DsiftError, DsiftReference, NUM_BINS_XY, NUM_ORIENTATIONS, dense_sift,
+    descriptor_distance, root_sift, try_dense_sift, zscore_masked,
 };
 
 const W: usize = 504;
@@ -148,6 +148,31 @@ fn config_defaults_are_inlocs_and_unknown_fields_are_rejected() {
     assert_eq!(partial.step, 2);
     assert_eq!(partial.bin_size, 8);
     assert!(serde_json::from_str::<DsiftConfig>(r#"{"stpe": 2}"#).is_err());
+    // The reference: vl_phow as MATLAB runs it by default, spelled in snake case.
+    assert_eq!(cfg.reference, DsiftReference::VlPhow);
+    assert!(json.contains(r#""reference":"vl_phow""#), "{json}");
+    let c_api: DsiftConfig = serde_json::from_str(r#"{"reference": "c_api"}"#).unwrap();
+    assert_eq!(c_api, DsiftConfig { root_sift: true, ..DsiftConfig::c_api() });
+    assert!(serde_json::from_str::<DsiftConfig>(r#"{"reference": "matlab"}"#).is_err());
+}
+
+#[test]
+fn both_references_give_the_same_geometry_and_nearly_the_same_descriptors() {
+    // A textured image: the two computations round differently, so a few uint8 entries
+    // differ by one or two (here 881 of 32,256 by one), and the frames are the same.
+    let (w, h) = (96, 80);
+    let img: Vec<f32> =
+        (0..w * h).map(|i| (((i % w) * 7 + (i / w) * 13) % 23) as f32 / 23.0 + ((i % w) as f32 * 0.05).sin()).collect();
+    let a = dense_sift(&img, w, h, &DsiftConfig::vl_phow());
+    let b = dense_sift(&img, w, h, &DsiftConfig::c_api());
+    assert_eq!((a.num_x, a.num_y, a.x0, a.y0, a.step), (b.num_x, b.num_y, b.x0, b.y0, b.step));
+    let diffs: Vec<f32> = a.descriptors.iter().zip(&b.descriptors).map(|(x, y)| (x - y).abs()).collect();
+    let differing = diffs.iter().filter(|&&d| d > 0.0).count();
+    let max = diffs.iter().fold(0.0f32, |m, &d| m.max(d));
+    assert!(differing > 0, "the references should not coincide");
+    assert!(differing * 20 < diffs.len(), "{differing} of {} entries differ", diffs.len());
+    eprintln!("{differing} of {} entries differ, max {max}", diffs.len());
+    assert!(max <= 2.0, "max difference {max}");
 }
 
 #[test]
