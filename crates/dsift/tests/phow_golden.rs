@@ -23,12 +23,16 @@ struct Fixture {
     width: usize,
     height: usize,
     image: Vec<f32>,
+    /// `vl_phow` ran with 'fast', false (the Gaussian window).
+    gaussian_window: bool,
+    /// `vl_phow` ran with 'floatdescriptors', true.
+    float_descriptors: bool,
     /// 0-based `(x, y)` of every frame, in `vl_phow`'s order.
     frames: Vec<(usize, usize)>,
     contrast: Vec<f32>,
     stride: usize,
-    /// Descriptors of frames `0, stride, 2 stride, ...`.
-    descr: Vec<u8>,
+    /// Descriptors of frames `0, stride, 2 stride, ...` (uint8 values, or floats).
+    descr: Vec<f32>,
 }
 
 struct Reader<'a>(&'a [u8]);
@@ -64,7 +68,8 @@ fn load(name: &str, pgm: &str) -> Fixture {
     let bytes = std::fs::read(data_dir().join(format!("{name}.phow"))).unwrap();
     let mut r = Reader(&bytes);
     assert_eq!(r.take(8), b"RPPHOW01");
-    let (width, height, kind) = (r.u32(), r.u32(), r.u32());
+    let (width, height, kind, options) = (r.u32(), r.u32(), r.u32(), r.u32());
+    let (gaussian_window, float_descriptors) = (options & 1 != 0, options & 2 != 0);
     let image = match kind {
         0 | 1 => {
             let (pixels, w, h) = load_pgm(pgm);
@@ -83,9 +88,10 @@ fn load(name: &str, pgm: &str) -> Fixture {
     let (n, stride) = (r.u32(), r.u32());
     let frames = (0..n).map(|_| (r.u16(), r.u16())).collect();
     let contrast = r.f32s(n);
-    let descr = r.take(n.div_ceil(stride) * DESCRIPTOR_LEN).to_vec();
+    let len = n.div_ceil(stride) * DESCRIPTOR_LEN;
+    let descr = if float_descriptors { r.f32s(len) } else { r.take(len).iter().map(|&v| v as f32).collect() };
     assert!(r.0.is_empty(), "{name}: trailing bytes");
-    Fixture { width, height, image, frames, contrast, stride, descr }
+    Fixture { width, height, image, gaussian_window, float_descriptors, frames, contrast, stride, descr }
 }
 
 /// Our frame index for each `vl_phow` frame, checking the geometry on the way.
@@ -105,15 +111,17 @@ fn frame_map(name: &str, f: &Fixture, d: &DenseDescriptors) -> Vec<usize> {
         .collect()
 }
 
-/// Equal uint8 entries of `d` and the fixture's descriptors, and the number compared.
+/// Bit-equal entries of `d` and the fixture's descriptors, and the number compared.
 fn equal_entries(f: &Fixture, d: &DenseDescriptors, map: &[usize]) -> (usize, usize) {
     let (mut equal, mut total) = (0, 0);
     for (row, m) in (0..f.frames.len()).step_by(f.stride).enumerate() {
         let ours = d.descriptor(map[m]).unwrap();
         let theirs = &f.descr[row * DESCRIPTOR_LEN..(row + 1) * DESCRIPTOR_LEN];
         for (&a, &b) in ours.iter().zip(theirs) {
-            assert_eq!(a, a.trunc(), "quantised value {a} not an integer");
-            equal += (a == b as f32) as usize;
+            if !f.float_descriptors {
+                assert_eq!(a, a.trunc(), "quantised value {a} not an integer");
+            }
+            equal += (a.to_bits() == b.to_bits()) as usize;
             total += 1;
         }
     }
@@ -122,9 +130,9 @@ fn equal_entries(f: &Fixture, d: &DenseDescriptors, map: &[usize]) -> (usize, us
 
 fn check(name: &str, pgm: &str) {
     let f = load(name, pgm);
-    let cfg = DsiftConfig::vl_phow();
-    assert_eq!(cfg, DsiftConfig { root_sift: false, ..DsiftConfig::default() });
-    assert_eq!(cfg.reference, DsiftReference::VlPhow);
+    assert_eq!(DsiftConfig::vl_phow(), DsiftConfig { root_sift: false, ..DsiftConfig::default() });
+    assert_eq!(DsiftConfig::default().reference, DsiftReference::VlPhow);
+    let cfg = DsiftConfig { fast: !f.gaussian_window, quantize_u8: !f.float_descriptors, ..DsiftConfig::vl_phow() };
     let d = dense_sift(&f.image, f.width, f.height, &cfg);
     let map = frame_map(name, &f, &d);
 
@@ -137,31 +145,39 @@ fn check(name: &str, pgm: &str) {
     }
 
     let (equal, total) = equal_entries(&f, &d, &map);
-    let nonzero = f.descr.iter().filter(|&&v| v != 0).count();
+    let nonzero = f.descr.iter().filter(|&&v| v != 0.0).count();
     // Guards against vacuous agreement (e.g. both sides all zero).
     assert!(nonzero * 10 > f.descr.len(), "{name}: fixture mostly zero");
     let zeroed = f.contrast.iter().filter(|&&c| (c as f64) < cfg.contrast_threshold).count();
 
     // The C-API computation on the same image, for contrast: the fixtures tell the two apart.
-    let c_api = dense_sift(&f.image, f.width, f.height, &DsiftConfig::c_api());
+    let c_api = dense_sift(&f.image, f.width, f.height, &DsiftConfig { reference: DsiftReference::CApi, ..cfg });
     let (c_equal, _) = equal_entries(&f, &c_api, &map);
 
     eprintln!(
-        "{name}: {} x {}, {} frames (frames equal), {} descriptors compared: uint8 entries equal \
-         {equal}/{total} ({nonzero} non-zero, {zeroed} frames below the contrast threshold); \
+        "{name}: {} x {}, {} frames (frames equal), {} descriptors compared: entries equal \
+         {equal}/{total} ({nonzero} non-zero, {zeroed} frames below the contrast threshold){}; \
          contrast bit-equal {contrast_equal}/{}, max rel diff {contrast_rel:e}; \
          the C-API computation differs in {} entries",
         f.width,
         f.height,
         d.len(),
         total / DESCRIPTOR_LEN,
+        match (f.gaussian_window, f.float_descriptors) {
+            (true, _) => " [Gaussian window]",
+            (_, true) => " [float descriptors, bit-equal]",
+            _ => "",
+        },
         d.len(),
         total - c_equal
     );
-    assert_eq!(equal, total, "{name}: {} uint8 entries differ from vl_phow", total - equal);
+    assert_eq!(equal, total, "{name}: {} descriptor entries differ from vl_phow", total - equal);
     assert_eq!(contrast_equal, d.len(), "{name}: contrast differs (max rel {contrast_rel:e})");
     assert!(c_equal < total, "{name}: the fixture does not tell vl_phow from the C API");
 
+    if cfg != DsiftConfig::vl_phow() {
+        return;
+    }
     // The default configuration is these descriptors followed by RootSIFT (which divides by
     // a reciprocal product rather than `root_sift`'s quotient: a last-bit difference at most).
     let mut want = d.descriptors.clone();
@@ -195,4 +211,14 @@ fn indoor_131x97_masked_normalisation_matches_vl_phow() {
     let zeros = f.image.iter().filter(|&&v| v == 0.0).count();
     assert!(zeros * 10 > f.image.len() && zeros * 2 < f.image.len(), "{zeros} zero pixels");
     check("indoor_131x97_masked", "indoor_131x97.pgm");
+}
+
+#[test]
+fn indoor_131x97_gaussian_window_matches_vl_phow() {
+    check("indoor_131x97_unit_gauss", "indoor_131x97.pgm");
+}
+
+#[test]
+fn indoor_131x97_masked_float_descriptors_match_vl_phow() {
+    check("indoor_131x97_masked_float", "indoor_131x97.pgm");
 }
