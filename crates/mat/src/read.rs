@@ -6,6 +6,9 @@ use std::fs::File;
 use std::io::{self, BufReader, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 
+use std::cell::RefCell;
+use std::rc::Rc;
+
 use flate2::read::ZlibDecoder;
 
 use crate::error::{ErrorKind, Location, MatError};
@@ -90,7 +93,7 @@ impl<R: Read + Seek> MatReader<R> {
         let mut out = Vec::new();
         for i in 0..self.elements.len() {
             let el = self.elements[i];
-            let info = self.with_element(el, |src, h| {
+            let info = self.with_element(el, false, |src, h| {
                 Ok(VariableInfo {
                     name: h.name.clone(),
                     class: h.class,
@@ -126,10 +129,14 @@ impl<R: Read + Seek> MatReader<R> {
                 break;
             }
             let el = self.elements[i];
-            let got = self.with_element(el, |src, h| {
+            let got = self.with_element(el, true, |src, h| {
                 let want = names.iter().enumerate().find(|(j, n)| **n == h.name && found[*j].is_none()).map(|(j, _)| j);
                 match want {
-                    Some(j) => Ok((h.name.clone(), Some((j, src.read_body(h, opts, 0)?)))),
+                    Some(j) => {
+                        let v = src.read_body(h, opts, 0)?;
+                        src.finish(el.nbytes)?;
+                        Ok((h.name.clone(), Some((j, v))))
+                    }
                     None => Ok((h.name.clone(), None)),
                 }
             });
@@ -161,7 +168,11 @@ impl<R: Read + Seek> MatReader<R> {
         let mut out = Vec::new();
         for i in 0..self.elements.len() {
             let el = self.elements[i];
-            let got = self.with_element(el, |src, h| Ok((h.name.clone(), src.read_body(h, opts, 0)?)));
+            let got = self.with_element(el, true, |src, h| {
+                let v = src.read_body(h, opts, 0)?;
+                src.finish(el.nbytes)?;
+                Ok((h.name.clone(), v))
+            });
             if let Some(v) = got.map_err(|k| k.in_file(&self.file))? {
                 out.push(v);
             }
@@ -171,17 +182,26 @@ impl<R: Read + Seek> MatReader<R> {
 
     /// Open a top-level element, read its array header and hand both to `f`. Returns `None`
     /// for elements that hold no named variable (subsystem data, unknown element types).
+    ///
+    /// With `verify`, an element that holds no variable is checked whole as [`Src::finish`]
+    /// does (so a damaged stream cannot make a variable vanish silently); the caller checks an
+    /// element whose variable it reads.
     fn with_element<T>(
         &mut self,
         el: TopElement,
+        verify: bool,
         f: impl FnOnce(&mut Src<'_>, &ArrayHeader) -> Result<T, ErrorKind>,
     ) -> Result<Option<T>, ErrorKind> {
         let endian = self.endian;
         self.r.seek(SeekFrom::Start(el.offset + 8))?;
-        let limited = (&mut self.r).take(el.nbytes);
+        let inner: &mut dyn ReadSeek = &mut self.r;
+        let limited = inner.take(el.nbytes);
         let mut src = if el.ty == MiType::Compressed as u32 {
+            let tail = Tail { inner: limited, last: [0; 4], seen: 0 };
+            let z = Rc::new(RefCell::new(Checked { z: ZlibDecoder::new(tail), adler: Adler32::default() }));
             let mut src = Src {
-                r: Box::new(ZlibDecoder::new(limited)),
+                r: Box::new(Shared(z.clone())),
+                zlib: Some(z),
                 pos: 0,
                 limit: u64::MAX,
                 endian,
@@ -196,6 +216,10 @@ impl<R: Read + Seek> MatReader<R> {
                 );
             }
             if tag.nbytes == 0 {
+                if verify {
+                    src.limit = src.pos;
+                    src.finish(el.nbytes)?;
+                }
                 return Ok(None);
             }
             if u64::from(tag.nbytes) > src.alloc_bound {
@@ -212,6 +236,7 @@ impl<R: Read + Seek> MatReader<R> {
             }
             Src {
                 r: Box::new(limited),
+                zlib: None,
                 pos: el.offset + 8,
                 limit: el.offset + 8 + el.nbytes,
                 endian,
@@ -225,6 +250,10 @@ impl<R: Read + Seek> MatReader<R> {
         let header = src.read_array_header()?;
         if header.name.is_empty() {
             // Subsystem data (used by MATLAB objects) has no name; it is not a variable.
+            if verify {
+                src.skip(src.limit - src.pos)?;
+                src.finish(el.nbytes)?;
+            }
             return Ok(None);
         }
         src.path = header.name.clone();
@@ -339,6 +368,8 @@ struct Tag {
 /// A byte stream inside one top-level element, with position tracking and nested limits.
 struct Src<'a> {
     r: Box<dyn Read + 'a>,
+    /// The zlib stream of a compressed element, shared with `r`, for the end-of-stream check.
+    zlib: Option<Rc<RefCell<Checked<'a>>>>,
     /// File offset (uncompressed) or offset in the decompressed data.
     pos: u64,
     /// End of the innermost enclosing element.
@@ -429,6 +460,80 @@ fn decode_into<T: Target>(ty: MiType, endian: Endian, bytes: &[u8], out: &mut Ve
 }
 
 impl Src<'_> {
+    /// An array's element must end where its data ends: bytes left over mean the dims disagree
+    /// with what was stored (a struct whose dims say 1×3 followed by 4 elements).
+    fn expect_end(&mut self, end: u64, h: &ArrayHeader) -> Result<(), ErrorKind> {
+        if self.pos < end {
+            let left = end - self.pos;
+            // A final data element's padding may be present or not.
+            if left < 8 && matches!(h.class, Class::Numeric(_) | Class::Logical | Class::Char) {
+                return self.skip(left);
+            }
+            return Err(self.malformed(
+                self.pos,
+                format!(
+                    "{left} bytes left over after the array's data (its dims {:?} call for less than was stored)",
+                    h.dims
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// After a top-level variable was read: nothing may be left in its element, and a
+    /// compressed element's zlib stream must end exactly at the element's end with a matching
+    /// Adler-32 checksum (so a damaged stream is an error, not other values).
+    fn finish(&mut self, element_bytes: u64) -> Result<(), ErrorKind> {
+        if self.pos < self.limit {
+            let left = self.limit - self.pos;
+            if left >= 8 {
+                return Err(self.malformed(self.pos, format!("{left} bytes left over after the variable's data")));
+            }
+            self.skip(left)?;
+        }
+        let Some(z) = self.zlib.clone() else { return Ok(()) };
+        let element = self.compressed_at.unwrap_or(0);
+        let mut z = z.borrow_mut();
+        // Drain: the stream must end here (a few bytes of padding at most).
+        let mut rest = [0u8; 64];
+        let mut extra = 0usize;
+        loop {
+            match z.read(&mut rest) {
+                Ok(0) => break,
+                Ok(n) => {
+                    extra += n;
+                    if extra > 7 {
+                        return Err(self.malformed(self.pos, "data after the variable in its compressed element"));
+                    }
+                }
+                Err(e) => return Err(ErrorKind::Decompress { element, source: e }),
+            }
+        }
+        let consumed = z.z.total_in();
+        if consumed != element_bytes {
+            let what = if consumed < element_bytes {
+                format!("zlib stream ends after {consumed} of the element's {element_bytes} bytes")
+            } else {
+                format!("zlib stream runs past the element's {element_bytes} bytes")
+            };
+            return Err(ErrorKind::Decompress { element, source: io::Error::new(io::ErrorKind::InvalidData, what) });
+        }
+        // The stream's last 4 bytes are the Adler-32 of the data, big-endian; the decoder hands
+        // out only data, so the trailer is read back from the inner reader's tail.
+        let want = z.z.get_ref().tail();
+        let got = z.adler.value();
+        if want != Some(got) {
+            return Err(ErrorKind::Decompress {
+                element,
+                source: io::Error::new(
+                    io::ErrorKind::InvalidData,
+                    "Adler-32 checksum of the decompressed data does not match",
+                ),
+            });
+        }
+        Ok(())
+    }
+
     fn loc(&self, pos: u64) -> Location {
         match self.compressed_at {
             None => Location::File(pos),
@@ -640,7 +745,7 @@ impl Src<'_> {
         self.limit = end;
         let h = self.read_array_header()?;
         let v = self.read_body(&h, opts, depth + 1)?;
-        self.skip(end - self.pos)?;
+        self.expect_end(end, &h)?;
         self.limit = outer;
         self.skip_padding(&tag)?;
         Ok(v)
@@ -834,6 +939,95 @@ impl Src<'_> {
         Ok(Value::Struct(StructArray { dims: h.dims.clone(), field_names, values }))
     }
 }
+
+/// Running Adler-32 (RFC 1950) of the bytes seen.
+#[derive(Debug, Clone, Copy)]
+struct Adler32 {
+    a: u32,
+    b: u32,
+}
+
+impl Default for Adler32 {
+    fn default() -> Self {
+        Adler32 { a: 1, b: 0 }
+    }
+}
+
+impl Adler32 {
+    fn update(&mut self, bytes: &[u8]) {
+        const MOD: u32 = 65521;
+        // 5552 is the largest block for which the sums cannot overflow u32.
+        for chunk in bytes.chunks(5552) {
+            for &x in chunk {
+                self.a += u32::from(x);
+                self.b += self.a;
+            }
+            self.a %= MOD;
+            self.b %= MOD;
+        }
+    }
+
+    fn value(&self) -> u32 {
+        (self.b << 16) | self.a
+    }
+}
+
+/// The compressed input of one element, remembering its last 4 bytes (the zlib trailer).
+struct Tail<'a> {
+    inner: io::Take<&'a mut dyn ReadSeek>,
+    last: [u8; 4],
+    seen: u64,
+}
+
+impl Tail<'_> {
+    fn tail(&self) -> Option<u32> {
+        (self.seen >= 4).then(|| u32::from_be_bytes(self.last))
+    }
+}
+
+impl Read for Tail<'_> {
+    fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        let got = &buf[..n];
+        if n >= 4 {
+            self.last.copy_from_slice(&got[n - 4..]);
+        } else {
+            for &x in got {
+                self.last.rotate_left(1);
+                self.last[3] = x;
+            }
+        }
+        self.seen += n as u64;
+        Ok(n)
+    }
+}
+
+/// A zlib decoder that keeps the Adler-32 of what it hands out.
+struct Checked<'a> {
+    z: ZlibDecoder<Tail<'a>>,
+    adler: Adler32,
+}
+
+impl Read for Checked<'_> {
+    fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+        let n = self.z.read(buf)?;
+        self.adler.update(&buf[..n]);
+        Ok(n)
+    }
+}
+
+/// [`Checked`] behind the `Src`'s reader, shared with its end-of-stream check.
+struct Shared<'a>(Rc<RefCell<Checked<'a>>>);
+
+impl Read for Shared<'_> {
+    fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+        self.0.borrow_mut().read(buf)
+    }
+}
+
+/// `Read + Seek` as one object type.
+trait ReadSeek: Read + Seek {}
+impl<T: Read + Seek> ReadSeek for T {}
 
 // ----- path-level convenience functions -----
 
