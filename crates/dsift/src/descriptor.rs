@@ -23,8 +23,9 @@ const U8_MAX: f32 = 255.0;
 /// bins `bx, by`. Its angle is `atan2` of our (x, y) gradient with the arguments swapped, the
 /// reflection `pi/2 - angle`, which maps its orientation bin centre `t' * 45` degrees to ours,
 /// `t = (2 - t') mod 8`. This is the rearrangement the `vl_dsift` MEX applies to every
-/// descriptor before returning it.
-const TRANSPOSED_BIN_TARGETS: [u8; DESCRIPTOR_LEN] = {
+/// descriptor before returning it. It is its own inverse (a test checks), so it also gives,
+/// for each of our bins, VLFeat's.
+pub(crate) const TRANSPOSED_BIN_TARGETS: [u8; DESCRIPTOR_LEN] = {
     let mut targets = [0u8; DESCRIPTOR_LEN];
     let (nb, nt) = (NUM_BINS_XY, NUM_ORIENTATIONS);
     let mut by = 0;
@@ -44,6 +45,25 @@ const TRANSPOSED_BIN_TARGETS: [u8; DESCRIPTOR_LEN] = {
     }
     targets
 };
+
+/// Our bins in the order VLFeat sums them: 0, 1, 2, ... for the C API; for `vl_phow`
+/// (VLFeat on the transposed image), our index of VLFeat's bin 0, 1, 2, ...
+#[inline(always)]
+fn vlfeat_bin_order(reference: DsiftReference) -> &'static [u8; DESCRIPTOR_LEN] {
+    const IDENTITY: [u8; DESCRIPTOR_LEN] = {
+        let mut v = [0u8; DESCRIPTOR_LEN];
+        let mut i = 0;
+        while i < DESCRIPTOR_LEN {
+            v[i] = i as u8;
+            i += 1;
+        }
+        v
+    };
+    match reference {
+        DsiftReference::VlPhow => &TRANSPOSED_BIN_TARGETS,
+        DsiftReference::CApi => &IDENTITY,
+    }
+}
 
 /// `_vl_dsift_get_bin_window_mean`: the mean of the Gaussian window over bin `bin_index`.
 fn bin_window_mean(bin_size: usize, bin_index: usize, window_size: f64) -> f32 {
@@ -107,23 +127,21 @@ pub(crate) fn finish(
 /// One block of `LANES` descriptors, `values[bin * LANES + lane]`.
 pub(crate) struct Block {
     pub values: Vec<f32>,
-    /// Where the finished values are written before they become `values`.
-    scratch: Vec<f32>,
 }
 
 impl Block {
     pub fn new() -> Block {
-        Block { values: vec![0.0f32; DESCRIPTOR_LEN * LANES], scratch: vec![0.0f32; DESCRIPTOR_LEN * LANES] }
+        Block { values: vec![0.0f32; DESCRIPTOR_LEN * LANES] }
     }
 
-    /// Fills the block with frames `f0 .. f0 + lanes` (`fill` as in [`finish`], bins in
-    /// VLFeat's order for the image it worked on; the other lanes are zero) and finishes
-    /// them. Each lane goes through VLFeat's steps in VLFeat's order (mass, L2 normalisation,
-    /// clamp, L2 normalisation, quantisation), its sums running over VLFeat's bin order; the
-    /// last of these sweeps writes each bin to its place in our order (for
-    /// [`DsiftReference::VlPhow`], [`TRANSPOSED_BIN_TARGETS`]); RootSIFT then sums in our
-    /// order. Steps that read the values once are fused into one sweep over the block, which
-    /// changes no operation and no sum order. Returns the lanes' contrast (mass).
+    /// Fills the block with frames `f0 .. f0 + lanes` (`fill` as in [`finish`], bins in our
+    /// order; the other lanes are zero) and finishes them. Each lane goes through VLFeat's
+    /// steps in VLFeat's order (mass, L2 normalisation, clamp, L2 normalisation,
+    /// quantisation, then RootSIFT), the sums of the raw and the clamped histogram running
+    /// over the bins in VLFeat's order ([`vlfeat_bin_order`]); RootSIFT's L1 mass, not
+    /// VLFeat's, sums in ours. Steps that read the values once are fused into one sweep over
+    /// the block, which changes no operation and no sum order. Returns the lanes' contrast
+    /// (mass).
     #[inline(always)]
     pub fn compute(
         &mut self,
@@ -132,10 +150,7 @@ impl Block {
         cfg: &DsiftConfig,
         fill: &mut impl FnMut(usize, usize, &mut [f32]),
     ) -> [f32; LANES] {
-        let targets = match cfg.reference {
-            DsiftReference::VlPhow => Some(&TRANSPOSED_BIN_TARGETS),
-            DsiftReference::CApi => None,
-        };
+        let order = vlfeat_bin_order(cfg.reference);
         let blk = &mut self.values[..];
         if lanes < LANES {
             blk.fill(0.0);
@@ -148,7 +163,8 @@ impl Block {
         // Mass and squared norm of the raw histogram.
         let mut mass = [0.0f32; LANES];
         let mut norm = [0.0f32; LANES];
-        for row in blk.chunks_exact(LANES) {
+        for &bin in order {
+            let row = &blk[bin as usize * LANES..][..LANES];
             for l in 0..LANES {
                 mass[l] += row[l];
                 norm[l] += row[l] * row[l];
@@ -160,7 +176,8 @@ impl Block {
         // `_vl_dsift_normalize_histogram`, the clamp, and the squared norm of the result.
         let div = norm.map(l2_divisor);
         let mut norm = [0.0f32; LANES];
-        for row in blk.chunks_exact_mut(LANES) {
+        for &bin in order {
+            let row = &mut blk[bin as usize * LANES..][..LANES];
             for l in 0..LANES {
                 let v = row[l] / div[l];
                 // A select written unconditionally (a conditional store becomes a slow
@@ -170,20 +187,15 @@ impl Block {
                 norm[l] += v * v;
             }
         }
-        // Second normalisation, uint8 conversion and contrast zeroing, each bin written to
-        // its place in our order.
+        // Second normalisation, uint8 conversion, contrast zeroing, and the L1 mass
+        // RootSIFT divides by.
         let div = norm.map(l2_divisor);
         let mut keep = [false; LANES];
         for l in 0..lanes {
             keep[l] = (mass[l] as f64) >= cfg.contrast_threshold;
         }
-        let out = &mut self.scratch[..];
-        for (bin, row) in blk.chunks_exact(LANES).enumerate() {
-            let to = match targets {
-                Some(t) => t[bin] as usize,
-                None => bin,
-            };
-            let dst = &mut out[to * LANES..(to + 1) * LANES];
+        let mut l1 = [0.0f32; LANES];
+        for row in blk.chunks_exact_mut(LANES) {
             for l in 0..LANES {
                 let x = U8_SCALE * (row[l] / div[l]);
                 let x = if x < U8_MAX { x } else { U8_MAX };
@@ -197,19 +209,11 @@ impl Block {
                     0.0
                 };
                 let x = if keep[l] { x } else { 0.0 };
-                dst[l] = x;
+                row[l] = x;
+                l1[l] += x.abs();
             }
         }
-        std::mem::swap(&mut self.values, &mut self.scratch);
-        let blk = &mut self.values[..];
         if cfg.root_sift {
-            // The L1 mass RootSIFT divides by, summed in our bin order.
-            let mut l1 = [0.0f32; LANES];
-            for row in blk.chunks_exact(LANES) {
-                for l in 0..LANES {
-                    l1[l] += row[l].abs();
-                }
-            }
             // x / (l1 + eps) as a product with the reciprocal: RootSIFT is not part of the
             // VLFeat-exact pipeline, and the divide would be the costliest step here.
             let s = l1.map(|v| 1.0 / (v + cfg.root_sift_eps));

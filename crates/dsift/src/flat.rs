@@ -101,26 +101,12 @@ pub(crate) struct Sampled {
     pub n_cols: usize,
 }
 
-impl Sampled {
-    /// The same samples for the transposed image: each orientation plane transposed, rows
-    /// becoming columns.
-    pub(crate) fn transposed(&self) -> Sampled {
-        let (nr, nc) = (self.n_rows, self.n_cols);
-        let plane = nr * nc;
-        let mut values = vec![0.0f32; self.values.len()];
-        for (src, dst) in self.values.chunks_exact(plane).zip(values.chunks_exact_mut(plane)) {
-            for (r, row) in src.chunks_exact(nc).enumerate() {
-                for (c, &v) in row.iter().enumerate() {
-                    dst[c * nr + r] = v;
-                }
-            }
-        }
-        Sampled { values, n_rows: nc, n_cols: nr }
-    }
-}
-
 /// Triangular filtering (half-width `bin_size`) of the 8 orientation planes along columns
 /// then rows, sampled at `rows` x `cols` (sorted, unique, inside the image).
+///
+/// With `transpose_output` the result describes the transposed image (`values[(t * n_rows +
+/// ci) * n_cols + ri]`, `n_rows = cols.len()`), for a `grads` of the transposed image: the
+/// samples land in the original image's rows and columns at no extra cost.
 #[inline(always)]
 pub(crate) fn flat_binning(
     grads: &OrientedGradients,
@@ -129,6 +115,7 @@ pub(crate) fn flat_binning(
     bin_size: usize,
     rows: &[usize],
     cols: &[usize],
+    transpose_output: bool,
 ) -> Sampled {
     let d = bin_size;
     let n_rows = rows.len();
@@ -202,15 +189,25 @@ pub(crate) fn flat_binning(
             |x, scale, hi, lo| {
                 let ci = col_index[x];
                 for (g, (h8, l8)) in hi.chunks_exact(NT).zip(lo.chunks_exact(NT)).enumerate() {
+                    let ri = r0 + g;
                     for t in 0..NT {
-                        values[(t * n_rows + r0 + g) * n_cols + ci] = scale * (h8[t] - l8[t]);
+                        let at = if transpose_output {
+                            (t * n_cols + ci) * n_rows + ri
+                        } else {
+                            (t * n_rows + ri) * n_cols + ci
+                        };
+                        values[at] = scale * (h8[t] - l8[t]);
                     }
                 }
             },
         );
         r0 = r1;
     }
-    Sampled { values, n_rows, n_cols }
+    if transpose_output {
+        Sampled { values, n_rows: n_cols, n_cols: n_rows }
+    } else {
+        Sampled { values, n_rows, n_cols }
+    }
 }
 
 #[cfg(test)]

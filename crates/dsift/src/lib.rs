@@ -469,7 +469,8 @@ enum BinnedKind {
     /// rows and columns, whichever image VLFeat worked on; the planes are in VLFeat's
     /// orientation order).
     Flat { sampled: flat::Sampled, row_of: Vec<usize>, col_of: Vec<usize>, weights: [f32; 16] },
-    /// Gaussian window: the raw descriptors, one after the other, in VLFeat's frame order.
+    /// Gaussian window: the raw descriptors, one after the other, in VLFeat's frame and bin
+    /// order.
     Gauss { raw: Vec<f32> },
 }
 
@@ -506,12 +507,9 @@ impl Binned {
         let kind = if cfg.fast {
             let rows = sample_positions(vnum_y, cfg);
             let cols = sample_positions(vnum_x, cfg);
-            let mut sampled = flat::flat_binning(&grads, vw, vh, bs, &rows, &cols);
-            if transposed {
-                // Back to image rows and columns, so neighbouring frames of a grid row read
-                // neighbouring values.
-                sampled = sampled.transposed();
-            }
+            // Written in the image's rows and columns, so neighbouring frames of a grid row
+            // read neighbouring values.
+            let sampled = flat::flat_binning(&grads, vw, vh, bs, &rows, &cols, transposed);
             let row_of = index_of(&sample_positions(num_y, cfg), height);
             let col_of = index_of(&sample_positions(num_x, cfg), width);
             let weights = descriptor::flat_window_weights(bs, cfg.window_size);
@@ -525,17 +523,20 @@ impl Binned {
     }
 
     /// Writes the raw values of frames `f0 .. f0 + lanes` (our row-major frame order) as
-    /// `blk[bin * LANES + lane]`, with `bin` in VLFeat's order for the image it worked on:
-    /// `(biny * 4 + binx) * 8 + t`, or for the transposed image `(binx * 4 + biny) * 8 + t`,
-    /// `t` always VLFeat's orientation. [`descriptor::Block::compute`] normalises in that
-    /// order and then puts the bins in ours.
+    /// `blk[bin * LANES + lane]`, `bin` in our order `(biny * 4 + binx) * 8 + t`. For the
+    /// transposed image VLFeat's bin of ours is [`descriptor::TRANSPOSED_BIN_TARGETS`]: its
+    /// spatial bins swapped (which only picks the window weight) and its orientation plane
+    /// `(2 - t) mod 8`.
     #[inline(always)]
     fn fill(&self, f0: usize, lanes: usize, blk: &mut [f32]) {
         const L: usize = descriptor::LANES;
+        const NT: usize = NUM_ORIENTATIONS;
         let (num_x, num_y, step, bs) = (self.grid.num_x, self.grid.num_y, self.grid.step, self.bin_size);
         let transposed = self.transposed;
+        // VLFeat's spatial bin and orientation plane for ours.
         let vl_bin =
             |biny: usize, binx: usize| if transposed { binx * NUM_BINS_XY + biny } else { biny * NUM_BINS_XY + binx };
+        let vl_plane = |t: usize| if transposed { (NT / 4 + NT - t) % NT } else { t };
         match &self.kind {
             BinnedKind::Flat { sampled, row_of, col_of, weights } => {
                 let (nr, nc) = (sampled.n_rows, sampled.n_cols);
@@ -552,13 +553,13 @@ impl Binned {
                     });
                 for biny in 0..NUM_BINS_XY {
                     for binx in 0..NUM_BINS_XY {
-                        let sb = vl_bin(biny, binx);
-                        let w = weights[sb];
+                        let sb = biny * NUM_BINS_XY + binx;
+                        let w = weights[vl_bin(biny, binx)];
                         if contiguous {
                             let ri = row_of[j0 * step + biny * bs];
                             let ci = col_of[i0 * step + binx * bs];
                             for t in 0..NUM_ORIENTATIONS {
-                                let src = &values[(t * nr + ri) * nc + ci..][..L];
+                                let src = &values[(vl_plane(t) * nr + ri) * nc + ci..][..L];
                                 let dst = &mut blk[(sb * NUM_ORIENTATIONS + t) * L..][..L];
                                 for (d, &v) in dst.iter_mut().zip(src) {
                                     *d = w * v;
@@ -570,7 +571,8 @@ impl Binned {
                                 let ri = row_of[j * step + biny * bs];
                                 let ci = col_of[i * step + binx * bs];
                                 for t in 0..NUM_ORIENTATIONS {
-                                    blk[(sb * NUM_ORIENTATIONS + t) * L + l] = w * values[(t * nr + ri) * nc + ci];
+                                    blk[(sb * NUM_ORIENTATIONS + t) * L + l] =
+                                        w * values[(vl_plane(t) * nr + ri) * nc + ci];
                                 }
                             }
                         }
@@ -582,8 +584,14 @@ impl Binned {
                     let (i, j) = ((f0 + l) % num_x, (f0 + l) / num_x);
                     let k = if transposed { i * num_y + j } else { j * num_x + i };
                     let src = &raw[k * DESCRIPTOR_LEN..(k + 1) * DESCRIPTOR_LEN];
-                    for (b, &v) in src.iter().enumerate() {
-                        blk[b * L + l] = v;
+                    if transposed {
+                        for (b, &v) in src.iter().enumerate() {
+                            blk[descriptor::TRANSPOSED_BIN_TARGETS[b] as usize * L + l] = v;
+                        }
+                    } else {
+                        for (b, &v) in src.iter().enumerate() {
+                            blk[b * L + l] = v;
+                        }
                     }
                 }
             }
@@ -781,16 +789,29 @@ fn sample_positions(num_frames: usize, cfg: &DsiftConfig) -> Vec<usize> {
 }
 
 /// The `height x width` row-major transpose of the `width x height` row-major image `img`.
+#[inline(always)]
 fn transpose(img: &[f32], width: usize, height: usize) -> Vec<f32> {
-    const TILE: usize = 32;
+    // 8 x 8 tiles through a local array (register shuffles), then the ragged edges.
+    const T: usize = 8;
     let mut out = vec![0.0f32; width * height];
-    for y0 in (0..height).step_by(TILE) {
-        for x0 in (0..width).step_by(TILE) {
-            for y in y0..(y0 + TILE).min(height) {
-                for x in x0..(x0 + TILE).min(width) {
-                    out[x * height + y] = img[y * width + x];
+    let (w8, h8) = (width / T * T, height / T * T);
+    for y0 in (0..h8).step_by(T) {
+        for x0 in (0..w8).step_by(T) {
+            let mut tile = [[0.0f32; T]; T];
+            for (r, row) in img[y0 * width..].chunks_exact(width).take(T).enumerate() {
+                for (c, &v) in row[x0..x0 + T].iter().enumerate() {
+                    tile[c][r] = v;
                 }
             }
+            for (c, col) in tile.iter().enumerate() {
+                out[(x0 + c) * height + y0..][..T].copy_from_slice(col);
+            }
+        }
+    }
+    for y in 0..height {
+        let from = if y < h8 { w8 } else { 0 };
+        for x in from..width {
+            out[x * height + y] = img[y * width + x];
         }
     }
     out

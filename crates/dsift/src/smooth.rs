@@ -64,18 +64,19 @@ pub(crate) fn mex_taps(sigma: f64) -> Vec<f32> {
 pub(crate) fn smooth(img: &[f32], width: usize, height: usize, taps: &[f32]) -> Vec<f32> {
     let half = taps.len() / 2;
     let n_taps = taps.len();
+    // Output = sum over j of input(position - half + j) * coef[j], j in increasing order.
+    let coef: Vec<f32> = taps.iter().rev().copied().collect();
+    let mut rows: Vec<&[f32]> = Vec::with_capacity(n_taps);
 
-    // Pass 1: along columns. out(y) = sum_j img(clamp(y - half + j)) * taps[n - 1 - j].
+    // Pass 1: along columns, clamping the row index (padding by continuity).
     let mut tmp = vec![0.0f32; width * height];
     for (y, acc) in tmp.chunks_exact_mut(width).enumerate() {
-        for j in 0..n_taps {
+        rows.clear();
+        rows.extend((0..n_taps).map(|j| {
             let r = (y + j).saturating_sub(half).min(height - 1);
-            let c = taps[n_taps - 1 - j];
-            let src = &img[r * width..(r + 1) * width];
-            for (a, &v) in acc.iter_mut().zip(src) {
-                *a += v * c;
-            }
-        }
+            &img[r * width..(r + 1) * width]
+        }));
+        weighted_sum(acc, &rows, &coef);
     }
 
     // Pass 2: along rows, on a copy of each row padded by continuity.
@@ -85,14 +86,64 @@ pub(crate) fn smooth(img: &[f32], width: usize, height: usize, taps: &[f32]) -> 
         padded[..half].fill(row[0]);
         padded[half..half + width].copy_from_slice(row);
         padded[half + width..].fill(row[width - 1]);
-        for j in 0..n_taps {
-            let c = taps[n_taps - 1 - j];
-            for (a, &v) in acc.iter_mut().zip(&padded[j..j + width]) {
-                *a += v * c;
-            }
-        }
+        sliding_weighted_sum(acc, &padded, &coef);
     }
     out
+}
+
+/// Outputs computed together, kept in registers across all taps.
+const CHUNK: usize = 32;
+
+/// `acc[x] = ((0 + rows[0][x] c[0]) + rows[1][x] c[1]) + ...`, the taps added one by one in
+/// order, as VLFeat accumulates each output; `CHUNK` outputs at a time, so the partial sums
+/// stay in registers instead of going through memory once per tap.
+#[inline(always)]
+fn weighted_sum(acc: &mut [f32], rows: &[&[f32]], coef: &[f32]) {
+    let n = acc.len();
+    let mut x = 0;
+    while x + CHUNK <= n {
+        let mut a = [0.0f32; CHUNK];
+        for (row, &c) in rows.iter().zip(coef) {
+            let src = &row[x..x + CHUNK];
+            for l in 0..CHUNK {
+                a[l] += src[l] * c;
+            }
+        }
+        acc[x..x + CHUNK].copy_from_slice(&a);
+        x += CHUNK;
+    }
+    for (i, a) in acc.iter_mut().enumerate().skip(x) {
+        let mut v = 0.0f32;
+        for (row, &c) in rows.iter().zip(coef) {
+            v += row[i] * c;
+        }
+        *a = v;
+    }
+}
+
+/// [`weighted_sum`] with `rows[j] = &padded[j..]`: `acc[x] = sum_j padded[x + j] c[j]`.
+#[inline(always)]
+fn sliding_weighted_sum(acc: &mut [f32], padded: &[f32], coef: &[f32]) {
+    let n = acc.len();
+    let mut x = 0;
+    while x + CHUNK <= n {
+        let mut a = [0.0f32; CHUNK];
+        for (j, &c) in coef.iter().enumerate() {
+            let src = &padded[x + j..x + j + CHUNK];
+            for l in 0..CHUNK {
+                a[l] += src[l] * c;
+            }
+        }
+        acc[x..x + CHUNK].copy_from_slice(&a);
+        x += CHUNK;
+    }
+    for (i, a) in acc.iter_mut().enumerate().skip(x) {
+        let mut v = 0.0f32;
+        for (j, &c) in coef.iter().enumerate() {
+            v += padded[i + j] * c;
+        }
+        *a = v;
+    }
 }
 
 #[cfg(test)]
