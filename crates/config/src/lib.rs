@@ -148,36 +148,120 @@ impl PipelineConfig {
     /// Parses config text; `path` is used in messages.
     pub fn parse(text: &str, path: &Path) -> Result<PipelineConfig, ConfigError> {
         let cfg: PipelineConfig = toml::from_str(text).map_err(|e| parse_error(text, path, &e))?;
-        cfg.validate().map_err(|message| ConfigError::Invalid { path: path.to_path_buf(), message })?;
+        // Parsed once more with spans, to place the errors below at their line and column.
+        let doc = toml::de::DeTable::parse(text).map_err(|e| parse_error(text, path, &e))?;
+        check_finite(text, path, doc.get_ref(), &mut Vec::new())?;
+        cfg.check().map_err(|bad| locate(text, path, doc.get_ref(), bad))?;
         Ok(cfg)
     }
 
-    /// Cross-field checks the types cannot express.
+    /// Cross-field and range checks the types cannot express; the message starts with the
+    /// section (`[normals] window_size: …`).
     pub fn validate(&self) -> Result<(), String> {
+        self.check().map_err(|b| match &b.key {
+            Some(k) => format!("[{}] {k}: {}", b.section, b.message),
+            None => format!("[{}] {}", b.section, b.message),
+        })
+    }
+
+    fn check(&self) -> Result<(), BadValue> {
+        let bad = |section: &str, key: &str, message: String| BadValue {
+            section: section.to_string(),
+            key: (!key.is_empty()).then(|| key.to_string()),
+            message,
+        };
         if !self.synth.contains_key(&self.dataset.preset) {
-            return Err(format!(
-                "[dataset] preset = \"{}\" names no [synth.{}] table (have: {})",
-                self.dataset.preset,
-                self.dataset.preset,
-                self.synth.keys().cloned().collect::<Vec<_>>().join(", ")
+            return Err(bad(
+                "dataset",
+                "preset",
+                format!(
+                    "\"{}\" names no [synth.{}] table (have: {})",
+                    self.dataset.preset,
+                    self.dataset.preset,
+                    self.synth.keys().cloned().collect::<Vec<_>>().join(", ")
+                ),
             ));
         }
         if !self.render.single_scan && !self.render.scan_graph {
-            return Err("[render] enables neither single_scan nor scan_graph".into());
+            return Err(bad("render", "scan_graph", "neither single_scan nor scan_graph is enabled".into()));
         }
         if self.eval.thresholds.is_empty() {
-            return Err("[eval] thresholds is empty".into());
+            return Err(bad("eval", "thresholds", "is empty".into()));
         }
         if let Some((m, d)) =
             self.eval.thresholds.iter().find(|(m, d)| !(m.is_finite() && d.is_finite() && *m > 0.0 && *d > 0.0))
         {
-            return Err(format!("[eval] threshold ({m}, {d}) must be positive"));
+            return Err(bad("eval", "thresholds", format!("({m}, {d}) must be positive")));
         }
-        self.features.validate().map_err(|e| format!("[features] {e}"))?;
-        self.normals.validate().map_err(|e| format!("[normals] {e}"))?;
-        self.render.renderer.validate().map_err(|e| format!("[render] {e}"))?;
-        self.scangraph.validate().map_err(|e| format!("[scangraph] {e}"))?;
-        self.trainpv.train.validate().map_err(|e| format!("[trainpv.train] {e}"))?;
+        for (key, v) in [
+            ("curve_max_rotation_deg", self.eval.curve_max_rotation_deg),
+            ("curve_max_distance_m", self.eval.curve_max_distance_m),
+        ] {
+            if v.is_nan() || v <= 0.0 {
+                return Err(bad("eval", key, format!("must be positive, got {v}")));
+            }
+        }
+        let methods = table_methods(self.render.single_scan, self.render.scan_graph, self.trainpv.enabled);
+        for m in &self.eval.oracle {
+            if !methods.contains(m) {
+                return Err(bad(
+                    "eval",
+                    "oracle",
+                    format!("\"{m}\" is not a method of the table (methods: {})", methods.join(", ")),
+                ));
+            }
+        }
+        if self.eval.oracle.is_empty() {
+            return Err(bad("eval", "oracle", "is empty".into()));
+        }
+        if !methods.contains(&self.eval.submission_method) && self.eval.submission_method != "Oracle" {
+            return Err(bad(
+                "eval",
+                "submission_method",
+                format!(
+                    "\"{}\" is not a method of the table (methods: {})",
+                    self.eval.submission_method,
+                    methods.join(", ")
+                ),
+            ));
+        }
+        for (key, v) in [
+            ("random_max_translation_m", self.trainpv.random_max_translation_m),
+            ("random_max_rotation_deg", self.trainpv.random_max_rotation_deg),
+        ] {
+            if v.is_nan() || v < 0.0 {
+                return Err(bad("trainpv", key, format!("must be non-negative, got {v}")));
+            }
+        }
+        if self.trainpv.train.epochs == 0 {
+            return Err(bad("trainpv.train", "epochs", "must be at least 1".into()));
+        }
+        if self.normals.window_size > MAX_NORMALS_WINDOW {
+            return Err(bad(
+                "normals",
+                "window_size",
+                format!(
+                    "must be at most {MAX_NORMALS_WINDOW} (the plane fit costs window_size² per point), got {}",
+                    self.normals.window_size
+                ),
+            ));
+        }
+        if self.score.min_descriptor_distance.is_nan() || self.score.min_descriptor_distance <= 0.0 {
+            return Err(bad("score", "min_descriptor_distance", "must be positive".into()));
+        }
+        if !(0.0..=1.0).contains(&self.score.pnv_weight_without_normals) {
+            return Err(bad("score", "pnv_weight_without_normals", "must be in [0, 1]".into()));
+        }
+        let from_lib = |section: &str, e: String| {
+            let mut b = bad(section, "", e);
+            b.key = None;
+            b
+        };
+        self.features.validate().map_err(|e| from_lib("features", e.to_string()))?;
+        self.normals.validate().map_err(|e| from_lib("normals", e.to_string()))?;
+        self.render.renderer.validate().map_err(|e| from_lib("render.renderer", e.to_string()))?;
+        self.scangraph.validate().map_err(|e| from_lib("scangraph", e.to_string()))?;
+        self.trainpv.train.validate().map_err(|e| from_lib("trainpv.train", e.to_string()))?;
         Ok(())
     }
 
@@ -187,6 +271,170 @@ impl PipelineConfig {
             format!("no preset '{name}' (have: {})", self.synth.keys().cloned().collect::<Vec<_>>().join(", "))
         })
     }
+}
+
+/// Largest `[normals] window_size`: the plane fit costs window_size² per scan point (1001 ran
+/// for minutes on the tiny preset); InLoc uses 5.
+pub const MAX_NORMALS_WINDOW: usize = 31;
+
+/// The hand-crafted verification methods of Table 1 (each in single and graph mode).
+pub const HAND_METHODS: [&str; 7] = ["DensePV", "PSC", "DensePV+S", "DenseNV", "DenseNV+S", "DensePNV", "DensePNV+S"];
+/// The localiser's own ranking.
+pub const DENSE_PE: &str = "DensePE";
+/// The trained methods (single-scan renders only).
+pub const TRAINED_METHODS: [&str; 2] = ["TrainPV (random)", "TrainPV (DPE)"];
+
+/// Method ids (`Method@mode`, and `DensePE`) of the table with these render modes.
+pub fn table_methods(single: bool, graph: bool, trained: bool) -> Vec<String> {
+    let mut out = vec![DENSE_PE.to_string()];
+    for (on, mode) in [(single, "single"), (graph, "graph")] {
+        if on {
+            out.extend(HAND_METHODS.iter().map(|m| format!("{m}@{mode}")));
+        }
+    }
+    if trained && single {
+        out.extend(TRAINED_METHODS.iter().map(|m| format!("{m}@single")));
+    }
+    out
+}
+
+/// A value out of range: its section (dotted table path), key if known, and why.
+#[derive(Debug)]
+struct BadValue {
+    section: String,
+    key: Option<String>,
+    message: String,
+}
+
+/// 1-based line and column of a byte offset.
+fn line_col(text: &str, at: usize) -> (usize, usize) {
+    let before = &text[..at.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+    (line, column)
+}
+
+/// Rejects NaN and ±inf anywhere (they canonicalise to `null` in fingerprints, and no field has
+/// a use for them), naming the line and column of the value.
+fn check_finite(
+    text: &str,
+    path: &Path,
+    table: &toml::de::DeTable<'_>,
+    at: &mut Vec<String>,
+) -> Result<(), ConfigError> {
+    fn value(
+        text: &str,
+        path: &Path,
+        v: &toml::Spanned<toml::de::DeValue<'_>>,
+        at: &mut Vec<String>,
+    ) -> Result<(), ConfigError> {
+        match v.get_ref() {
+            toml::de::DeValue::Float(f) => {
+                let x: f64 = f.as_str().replace('_', "").parse().unwrap_or(f64::NAN);
+                if !x.is_finite() {
+                    let (line, column) = line_col(text, v.span().start);
+                    let key = at.last().cloned().unwrap_or_default();
+                    let section =
+                        if at.len() > 1 { format!("[{}] ", at[..at.len() - 1].join(".")) } else { String::new() };
+                    return Err(ConfigError::Parse {
+                        path: path.to_path_buf(),
+                        line,
+                        column,
+                        section,
+                        message: format!(
+                            "{key}: {} is not a finite number (NaN and infinities are not allowed)",
+                            f.as_str()
+                        ),
+                    });
+                }
+            }
+            toml::de::DeValue::Array(a) => {
+                for x in a.iter() {
+                    value(text, path, x, at)?;
+                }
+            }
+            toml::de::DeValue::Table(t) => check_finite(text, path, t, at)?,
+            _ => {}
+        }
+        Ok(())
+    }
+    for (k, v) in table.iter() {
+        at.push(k.get_ref().to_string());
+        value(text, path, v, at)?;
+        at.pop();
+    }
+    Ok(())
+}
+
+/// Places a range error at its key's value (or its section's header, or the file), and removes
+/// the section and key the library's message repeats.
+fn locate(text: &str, path: &Path, doc: &toml::de::DeTable<'_>, bad: BadValue) -> ConfigError {
+    let parts: Vec<&str> = bad.section.split('.').collect();
+    let mut table = Some(doc);
+    let mut header_span = None;
+    for p in &parts {
+        let Some(t) = table else { break };
+        match t.get(*p) {
+            Some(v) => {
+                header_span = Some(v.span());
+                table = v.get_ref().as_table();
+            }
+            None => table = None,
+        }
+    }
+    let mut key = bad.key.clone();
+    let mut message = bad.message.clone();
+    if key.is_none() {
+        // A library's message: find the first key of the section it names.
+        if let Some(t) = table {
+            let mut best: Option<(usize, String)> = None;
+            for (k, _) in t.iter() {
+                let k = k.get_ref().to_string();
+                if let Some(i) = find_word(&message, &k) {
+                    if best.as_ref().is_none_or(|(j, bk)| i < *j || (i == *j && k.len() > bk.len())) {
+                        best = Some((i, k));
+                    }
+                }
+            }
+            if let Some((i, k)) = best {
+                message = message[i + k.len()..].trim_start_matches([':', ' ']).to_string();
+                key = Some(k);
+            }
+        }
+    }
+    let span = key.as_ref().and_then(|k| table.and_then(|t| t.get(k.as_str())).map(|v| v.span())).or(header_span);
+    let section = format!("[{}] ", bad.section);
+    let message = match &key {
+        Some(k) => format!("{k}: {message}"),
+        None => strip_prefixes(&message),
+    };
+    match span {
+        Some(span) => {
+            let (line, column) = line_col(text, span.start);
+            ConfigError::Parse { path: path.to_path_buf(), line, column, section, message }
+        }
+        None => ConfigError::Invalid { path: path.to_path_buf(), message: format!("{section}{message}") },
+    }
+}
+
+/// Position of `word` in `s` as a whole word (not inside a longer identifier).
+fn find_word(s: &str, word: &str) -> Option<usize> {
+    let is_ident = |c: char| c.is_ascii_alphanumeric() || c == '_';
+    let mut from = 0;
+    while let Some(i) = s[from..].find(word).map(|i| i + from) {
+        let before = s[..i].chars().next_back();
+        let after = s[i + word.len()..].chars().next();
+        if !before.is_some_and(is_ident) && !after.is_some_and(is_ident) {
+            return Some(i);
+        }
+        from = i + word.len();
+    }
+    None
+}
+
+/// Drops the `bad configuration: normals: `-style prefixes of a library message.
+fn strip_prefixes(m: &str) -> String {
+    m.rsplit(": ").next().unwrap_or(m).to_string()
 }
 
 /// Turns a toml error into `file:line:col: [section] message`, one line.
@@ -200,10 +448,19 @@ fn parse_error(text: &str, path: &Path, e: &toml::de::Error) -> ConfigError {
         }
         None => (0, 0),
     };
+    // The section is the last table header before the error, or none when the error is in a
+    // header itself (an unknown table belongs to the table above it in the file only by
+    // position: it is blamed on itself).
     let section = e
         .span()
         .and_then(|span| {
-            text[..span.start.min(text.len())]
+            let start = span.start.min(text.len());
+            let line_start = text[..start].rfind('\n').map_or(0, |i| i + 1);
+            let line_end = text[start..].find('\n').map_or(text.len(), |i| start + i);
+            if text[line_start..line_end].trim_start().starts_with('[') {
+                return Some(String::new());
+            }
+            text[..start]
                 .lines()
                 .rev()
                 .map(str::trim)

@@ -77,3 +77,65 @@ fn missing_file_and_bad_preset() {
     let msg = PipelineConfig::parse("this is not toml", Path::new("p.toml")).unwrap_err().to_string();
     assert!(msg.starts_with("p.toml:1:"), "{msg}");
 }
+
+/// Line (1-based) of the first line starting with `prefix`.
+fn line_of(text: &str, prefix: &str) -> usize {
+    text.lines().position(|l| l.starts_with(prefix)).unwrap() + 1
+}
+
+#[test]
+fn non_finite_floats_are_refused_at_their_value() {
+    for (key, v) in [
+        ("pnv_weight_without_normals", "nan"),
+        ("min_descriptor_distance", "inf"),
+        ("random_max_translation_m", "-inf"),
+        ("random_max_rotation_deg", "+inf"),
+        ("curve_max_rotation_deg", "-nan"),
+        ("curve_max_distance_m", "inf"),
+        ("max_planarity_ratio", "nan"),
+        ("learning_rate", "inf"),
+    ] {
+        let old = SHIPPED.lines().find(|l| l.starts_with(&format!("{key} = "))).unwrap();
+        let text = SHIPPED.replacen(old, &format!("{key} = {v}"), 1);
+        let msg = PipelineConfig::parse(&text, Path::new("p.toml")).unwrap_err().to_string();
+        let line = line_of(&text, &format!("{key} = "));
+        let col = key.len() + 4;
+        assert!(msg.starts_with(&format!("p.toml:{line}:{col}: [")), "{msg}");
+        assert!(msg.contains(key) && msg.contains("not a finite number"), "{msg}");
+        assert!(!msg.contains('\n'), "{msg}");
+    }
+    // Also inside arrays (thresholds) and presets.
+    let text = SHIPPED.replacen("[0.25, 5.0]", "[0.25, nan]", 1);
+    let msg = PipelineConfig::parse(&text, Path::new("p.toml")).unwrap_err().to_string();
+    assert!(msg.contains("[eval] thresholds") && msg.contains("finite"), "{msg}");
+}
+
+#[test]
+fn range_errors_name_line_column_and_the_section_once() {
+    let text = SHIPPED.replacen("window_size = 5\n", "window_size = 4\n", 1);
+    let msg = PipelineConfig::parse(&text, Path::new("p.toml")).unwrap_err().to_string();
+    let line = line_of(&text, "window_size = 4");
+    assert_eq!(msg, format!("p.toml:{line}:15: [normals] window_size: must be odd and at least 3"));
+    let text = SHIPPED.replacen("window_size = 5\n", "window_size = 1001\n", 1);
+    let msg = PipelineConfig::parse(&text, Path::new("p.toml")).unwrap_err().to_string();
+    assert!(msg.starts_with(&format!("p.toml:{line}:15: [normals] window_size: must be at most")), "{msg}");
+    let text = SHIPPED.replacen("epochs = 10", "epochs = 0", 1);
+    let msg = PipelineConfig::parse(&text, Path::new("p.toml")).unwrap_err().to_string();
+    assert!(msg.starts_with(&format!("p.toml:{}:10: [trainpv.train] epochs:", line_of(&text, "epochs"))), "{msg}");
+    let text = SHIPPED.replacen("\"DensePNV@graph\"]", "\"DensePNV@grpah\"]", 1);
+    let msg = PipelineConfig::parse(&text, Path::new("p.toml")).unwrap_err().to_string();
+    assert!(msg.starts_with(&format!("p.toml:{}:", line_of(&text, "oracle = "))), "{msg}");
+    assert!(msg.contains("[eval] oracle: \"DensePNV@grpah\" is not a method"), "{msg}");
+    let text = SHIPPED.replacen("submission_method = \"DensePV+S@graph\"", "submission_method = \"X\"", 1);
+    let msg = PipelineConfig::parse(&text, Path::new("p.toml")).unwrap_err().to_string();
+    assert!(msg.contains("[eval] submission_method: \"X\""), "{msg}");
+}
+
+#[test]
+fn an_unknown_table_is_blamed_on_itself() {
+    let text = SHIPPED.replacen("[eval]\n", "[evaluation]\nx = 1\n\n[eval]\n", 1);
+    let msg = PipelineConfig::parse(&text, Path::new("p.toml")).unwrap_err().to_string();
+    let line = line_of(&text, "[evaluation]");
+    assert!(msg.starts_with(&format!("p.toml:{line}:")), "{msg}");
+    assert!(msg.contains("evaluation") && !msg.contains("[trainpv"), "{msg}");
+}
