@@ -11,6 +11,9 @@ use std::time::Instant;
 #[path = "../benches/support/vlfeat_ffi.rs"]
 mod vlfeat;
 
+/// A named computation to time.
+type Case = (&'static str, Box<dyn FnMut()>);
+
 fn main() {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/indoor_504x378.pgm");
     let bytes = std::fs::read(path).expect("test image");
@@ -19,7 +22,7 @@ fn main() {
     let runs: usize = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(200);
     let filter = std::env::args().nth(2).unwrap_or_default();
 
-    let mut cases: Vec<(&str, Box<dyn FnMut()>)> = Vec::new();
+    let mut cases: Vec<Case> = Vec::new();
     for (name, cfg) in [
         ("rootsift (default)", DsiftConfig::default()),
         ("vl_phow u8", DsiftConfig::vl_phow()),
