@@ -213,7 +213,8 @@ fn degenerate_inputs_give_no_score_never_nan() {
     let labels = Grid::filled(W, H, 1, WALL);
     let keep = vec![true; W * H];
     let qn = flat_normals([0.0, 0.0, -1.0]);
-    let q = QueryView { width: W, height: H, gray: &photo, normals: Some(&qn), labels: Some(&labels), keep: Some(&keep) };
+    let q =
+        QueryView { width: W, height: H, gray: &photo, normals: Some(&qn), labels: Some(&labels), keep: Some(&keep) };
     let check = |q: &QueryView<'_>, f: &Fixture, what: &str| {
         let s = run(q, &view(f));
         assert!(appearance(&s).iter().all(Option::is_none), "{what}: {s:?}");

@@ -48,11 +48,7 @@ fn read_csv(path: &Path) -> BTreeMap<(String, String), Row> {
             let f: Vec<&str> = l.split(',').collect();
             assert_eq!(f.len(), 7, "{l}");
             let stem = |s: &str| Path::new(s).file_stem().unwrap().to_string_lossy().into_owned();
-            let row = Row {
-                status: f[2].to_string(),
-                score: f[3].parse().ok(),
-                mask_pixels: f[4].parse().ok(),
-            };
+            let row = Row { status: f[2].to_string(), score: f[3].parse().ok(), mask_pixels: f[4].parse().ok() };
             ((stem(f[0]), stem(f[1])), row)
         })
         .collect()
