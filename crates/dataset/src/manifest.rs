@@ -4,7 +4,11 @@ use rp_core::{Intrinsics, Iso3};
 use serde::{Deserialize, Serialize};
 
 pub const FORMAT_NAME: &str = "rightplace-native";
-pub const FORMAT_VERSION: u32 = 1;
+/// Version 2 added `rgb_scale` (a query's `rgb` may be its full-resolution photo); version-1
+/// manifests are still read.
+pub const FORMAT_VERSION: u32 = 2;
+/// Versions [`crate::NativeDataset::open`] reads.
+pub const READABLE_VERSIONS: [u32; 2] = [1, 2];
 pub const MANIFEST_FILE: &str = "dataset.json";
 pub const CANDIDATES_FILE: &str = "candidates.txt";
 
@@ -58,7 +62,11 @@ pub struct QueryEntry {
     pub split: String,
     pub intrinsics: Intrinsics,
     pub camera_from_world: Option<PoseJson>,
+    /// The photo; with `rgb_scale`, a full-resolution photo whose `imresize(·, rgb_scale)`
+    /// (rp_synth::imresize) is the working image of `intrinsics`' size.
     pub rgb: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rgb_scale: Option<f64>,
     pub labels: Option<String>,
     pub normals: Option<String>,
 }

@@ -43,9 +43,9 @@ impl NativeDataset {
         if manifest.format != FORMAT_NAME {
             return Err(fmt(format!("format is {:?}, expected {FORMAT_NAME:?}", manifest.format)));
         }
-        if manifest.version != FORMAT_VERSION {
+        if !READABLE_VERSIONS.contains(&manifest.version) {
             return Err(fmt(format!(
-                "format version {} is not supported (expected {FORMAT_VERSION})",
+                "format version {} is not supported (expected one of {READABLE_VERSIONS:?})",
                 manifest.version
             )));
         }
@@ -90,6 +90,11 @@ impl NativeDataset {
                 pose(&q.name, p)?;
             }
             intr(&q.name, &q.intrinsics)?;
+            if let Some(s) = q.rgb_scale
+                && !(s.is_finite() && s > 0.0 && s <= 1.0)
+            {
+                return Err(fmt(format!("query {} has rgb_scale {s}, expected a number in (0, 1]", q.name)));
+            }
             for p in [Some(&q.rgb), q.labels.as_ref(), q.normals.as_ref()].into_iter().flatten() {
                 relative(&path, p)?;
             }
@@ -178,12 +183,35 @@ impl NativeDataset {
         })
     }
 
-    /// Loads query `i` (manifest order).
+    /// The full-resolution photo of query `i` and its scale (`rgb_scale`), if it has one.
+    pub fn load_query_photo(&self, i: usize) -> Result<Option<rp_synth::QueryPhoto>> {
+        let e = self.manifest.queries.get(i).ok_or_else(|| self.entry_err("query", i))?;
+        let Some(scale) = e.rgb_scale else { return Ok(None) };
+        let rgb_path = self.root.join(&e.rgb);
+        let full = read_rgb(&rgb_path)?;
+        let (w, h) = rp_synth::imresize::imresize_size(full.width, full.height, scale);
+        if (w, h) != (e.intrinsics.width, e.intrinsics.height) {
+            return Err(DatasetError::Format {
+                path: rgb_path,
+                message: format!(
+                    "photo of {}x{} shrinks by rgb_scale {scale} to {w}x{h}, not the query's {}x{}",
+                    full.width, full.height, e.intrinsics.width, e.intrinsics.height
+                ),
+            });
+        }
+        Ok(Some(rp_synth::QueryPhoto { query: e.name.clone(), rgb: full, scale }))
+    }
+
+    /// Loads query `i` (manifest order); a full-resolution photo (`rgb_scale`) is shrunk by
+    /// `rp_synth::imresize::imresize` to the working image.
     pub fn load_query(&self, i: usize) -> Result<Query> {
         let e = self.manifest.queries.get(i).ok_or_else(|| self.entry_err("query", i))?;
         let (w, h) = (e.intrinsics.width, e.intrinsics.height);
         let rgb_path = self.root.join(&e.rgb);
-        let rgb = read_rgb(&rgb_path)?;
+        let rgb = match self.load_query_photo(i)? {
+            Some(p) => rp_synth::imresize::imresize(&p.rgb, p.scale),
+            None => read_rgb(&rgb_path)?,
+        };
         check_size(&rgb_path, &e.name, w, h, rgb.width, rgb.height)?;
         let labels = match &e.labels {
             Some(p) => {
@@ -252,6 +280,9 @@ impl NativeDataset {
             db_images: (0..self.num_db_images()).map(|i| self.load_db_image(i)).collect::<Result<_>>()?,
             queries: (0..self.num_queries()).map(|i| self.load_query(i)).collect::<Result<_>>()?,
             candidates: self.candidates.clone(),
+            query_photos: (0..self.num_queries())
+                .filter_map(|i| self.load_query_photo(i).transpose())
+                .collect::<Result<_>>()?,
         })
     }
 }

@@ -8,7 +8,7 @@ use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use image::{ImageBuffer, Luma, Rgb};
 use rp_core::Grid;
 use rp_core::dataset::{Candidate, DbImage, Query, Scan};
-use rp_synth::{Dataset, DatasetSink, SinkError};
+use rp_synth::{Dataset, DatasetSink, QueryPhoto, SinkError};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -82,9 +82,35 @@ impl NativeWriter {
         Ok(())
     }
 
-    fn write_query(&mut self, q: &Query) -> Result<()> {
-        let rgb = format!("queries/{}.png", q.name);
-        write_rgb(&self.root.join(&rgb), &q.rgb)?;
+    fn write_query(&mut self, q: &Query, photo: Option<&QueryPhoto>) -> Result<()> {
+        let (rgb, rgb_scale) = match photo {
+            Some(p) => {
+                let (w, h) = rp_synth::imresize::imresize_size(p.rgb.width, p.rgb.height, p.scale);
+                let path = format!("queries/{}.full.png", q.name);
+                if p.query != q.name || (w, h) != (q.intrinsics.width, q.intrinsics.height) {
+                    return Err(DatasetError::Format {
+                        path: self.root.join(&path),
+                        message: format!(
+                            "photo of {} ({}x{} at scale {}) does not shrink to query {}'s {}x{}",
+                            p.query,
+                            p.rgb.width,
+                            p.rgb.height,
+                            p.scale,
+                            q.name,
+                            q.intrinsics.width,
+                            q.intrinsics.height
+                        ),
+                    });
+                }
+                write_rgb(&self.root.join(&path), &p.rgb)?;
+                (path, Some(p.scale))
+            }
+            None => {
+                let path = format!("queries/{}.png", q.name);
+                write_rgb(&self.root.join(&path), &q.rgb)?;
+                (path, None)
+            }
+        };
         let labels = match &q.labels {
             Some(l) => {
                 let p = format!("queries/{}.labels.png", q.name);
@@ -107,6 +133,7 @@ impl NativeWriter {
             intrinsics: q.intrinsics,
             camera_from_world: q.gt_camera_from_world.as_ref().map(PoseJson::from_iso),
             rgb,
+            rgb_scale,
             labels,
             normals,
         });
@@ -196,7 +223,10 @@ impl DatasetSink for NativeWriter {
         Ok(self.write_db(&image)?)
     }
     fn query(&mut self, query: Query) -> std::result::Result<(), SinkError> {
-        Ok(self.write_query(&query)?)
+        Ok(self.write_query(&query, None)?)
+    }
+    fn query_with_photo(&mut self, query: Query, photo: QueryPhoto) -> std::result::Result<(), SinkError> {
+        Ok(self.write_query(&query, Some(&photo))?)
     }
     fn candidates(&mut self, _query: &str, candidates: Vec<Candidate>) -> std::result::Result<(), SinkError> {
         self.candidates.extend(candidates);
@@ -218,7 +248,7 @@ pub fn write_dataset(dataset: &Dataset, dir: &Path) -> Result<()> {
         w.write_db(d)?;
     }
     for q in &dataset.queries {
-        w.write_query(q)?;
+        w.write_query(q, dataset.query_photos.iter().find(|p| p.query == q.name))?;
     }
     w.candidates = dataset.candidates.clone();
     w.finish_files()

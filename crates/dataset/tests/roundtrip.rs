@@ -153,12 +153,12 @@ fn missing_file_is_named() {
 #[test]
 fn truncated_image_and_npy_are_named() {
     let (_d, root) = scratch();
-    let png = root.join("queries/test_0000.png");
+    let png = root.join("queries/test_0000.full.png");
     let bytes = std::fs::read(&png).unwrap();
     std::fs::write(&png, &bytes[..bytes.len() / 2]).unwrap();
     let err = NativeDataset::open(&root).unwrap().validate_all().unwrap_err();
     assert!(matches!(err, DatasetError::Image { .. }), "{err}");
-    assert_names_file(&err, "queries/test_0000.png");
+    assert_names_file(&err, "queries/test_0000.full.png");
     let (_d, root) = scratch();
     let npy = root.join("scans/F1_000.xyz.npy");
     let bytes = std::fs::read(&npy).unwrap();

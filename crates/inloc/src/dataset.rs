@@ -15,6 +15,13 @@ use std::path::{Path, PathBuf};
 
 /// Default candidate files looked for in the root, in this order.
 pub const DEFAULT_CANDIDATE_FILES: [&str; 2] = ["candidates.mat", "candidates.txt"];
+/// InLoc_demo's DensePE shortlist (`ht_top100_densePE_localization.m` saves it, variable
+/// `ImgList`), read when no [`DEFAULT_CANDIDATE_FILES`] exists; the export writes the training
+/// queries' list in [`TRAIN_SHORTLIST`].
+pub const DEFAULT_SHORTLIST: &str = "outputs/densePE_top100_shortlist.mat";
+pub const TRAIN_SHORTLIST: &str = "outputs/train/densePE_top100_shortlist.mat";
+/// Default list of training queries (file names, one a line, `#` comments), relative to the root.
+pub const DEFAULT_TRAIN_LIST: &str = "query/train.txt";
 /// Default ground-truth pose file, relative to the root.
 pub const DEFAULT_POSES_FILE: &str = "query/poses.txt";
 
@@ -110,9 +117,14 @@ fn existing(p: PathBuf) -> Option<PathBuf> {
     p.is_file().then_some(p)
 }
 
-fn is_jpeg(name: &str) -> bool {
+/// A query photo file: `.jpg`, `.jpeg` or `.png`, but not one of the sidecars
+/// (`<stem>.labels.png`, `<stem>.rgb.png`).
+fn is_photo(name: &str) -> bool {
     let l = name.to_ascii_lowercase();
-    l.ends_with(".jpg") || l.ends_with(".jpeg")
+    if l.ends_with(LABELS_SUFFIX) || l.ends_with(LOSSLESS_SUFFIX) {
+        return false;
+    }
+    l.ends_with(".jpg") || l.ends_with(".jpeg") || l.ends_with(".png")
 }
 
 fn stem(file_name: &str) -> &str {
@@ -195,6 +207,9 @@ impl InlocDataset {
                         let (_scene, fid, yaw, pitch) = parse_cutout_file(&file).ok_or_else(|| {
                             layout(&jpg, "cut-out file name is not <scene>_cutout_<id>_<theta>_<phi>.jpg")
                         })?;
+                        if let Some(why) = cutout_angle_range_error(yaw, pitch) {
+                            return Err(layout(&jpg, format!("cut-out name: {why}")));
+                        }
                         if fid != id {
                             return Err(layout(&jpg, format!("cut-out of scan {fid} is in the folder of scan {id}")));
                         }
@@ -231,6 +246,20 @@ impl InlocDataset {
             }
         }
 
+        let train_list = match &opts.train_queries {
+            Some(p) => Some(root.join(p)),
+            None => existing(root.join(DEFAULT_TRAIN_LIST)),
+        };
+        let train_names: BTreeSet<String> = match &train_list {
+            Some(p) => std::fs::read_to_string(p)
+                .map_err(|e| io_err(p, e))?
+                .lines()
+                .map(str::trim)
+                .filter(|l| !l.is_empty() && !l.starts_with('#'))
+                .map(String::from)
+                .collect(),
+            None => BTreeSet::new(),
+        };
         let mut queries = vec![];
         for set in &opts.query_sets {
             let dir = root.join(&set.dir);
@@ -238,7 +267,7 @@ impl InlocDataset {
                 continue;
             }
             for (file, jpg, is_dir) in list_dir(&dir)? {
-                if is_dir || !is_jpeg(&file) {
+                if is_dir || !is_photo(&file) {
                     continue;
                 }
                 let st = stem(&file).to_string();
@@ -254,8 +283,8 @@ impl InlocDataset {
                     lossless: existing(dir.join(format!("{st}{LOSSLESS_SUFFIX}"))),
                     labels: side(LABELS_SUFFIX),
                     normals: side(NORMALS_SUFFIX),
+                    split: if train_names.contains(&file) { Split::Train } else { set.split.split() },
                     file_name: file,
-                    split: set.split.split(),
                     jpg,
                     gt_camera_from_world: None,
                 });
@@ -291,13 +320,18 @@ impl InlocDataset {
             queries,
             candidates: vec![],
         };
-        let cand_path = match &opts.candidates {
-            Some(p) => Some(root.join(p)),
-            None => DEFAULT_CANDIDATE_FILES.iter().map(|f| root.join(f)).find(|p| p.is_file()),
+        let cand_paths: Vec<PathBuf> = match &opts.candidates {
+            Some(p) => vec![root.join(p)],
+            None => match DEFAULT_CANDIDATE_FILES.iter().map(|f| root.join(f)).find(|p| p.is_file()) {
+                Some(p) => vec![p],
+                None => [DEFAULT_SHORTLIST, TRAIN_SHORTLIST].iter().filter_map(|f| existing(root.join(f))).collect(),
+            },
         };
-        if let Some(path) = cand_path {
-            ds.candidates = ds.read_candidates(&path, &query_keys)?;
+        for path in cand_paths {
+            let more = ds.read_candidates(&path, &query_keys)?;
+            ds.candidates.extend(more);
         }
+        ds.candidates.sort_by(|a, b| a.query.cmp(&b.query).then(a.rank.cmp(&b.rank)));
         Ok(ds)
     }
 
@@ -500,28 +534,41 @@ impl InlocDataset {
         })
     }
 
-    /// Loads query `i` (sorted by name), resized by `query_scale` when set.
+    /// Loads query `i` (sorted by name): the photo upright (EXIF orientation applied; the
+    /// lossless `<stem>.rgb.png` instead when present), shrunk by `query_scale` as InLoc's DensePV
+    /// does (`imresize(I, s)`, [`images::imresize_rgb`]) with InLoc's camera: focal length
+    /// `W_full · query_focal_over_width · s`, principal point at the centre of the shrunk image
+    /// (`W/2`, `H/2` in continuous pixel coordinates = `(W−1)/2`, `(H−1)/2` 0-based).
     pub fn load_query(&self, i: usize) -> Result<Query> {
         let e = self.queries.get(i).ok_or_else(|| self.range_err("query", i))?;
-        let (jw, jh) = images::dimensions(&e.jpg)?;
         let rgb = match &e.lossless {
-            Some(p) => sized(p, images::read_rgb(p)?, jw, jh, &e.name)?,
-            None => images::read_rgb(&e.jpg)?,
+            Some(p) => images::read_rgb(p)?,
+            None => images::read_photo(&e.jpg)?.0,
         };
         let (w, h) = (rgb.width, rgb.height);
-        let full = Intrinsics::centered(w, h, w as f64 * self.opts.query_focal_over_width);
-        let (intrinsics, (sw, sh)) = match self.opts.query_scale {
+        let fl = w as f64 * self.opts.query_focal_over_width;
+        let full = Intrinsics::centered(w, h, fl);
+        full.validate()
+            .map_err(|err| layout(&e.jpg, format!("query intrinsics: {err} (check query_focal_over_width)")))?;
+        let (intrinsics, scale) = match self.opts.query_scale {
             Some(s) if s != 1.0 => {
                 if !(s.is_finite() && s > 0.0) {
                     return Err(layout(&e.jpg, format!("query_scale {s} must be positive")));
                 }
-                let k = full.scaled(s);
-                (k, (k.width, k.height))
+                let (sw, sh) = rp_synth::imresize::imresize_size(w, h, s);
+                let k = Intrinsics {
+                    width: sw,
+                    height: sh,
+                    fx: fl * s,
+                    fy: fl * s,
+                    cx: sw as f64 / 2.0 - 0.5,
+                    cy: sh as f64 / 2.0 - 0.5,
+                };
+                (k, Some(s))
             }
-            _ => (full, (w, h)),
+            _ => (full, None),
         };
-        full.validate()
-            .map_err(|err| layout(&e.jpg, format!("query intrinsics: {err} (check query_focal_over_width)")))?;
+        let (sw, sh) = (intrinsics.width, intrinsics.height);
         // Maps may be at full resolution or already at the scaled one.
         let fit = |p: &Path, g_w: usize, g_h: usize| -> Result<bool> {
             if (g_w, g_h) == (w, h) || (g_w, g_h) == (sw, sh) {
@@ -557,7 +604,10 @@ impl InlocDataset {
             }
             None => None,
         };
-        let rgb = images::resize_rgb(&rgb, sw, sh);
+        let rgb = match scale {
+            Some(s) => images::imresize_rgb(&rgb, s),
+            None => rgb,
+        };
         Ok(Query {
             name: e.name.clone(),
             split: e.split,

@@ -16,11 +16,12 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
 
-/// Folder of exported training queries (the test queries go to `query/iphone7`).
-pub const TRAIN_QUERY_DIR: &str = "query/train";
-pub const TEST_QUERY_DIR: &str = "query/iphone7";
-/// Extension of exported query photos, as InLoc's.
-pub const QUERY_EXT: &str = "JPG";
+/// Folder of every exported query photo, training and test (InLoc's DensePV reads only this
+/// folder, `params.data.q.dir`); the training ones are listed in `query/train.txt`.
+pub const QUERY_DIR: &str = "query/iphone7";
+/// Extension of exported query photos: lossless PNG, so that the file InLoc's DensePV reads
+/// decodes to the same pixels under MATLAB/Octave and here.
+pub const QUERY_EXT: &str = "png";
 
 /// What an export wrote.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
@@ -29,6 +30,9 @@ pub struct ExportReport {
     pub db_images: usize,
     pub queries: usize,
     pub candidates: usize,
+    /// Queries written at working size because the native dataset has no full-resolution photo
+    /// of them (read such an export with `query_scale` unset).
+    pub working_size_queries: usize,
 }
 
 /// The InLoc scene prefix of a floor: its name without trailing digits (`DUC1` → `DUC`).
@@ -138,9 +142,12 @@ fn write_text(p: &Path, text: &str) -> Result<()> {
 /// - `database/alignments/<floor>/transformations/<scene>_trans_<id>.txt` (`P_after`, lines 8–11);
 /// - `database/cutouts/<floor>/<id>/<scene>_cutout_<id>_<θ>_<φ>.jpg` + `.jpg.mat` (`XYZcut`,
 ///   lossless `RGBcut`, `Kcut`) + `<stem>.labels.png`;
-/// - `query/iphone7/<name>.JPG` (test) or `query/train/<name>.JPG`, each with `<name>.rgb.png`
-///   (exact pixels), `<name>.labels.png`, `<name>.normals.npy`; `query/poses.txt`;
-/// - `candidates.mat` (ImgList: `queryname` = `<name>.JPG`, `topNname` = cut-out paths).
+/// - `query/iphone7/<name>.png` for every query (the full-resolution photo when the native
+///   dataset has one, else the working image), with `<name>.labels.png`, `<name>.normals.npy`
+///   (working size); `query/train.txt` (training queries), `query/poses.txt`;
+/// - `candidates.mat` (ImgList of every query: `queryname` = `<name>.png`, `topNname` = cut-out
+///   paths) and the same split by split as InLoc_demo names its DensePE output:
+///   `outputs/densePE_top100_shortlist.mat` (test), `outputs/train/densePE_top100_shortlist.mat`.
 ///
 /// Every record is first checked to be representable (scan names `<floor>_<id>`, database
 /// images cut-out poses named by [`db_image_name`], iPhone-7 query intrinsics).
@@ -178,15 +185,24 @@ pub fn export_native_as_inloc(native: &NativeDataset, out: &Path) -> Result<Expo
         report.db_images += 1;
     }
     let mut poses = String::from("# ground-truth query poses: name qw qx qy qz tx ty tz (camera_from_world)\n");
+    let mut train = String::from("# training queries (rightplace's split; InLoc_demo does not read this file)\n");
+    let mut split_of = BTreeMap::new();
     for i in 0..native.num_queries() {
         let q = native.load_query(i)?;
-        let dir = out.join(match q.split {
-            Split::Test => TEST_QUERY_DIR,
-            Split::Train => TRAIN_QUERY_DIR,
-        });
+        let dir = out.join(QUERY_DIR);
         mkdir(&dir)?;
-        images::write_jpeg(&dir.join(format!("{}.{QUERY_EXT}", q.name)), &q.rgb)?;
-        images::write_png_rgb(&dir.join(format!("{}{LOSSLESS_SUFFIX}", q.name)), &q.rgb)?;
+        let file = format!("{}.{QUERY_EXT}", q.name);
+        match native.load_query_photo(i)? {
+            Some(photo) => images::write_png_rgb(&dir.join(&file), &photo.rgb)?,
+            None => {
+                images::write_png_rgb(&dir.join(&file), &q.rgb)?;
+                report.working_size_queries += 1;
+            }
+        }
+        if q.split == Split::Train {
+            let _ = writeln!(train, "{file}");
+        }
+        split_of.insert(file, q.split);
         if let Some(l) = &q.labels {
             images::write_png_labels(&dir.join(format!("{}{LABELS_SUFFIX}", q.name)), l)?;
         }
@@ -202,6 +218,7 @@ pub fn export_native_as_inloc(native: &NativeDataset, out: &Path) -> Result<Expo
     if report.queries > 0 {
         mkdir(&out.join("query"))?;
         write_text(&out.join(crate::dataset::DEFAULT_POSES_FILE), &poses)?;
+        write_text(&out.join(crate::dataset::DEFAULT_TRAIN_LIST), &train)?;
     }
     let mut lists: Vec<ImgListQuery> = vec![];
     for c in native.candidates() {
@@ -220,5 +237,17 @@ pub fn export_native_as_inloc(native: &NativeDataset, out: &Path) -> Result<Expo
     }
     mkdir(out)?;
     imglist::write_imglist(&out.join(crate::dataset::DEFAULT_CANDIDATE_FILES[0]), &lists)?;
+    // One DensePE shortlist per split, where InLoc_demo's scripts look for it
+    // (`params.output.dir = 'outputs'`, resp. 'outputs/train').
+    for (split, rel) in
+        [(Split::Test, crate::dataset::DEFAULT_SHORTLIST), (Split::Train, crate::dataset::TRAIN_SHORTLIST)]
+    {
+        let part: Vec<ImgListQuery> = lists.iter().filter(|l| split_of.get(&l.0) == Some(&split)).cloned().collect();
+        let path = out.join(rel);
+        if let Some(parent) = path.parent() {
+            mkdir(parent)?;
+        }
+        imglist::write_imglist(&path, &part)?;
+    }
     Ok(report)
 }

@@ -32,14 +32,17 @@ pub fn read_imglist(path: &Path, variable: &str) -> Result<Vec<ImgListQuery>> {
         let names = get("topNname")?.to_string_vec().map_err(|e| err(at("topNname"), e.to_string()))?;
         let scores = get("topNscore")?.to_f64_vec().map_err(|e| err(at("topNscore"), e.to_string()))?;
         let poses = get("P")?.as_cell().map_err(|e| err(at("P"), e.to_string()))?;
-        if scores.len() != names.len() || poses.data.len() != names.len() {
+        // InLoc_demo's DensePE shortlist keeps 100 names and scores but poses for the top 10 only
+        // (`P = cell(1, pnp_topN)`): the candidates are the entries that have a pose slot.
+        if scores.len() != names.len() || poses.data.len() > names.len() {
             return Err(err(
                 format!("({})", q + 1),
                 format!("topNname has {} entries, topNscore {}, P {}", names.len(), scores.len(), poses.data.len()),
             ));
         }
-        let mut cands = Vec::with_capacity(names.len());
-        for (k, (name, score)) in names.into_iter().zip(scores).enumerate() {
+        let n = poses.data.len();
+        let mut cands = Vec::with_capacity(n);
+        for (k, (name, score)) in names.into_iter().zip(scores).take(n).enumerate() {
             let place = format!("({}).P{{{}}}", q + 1, k + 1);
             let p = &poses.data[k];
             let pose = if p.numel() == 0 {

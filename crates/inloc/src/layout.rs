@@ -81,17 +81,26 @@ pub fn db_image_name(scan: &str, yaw_deg: f64, pitch_deg: f64) -> String {
     format!("{scan}_yaw{:03}_pitch{:+03}", yaw_deg.round() as i64, pitch_deg.round() as i64)
 }
 
-/// A cut-out's `camera_from_scan`: camera at the scan origin; forward direction at azimuth
-/// `yaw` (counter-clockwise about the scan's +z, from +x) and elevation `pitch` (positive up);
-/// image x horizontal (to the right), image y as close to scan −z (down) as possible; no roll.
-///
-/// At yaw = pitch = 0 the camera looks along scan +x, image x is scan −y, image y is scan −z.
-pub fn cutout_camera_from_scan(yaw_deg: f64, pitch_deg: f64) -> Iso3 {
-    let (st, ct) = yaw_deg.to_radians().sin_cos();
-    let (sp, cp) = pitch_deg.to_radians().sin_cos();
-    // Rows: the camera axes x, y, z in scan coordinates.
-    let camera_from_scan = Matrix3::new(st, -ct, 0.0, sp * ct, sp * st, -cp, cp * ct, cp * st, sp);
-    let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(camera_from_scan));
+/// InLoc's scan → panorama rotation (`R_s2p` of `P_db.m`): rows are the panorama axes in scan
+/// coordinates.
+pub const SCAN_TO_PANORAMA: [[f64; 3]; 3] = [[0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]];
+
+/// A cut-out's `camera_from_scan` from the angles of its name `<scene>_cutout_<id>_<θ>_<φ>`,
+/// exactly as InLoc's `P_db.m` builds it: camera at the scan origin, rotation
+/// `R_p2c · R_s2p` with `R_s2p` = [`SCAN_TO_PANORAMA`] and `R_p2c = R_rpy(0, φ, θ)`, where
+/// `R_rpy` negates each angle and multiplies `Rr(−roll) · Rp(−pitch) · Ry(−yaw)` (`Rp` about x,
+/// `Ry` about y). Seen from the scan: the camera looks along azimuth `180° − θ` (counter-clockwise
+/// about +z from +x) at elevation `φ` (positive up), image x horizontal, image y as close to scan
+/// −z as possible; at θ = φ = 0 it looks along scan −x with image x = scan +y.
+pub fn cutout_camera_from_scan(theta_deg: f64, phi_deg: f64) -> Iso3 {
+    let (sp, cp) = (-phi_deg.to_radians()).sin_cos();
+    let (sy, cy) = (-theta_deg.to_radians()).sin_cos();
+    let rp = Matrix3::new(1.0, 0.0, 0.0, 0.0, cp, -sp, 0.0, sp, cp);
+    let ry = Matrix3::new(cy, 0.0, sy, 0.0, 1.0, 0.0, -sy, 0.0, cy);
+    let s = SCAN_TO_PANORAMA;
+    let s2p = Matrix3::new(s[0][0], s[0][1], s[0][2], s[1][0], s[1][1], s[1][2], s[2][0], s[2][1], s[2][2]);
+    let r = rp * ry * s2p;
+    let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
     Iso3::from_parts(Translation3::identity(), rot)
 }
 
@@ -99,29 +108,45 @@ pub fn cutout_camera_from_scan(yaw_deg: f64, pitch_deg: f64) -> Iso3 {
 /// pose is turned back into a cut-out name.
 pub const CUTOUT_POSE_TOLERANCE: f64 = 1e-9;
 
-/// Yaw in `[0, 360)` and pitch (degrees) of a `camera_from_scan`, if it is a cut-out pose
-/// (camera at the scan origin, no roll) within [`CUTOUT_POSE_TOLERANCE`]; angles that are within
-/// 1e-9° of a multiple of 1e-6° are snapped to it so that file names stay short.
+/// θ in `[0, 360)` and φ (degrees) of a `camera_from_scan` in the convention of
+/// [`cutout_camera_from_scan`], if it is a cut-out pose (camera at the scan origin, no roll)
+/// within [`CUTOUT_POSE_TOLERANCE`]; angles that are within 1e-9° of a multiple of 1e-6° are
+/// snapped to it so that file names stay short.
 pub fn cutout_angles(camera_from_scan: &Iso3) -> Option<(f64, f64)> {
     if camera_from_scan.translation.vector.norm() > CUTOUT_POSE_TOLERANCE {
         return None;
     }
     let m = camera_from_scan.rotation.to_rotation_matrix().into_inner();
-    let f = m.row(2);
-    let pitch = f[2].clamp(-1.0, 1.0).asin().to_degrees();
-    let yaw = if f[0].hypot(f[1]) > 1e-6 { f[1].atan2(f[0]) } else { m[(0, 0)].atan2(-m[(0, 1)]) }.to_degrees();
+    let s = SCAN_TO_PANORAMA;
+    let s2p = Matrix3::new(s[0][0], s[0][1], s[0][2], s[1][0], s[1][1], s[1][2], s[2][0], s[2][1], s[2][2]);
+    // n = Rp(a) · Ry(b) with a = −φ, b = −θ: n[0] = (cos b, 0, sin b), n[2][1] = sin a, n[1][1] = cos a.
+    let n = m * s2p.transpose();
+    let phi = -n[(2, 1)].atan2(n[(1, 1)]).to_degrees();
+    let theta = -n[(0, 2)].atan2(n[(0, 0)]).to_degrees();
     let snap = |d: f64| {
         let r = (d * 1e6).round() / 1e6;
         if (r - d).abs() < 1e-9 { r } else { d }
     };
-    let mut yaw = snap(if yaw < 0.0 { yaw + 360.0 } else { yaw });
-    if yaw >= 360.0 {
-        yaw -= 360.0;
+    let mut theta = snap(if theta < 0.0 { theta + 360.0 } else { theta });
+    if theta >= 360.0 {
+        theta -= 360.0;
     }
-    let pitch = snap(pitch) + 0.0; // + 0.0 turns −0 into 0
-    let yaw = yaw + 0.0;
-    let back = cutout_camera_from_scan(yaw, pitch);
-    (back.rotation.angle_to(&camera_from_scan.rotation) <= CUTOUT_POSE_TOLERANCE).then_some((yaw, pitch))
+    let phi = snap(phi) + 0.0; // + 0.0 turns −0 into 0
+    let theta = theta + 0.0;
+    let back = cutout_camera_from_scan(theta, phi);
+    (back.rotation.angle_to(&camera_from_scan.rotation) <= CUTOUT_POSE_TOLERANCE).then_some((theta, phi))
+}
+
+/// The range of the angles of a cut-out name: θ in `[0, 360)`, φ in `[−90, 90]` (InLoc's are
+/// θ = 0, 30, …, 330 and φ = −30, 0, 30). `None` when both are in range, else the reason.
+pub fn cutout_angle_range_error(theta_deg: f64, phi_deg: f64) -> Option<String> {
+    if !(0.0..360.0).contains(&theta_deg) {
+        Some(format!("theta {theta_deg} is outside [0, 360)"))
+    } else if !(-90.0..=90.0).contains(&phi_deg) {
+        Some(format!("phi {phi_deg} is outside [-90, 90]"))
+    } else {
+        None
+    }
 }
 
 /// An angle as written in a cut-out file name: an integer when it is one, else the shortest
@@ -146,31 +171,49 @@ pub fn read_alignment(path: &Path) -> Result<Iso3> {
     parse_alignment(path, &text)
 }
 
-/// Parses the text of an alignment file (see [`read_alignment`]).
+/// 1-based line where the 4×4 `P_before` starts (lines 2–5).
+pub const P_BEFORE_FIRST_LINE: usize = 2;
+
+/// Four whitespace-separated numbers of row `r` of `what` on 1-based line `line_no`.
+fn matrix_row(path: &Path, lines: &[&str], line_no: usize, what: &str, first: usize) -> Result<[f64; 4]> {
+    let bad = |message: String| InlocError::BadLine { path: path.to_path_buf(), line: line_no, message };
+    let line = lines.get(line_no - 1).ok_or_else(|| {
+        bad(format!(
+            "file has {} lines; InLoc's load_WUSTL_transformation reads {what} from lines {first}-{} by position",
+            lines.len(),
+            first + 3
+        ))
+    })?;
+    let vals: Vec<&str> = line.split_whitespace().collect();
+    if vals.len() != 4 {
+        return Err(bad(format!(
+            "expected 4 numbers of {what} (lines {first}-{} by position, no comment lines), found {:?}",
+            first + 3,
+            line.trim()
+        )));
+    }
+    let mut row = [0f64; 4];
+    for (c, v) in vals.iter().enumerate() {
+        row[c] = v.parse::<f64>().map_err(|_| bad(format!("bad number {v:?} in {what}")))?;
+    }
+    Ok(row)
+}
+
+/// Parses the text of an alignment file the way InLoc's `load_WUSTL_transformation.m` reads it,
+/// by line position: line 1 a header, lines 2–5 the 4×4 `P_before`, line 6 anything, line 7 a
+/// header, lines 8–11 the 4×4 `P_after` (scan → world, returned, checked rigid). A file with
+/// extra lines before them (comments) or a matrix of three rows is an error naming the file and
+/// the line.
 pub fn parse_alignment(path: &Path, text: &str) -> Result<Iso3> {
     let lines: Vec<&str> = text.lines().collect();
+    for r in 0..4 {
+        matrix_row(path, &lines, P_BEFORE_FIRST_LINE + r, "P_before", P_BEFORE_FIRST_LINE)?;
+    }
     let mut m = Matrix4::zeros();
     for r in 0..4 {
-        let line_no = P_AFTER_FIRST_LINE + r;
-        let line = lines.get(line_no - 1).ok_or_else(|| InlocError::BadLine {
-            path: path.to_path_buf(),
-            line: line_no,
-            message: format!("file has {} lines; P_after must be on lines 8-11", lines.len()),
-        })?;
-        let vals: Vec<&str> = line.split_whitespace().collect();
-        if vals.len() != 4 {
-            return Err(InlocError::BadLine {
-                path: path.to_path_buf(),
-                line: line_no,
-                message: format!("expected 4 numbers of P_after, found {:?}", line.trim()),
-            });
-        }
-        for (c, v) in vals.iter().enumerate() {
-            m[(r, c)] = v.parse::<f64>().map_err(|_| InlocError::BadLine {
-                path: path.to_path_buf(),
-                line: line_no,
-                message: format!("bad number {v:?} in P_after"),
-            })?;
+        let row = matrix_row(path, &lines, P_AFTER_FIRST_LINE + r, "P_after", P_AFTER_FIRST_LINE)?;
+        for (c, v) in row.iter().enumerate() {
+            m[(r, c)] = *v;
         }
     }
     rp_core::pose::iso_from_matrix4(&m).map_err(|source| InlocError::NotRigid {
@@ -180,12 +223,13 @@ pub fn parse_alignment(path: &Path, text: &str) -> Result<Iso3> {
     })
 }
 
-/// The text of an alignment file holding `world_from_scan` as `P_after` on lines 8–11.
+/// The text of an alignment file in the positional format InLoc reads (see
+/// [`parse_alignment`]): header, `P_before` = identity, a line naming the scan, header, `P_after`
+/// = `world_from_scan`; numbers in Rust's shortest round-trip form.
 pub fn alignment_text(scan: &str, world_from_scan: &Iso3) -> String {
-    let mut s = String::new();
-    let _ = writeln!(s, "# alignment of scan {scan}, written by rightplace in the InLoc layout");
-    s.push_str("# lines 8-11: P_after, the 4x4 transform from scan to world coordinates\n");
-    s.push_str("P_before\n1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n");
+    let mut s = String::from("P_before\n1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n");
+    let _ = writeln!(s, "scan {scan}");
+    s.push_str("P_after\n");
     let m = world_from_scan.to_homogeneous();
     for r in 0..4 {
         let _ = writeln!(s, "{} {} {} {}", m[(r, 0)], m[(r, 1)], m[(r, 2)], m[(r, 3)]);
@@ -243,14 +287,24 @@ mod tests {
     #[test]
     fn cutout_axes() {
         let p = cutout_camera_from_scan(0.0, 0.0);
-        // Looking along scan +x: a point ahead projects to the centre, scan +z is image up.
-        assert!((p.transform_point(&Point3::new(2.0, 0.0, 0.0)) - Point3::new(0.0, 0.0, 2.0)).norm() < 1e-12);
+        // P_db at θ = φ = 0: looking along scan −x, scan +z is image up, image x is scan +y.
+        assert!((p.transform_point(&Point3::new(-2.0, 0.0, 0.0)) - Point3::new(0.0, 0.0, 2.0)).norm() < 1e-12);
         assert!(p.transform_vector(&Vector3::z()).y < -0.99);
-        assert!(p.transform_vector(&-Vector3::y()).x > 0.99);
-        // Yaw 90 looks along +y; pitch 30 looks up.
+        assert!(p.transform_vector(&Vector3::y()).x > 0.99);
+        // θ = 90 looks along +y; φ = 30 looks up; θ = 30 looks at azimuth 150°.
         let p = cutout_camera_from_scan(90.0, 30.0);
         let f = p.inverse_transform_vector(&Vector3::z());
         assert!((f - Vector3::new(0.0, 30f64.to_radians().cos(), 0.5)).norm() < 1e-12);
+        let f = cutout_camera_from_scan(30.0, 0.0).inverse_transform_vector(&Vector3::z());
+        let a = 150f64.to_radians();
+        assert!((f - Vector3::new(a.cos(), a.sin(), 0.0)).norm() < 1e-12);
+        // The literal matrix P_db.m builds at θ = 0, φ = 0 is R_s2p itself.
+        let m = cutout_camera_from_scan(0.0, 0.0).rotation.to_rotation_matrix().into_inner();
+        for (r, row) in SCAN_TO_PANORAMA.iter().enumerate() {
+            for (c, v) in row.iter().enumerate() {
+                assert!((m[(r, c)] - v).abs() < 1e-15);
+            }
+        }
     }
 
     #[test]
@@ -269,13 +323,29 @@ mod tests {
     fn alignment_round_trip_and_rigidity() {
         let w = Iso3::new(Vector3::new(1.0, -2.0, 0.5), Vector3::new(0.0, 0.0, 0.7));
         let text = alignment_text("s", &w);
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!((lines.len(), lines[0], lines[1], lines[6]), (11, "P_before", "1 0 0 0", "P_after"));
         let back = parse_alignment(Path::new("a.txt"), &text).unwrap();
-        assert!((back.to_homogeneous() - w.to_homogeneous()).abs().max() < 1e-12);
+        assert_eq!(back.to_homogeneous(), w.to_homogeneous());
         let mut lines: Vec<String> = text.lines().map(String::from).collect();
         lines[7] = "2 0 0 0".into();
         let e = parse_alignment(Path::new("a.txt"), &lines.join("\n")).unwrap_err();
         assert!(matches!(e, InlocError::NotRigid { .. }) && e.to_string().contains("a.txt"), "{e}");
         let e = parse_alignment(Path::new("b.txt"), "1\n2\n").unwrap_err();
-        assert!(e.to_string().contains("b.txt") && e.to_string().contains("line 8"), "{e}");
+        assert!(e.to_string().contains("b.txt") && e.to_string().contains("line 2"), "{e}");
+    }
+
+    #[test]
+    fn alignment_with_comment_lines_or_three_rows_is_refused() {
+        let w = Iso3::new(Vector3::new(1.0, -2.0, 0.5), Vector3::new(0.0, 0.0, 0.7));
+        // The old export: two comment lines first (InLoc's reader takes line 2 as a P_before row).
+        let commented = format!("# alignment of scan s\n# lines 8-11: P_after\n{}", alignment_text("s", &w));
+        let e = parse_alignment(Path::new("c.txt"), &commented).unwrap_err().to_string();
+        assert!(e.starts_with("c.txt: line 2:") && e.contains("P_before") && !e.contains('\n'), "{e}");
+        // P_after of three rows.
+        let full = alignment_text("s", &w);
+        let three: Vec<&str> = full.lines().take(10).collect();
+        let e = parse_alignment(Path::new("t.txt"), &three.join("\n")).unwrap_err().to_string();
+        assert!(e.starts_with("t.txt: line 11:") && e.contains("P_after"), "{e}");
     }
 }

@@ -76,6 +76,9 @@ pub struct InlocOptions {
     /// Resize queries (and their label/normal maps, and intrinsics) by this factor; InLoc's
     /// DensePV works at 0.125.
     pub query_scale: Option<f64>,
+    /// Text list of the training queries' file names (one a line; they get split `train` in
+    /// whatever folder they are); `None`: `query/train.txt` when it exists.
+    pub train_queries: Option<PathBuf>,
     /// Ground-truth poses `name qw qx qy qz tx ty tz` (camera_from_world); `None`: use
     /// `query/poses.txt` when it exists.
     pub query_poses: Option<PathBuf>,
@@ -102,6 +105,7 @@ impl Default for InlocOptions {
             query_naming: QueryNaming::FileName,
             query_focal_over_width: rp_core::camera::IPHONE7_FOCAL_OVER_WIDTH,
             query_scale: None,
+            train_queries: None,
             query_poses: None,
             candidates: None,
             imglist_variable: "ImgList".into(),
@@ -112,6 +116,6 @@ impl Default for InlocOptions {
 impl InlocOptions {
     /// The options under which an export of a native dataset reads back to the same records.
     pub fn for_native_export() -> Self {
-        InlocOptions { query_naming: QueryNaming::Stem, ..InlocOptions::default() }
+        InlocOptions { query_naming: QueryNaming::Stem, query_scale: Some(0.125), ..InlocOptions::default() }
     }
 }

@@ -191,18 +191,21 @@ fn cutout_intrinsics_are_fitted_when_not_stored() {
 fn default_options_name_queries_by_file() {
     let ds = InlocDataset::open(&TINY.inloc, &InlocOptions::default()).unwrap();
     let q = &ds.queries()[0];
-    assert!(q.name.ends_with(".JPG"), "{}", q.name);
+    assert!(q.name.ends_with(".png"), "{}", q.name);
     assert!(q.gt_camera_from_world.is_some());
-    assert!(ds.candidates().iter().all(|c| c.query.ends_with(".JPG")));
+    assert!(ds.candidates().iter().all(|c| c.query.ends_with(".png")));
 }
 
 #[test]
 fn scaled_queries_follow_intrinsics() {
-    let opts = InlocOptions { query_scale: Some(0.5), ..opts() };
-    let ds = InlocDataset::open(&TINY.inloc, &opts).unwrap();
-    let full = InlocDataset::open(&TINY.inloc, &self::opts()).unwrap().load_query(0).unwrap();
+    // The export's photos are 8x the working size; the 1/8 shrink gives InLoc's camera:
+    // fl = W_full * 28/36 / 8, principal point W/2 (continuous) = (W - 1)/2 (0-based).
+    let ds = InlocDataset::open(&TINY.inloc, &opts()).unwrap();
     let q = ds.load_query(0).unwrap();
-    assert_eq!(q.intrinsics, full.intrinsics.scaled(0.5));
+    let k = q.intrinsics;
+    assert_eq!((k.width, k.height), (128, 96));
+    assert_eq!((k.fx, k.fy, k.cx, k.cy), (1024.0 * 28.0 / 36.0 / 8.0, 1024.0 * 28.0 / 36.0 / 8.0, 63.5, 47.5));
+    assert_eq!(k, rp_core::Intrinsics::iphone7(128, 96));
     assert_eq!((q.rgb.width, q.rgb.height), (q.intrinsics.width, q.intrinsics.height));
     assert_eq!(q.labels.as_ref().map(|l| (l.width, l.height)), Some((q.rgb.width, q.rgb.height)));
     assert_eq!(q.normals.as_ref().map(|l| (l.width, l.height)), Some((q.rgb.width, q.rgb.height)));
@@ -351,9 +354,83 @@ fn unreadable_jpeg_is_refused() {
     std::fs::write(&p, b"\xff\xd8\xff\xe0 not really a jpeg").unwrap();
     expect_error(&root, p.file_name().unwrap().to_str().unwrap());
     let (_d2, root2) = scratch();
-    let q = first_file(&root2.join("query/iphone7"), ".JPG");
+    let q = root2.join("query/iphone7/test_0000.png");
     std::fs::write(&q, b"garbage").unwrap();
     expect_error(&root2, q.file_name().unwrap().to_str().unwrap());
+}
+
+/// A JPEG with an EXIF APP1 segment holding only `Orientation = orientation`.
+fn jpeg_with_orientation(img: &image::RgbImage, orientation: u16) -> Vec<u8> {
+    let mut jpg = vec![];
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpg, 95).encode_image(img).unwrap();
+    let mut tiff = b"II*\0\x08\0\0\0\x01\0".to_vec(); // little-endian TIFF, IFD at 8, 1 entry
+    tiff.extend_from_slice(&[0x12, 0x01, 3, 0, 1, 0, 0, 0]); // tag 0x0112, SHORT, count 1
+    tiff.extend_from_slice(&orientation.to_le_bytes());
+    tiff.extend_from_slice(&[0, 0, 0, 0, 0, 0]); // value padding, no next IFD
+    let mut app1 = b"Exif\0\0".to_vec();
+    app1.extend_from_slice(&tiff);
+    let len = (app1.len() + 2) as u16;
+    let mut out = jpg[..2].to_vec(); // SOI
+    out.extend_from_slice(&[0xFF, 0xE1]);
+    out.extend_from_slice(&len.to_be_bytes());
+    out.extend_from_slice(&app1);
+    out.extend_from_slice(&jpg[2..]);
+    out
+}
+
+#[test]
+fn query_with_exif_orientation_6_is_turned_upright_and_truncated_jpeg_is_named() {
+    let (_d, root) = scratch();
+    // Stored 768 x 1024 (portrait) with a white block at the stored top-left; orientation 6
+    // (turn 90 degrees clockwise to view) makes it 1024 x 768 with the block at the top-right.
+    let stored =
+        image::RgbImage::from_fn(
+            768,
+            1024,
+            |x, y| if x < 128 && y < 128 { image::Rgb([255; 3]) } else { image::Rgb([0; 3]) },
+        );
+    let png = root.join("query/iphone7/test_0000.png");
+    std::fs::remove_file(&png).unwrap();
+    let jpg = root.join("query/iphone7/test_0000.JPG");
+    std::fs::write(&jpg, jpeg_with_orientation(&stored, 6)).unwrap();
+    std::fs::remove_file(root.join("candidates.mat")).unwrap(); // they name test_0000.png
+    std::fs::remove_dir_all(root.join("outputs")).unwrap();
+    let ds = InlocDataset::open(&root, &opts()).unwrap();
+    let i = ds.queries().iter().position(|q| q.name == "test_0000").unwrap();
+    let q = ds.load_query(i).unwrap();
+    assert_eq!((q.rgb.width, q.rgb.height), (128, 96));
+    assert_eq!(q.intrinsics, rp_core::Intrinsics::iphone7(128, 96));
+    assert!(
+        q.rgb.pixel(126, 1)[0] > 200 && q.rgb.pixel(1, 1)[0] < 50,
+        "{:?} {:?}",
+        q.rgb.pixel(126, 1),
+        q.rgb.pixel(1, 1)
+    );
+    assert!(q.gt_camera_from_world.is_some());
+    // Truncated: a one-line error naming the file.
+    let bytes = std::fs::read(&jpg).unwrap();
+    std::fs::write(&jpg, &bytes[..bytes.len() / 2]).unwrap();
+    let e = ds.load_query(i).unwrap_err();
+    assert_names(&e, "test_0000.JPG");
+    assert!(!e.to_string().contains('\n'), "{e}");
+}
+
+#[test]
+fn cutout_name_that_does_not_parse_or_angle_out_of_range_is_refused() {
+    for (to, why) in [
+        ("_x_0.jpg", "is not <scene>_cutout_"),
+        ("_400_0.jpg", "theta 400 is outside"),
+        ("_0_95.jpg", "phi 95 is outside"),
+    ] {
+        let (_d, root) = scratch();
+        let jpg = first_file(&root.join("database/cutouts"), "_0_0.jpg");
+        let name = jpg.file_name().unwrap().to_str().unwrap().to_string();
+        let renamed = name.replace("_0_0.jpg", to);
+        std::fs::rename(&jpg, jpg.with_file_name(&renamed)).unwrap();
+        let e = InlocDataset::open(&root, &opts()).unwrap_err();
+        assert_names(&e, &renamed);
+        assert!(e.to_string().contains(why) && !e.to_string().contains('\n'), "{e}");
+    }
 }
 
 #[test]
@@ -365,7 +442,8 @@ fn cutout_named_with_the_wrong_angle_fails_the_reprojection_check() {
     let renamed = name.replace("_0_0.jpg", "_15_0.jpg");
     std::fs::rename(&jpg, dir.join(&renamed)).unwrap();
     std::fs::rename(dir.join(format!("{name}.mat")), dir.join(format!("{renamed}.mat"))).unwrap();
-    std::fs::remove_file(root.join("candidates.mat")).unwrap(); // it names the old file
+    std::fs::remove_file(root.join("candidates.mat")).unwrap(); // they name the old file
+    std::fs::remove_dir_all(root.join("outputs")).unwrap();
     let e = expect_error(&root, &format!("{renamed}.mat"));
     assert!(matches!(e, InlocError::Cutout { .. }) && e.to_string().contains("residual"), "{e}");
 }

@@ -204,10 +204,20 @@ pub fn render_scan(building: &Building, site: &ScanSite, cap: &ScanCapture) -> P
     }
 }
 
-/// A cut-out's `camera_from_scan` for a yaw and pitch in the scan frame (z up).
-pub fn cutout_camera_from_scan(yaw_rad: f64, pitch_rad: f64) -> Iso3 {
-    let f = Vector3::new(pitch_rad.cos() * yaw_rad.cos(), pitch_rad.cos() * yaw_rad.sin(), pitch_rad.sin());
-    rp_core::pose::look_at(&Point3::origin(), &Point3::from(f), &-Vector3::z())
+/// A cut-out's `camera_from_scan` in InLoc's convention (`P_db.m`, whose file names
+/// `<scene>_cutout_<scan>_<θ>_<φ>` carry these angles): rotation `Rp(−φ) · Ry(−θ) · R_s2p` with
+/// `R_s2p` = rows (0, 1, 0), (0, 0, −1), (−1, 0, 0), `Rp` about x, `Ry` about y; camera at the
+/// scan origin. The camera looks along azimuth `π − θ` (counter-clockwise from +x) at elevation
+/// `φ`, image y as close to scan −z as possible, no roll. rp-inloc's `cutout_camera_from_scan`
+/// (degrees) is the same function, tested equal.
+pub fn cutout_camera_from_scan(theta_rad: f64, phi_rad: f64) -> Iso3 {
+    let (sp, cp) = (-phi_rad).sin_cos();
+    let (sy, cy) = (-theta_rad).sin_cos();
+    let rp = nalgebra::Matrix3::new(1.0, 0.0, 0.0, 0.0, cp, -sp, 0.0, sp, cp);
+    let ry = nalgebra::Matrix3::new(cy, 0.0, sy, 0.0, 1.0, 0.0, -sy, 0.0, cy);
+    let s2p = nalgebra::Matrix3::new(0.0, 1.0, 0.0, 0.0, 0.0, -1.0, -1.0, 0.0, 0.0);
+    let r = nalgebra::Rotation3::from_matrix_unchecked(rp * ry * s2p);
+    Iso3::from_parts(nalgebra::Translation3::identity(), UnitQuaternion::from_rotation_matrix(&r))
 }
 
 /// Converts rendered samples into an 8-bit image, optionally blurred and noised.

@@ -103,6 +103,10 @@ pub struct QueryConfig {
     pub noise_sigma: f64,
     /// Sample grid (columns × rows) for coverage, overlap and hole statistics.
     pub sample_grid: [usize; 2],
+    /// The full-resolution photo is `full_resolution_factor ×` the working size (each rendered
+    /// pixel replicated), and the query's working image is `imresize(photo, 1/factor)`, as InLoc
+    /// reads a full-resolution photo and shrinks it by 1/8; 1: no full-resolution photo.
+    pub full_resolution_factor: usize,
 }
 
 /// What differs in the building between scan time and query time.
@@ -241,6 +245,9 @@ impl SynthConfig {
         let q = &self.queries;
         if q.width == 0 || q.height == 0 || q.sample_grid[0] == 0 || q.sample_grid[1] == 0 || q.max_attempts == 0 {
             return bad("queries need a size, a sample grid and attempts");
+        }
+        if q.full_resolution_factor == 0 {
+            return bad("queries.full_resolution_factor must be at least 1");
         }
         let k = &self.candidates;
         if k.per_query == 0 || k.position_error_m[0] <= 0.0 || k.orientation_error_deg[0] <= 0.0 {

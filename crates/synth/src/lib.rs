@@ -6,6 +6,7 @@ pub mod building;
 pub mod candidates;
 pub mod capture;
 pub mod config;
+pub mod imresize;
 pub mod material;
 pub mod noise;
 pub mod scene;
@@ -14,8 +15,8 @@ pub mod sink;
 
 pub use config::{ConfigError, SynthConfig};
 pub use sink::{
-    CandidateKind, Dataset, DatasetSink, MemorySink, ObjectTruth, QueryTruth, ScanTruth, SinkError, Summary,
-    SurfaceTruth, Truth,
+    CandidateKind, Dataset, DatasetSink, MemorySink, ObjectTruth, QueryPhoto, QueryTruth, ScanTruth, SinkError,
+    Summary, SurfaceTruth, Truth,
 };
 
 use building::{Building, ObjectState};
@@ -115,7 +116,7 @@ fn scan_of(building: &Building, index: usize, pano: capture::Panorama) -> Scan {
 enum Entity {
     Scan(Scan),
     Db(DbImage),
-    Query(Query, Vec<rp_core::dataset::Candidate>),
+    Query(Query, Option<QueryPhoto>, Vec<rp_core::dataset::Candidate>),
 }
 
 /// Queries generated at once (bounds memory on large presets; the order stays the plan's).
@@ -136,9 +137,12 @@ fn run(cfg: &SynthConfig, sink: &mut (dyn DatasetSink + Send)) -> Result<(Summar
                 match entity {
                     Entity::Scan(scan) => sink.scan(scan)?,
                     Entity::Db(img) => sink.db_image(img)?,
-                    Entity::Query(q, cands) => {
+                    Entity::Query(q, photo, cands) => {
                         let name = q.name.clone();
-                        sink.query(q)?;
+                        match photo {
+                            Some(p) => sink.query_with_photo(q, p)?,
+                            None => sink.query(q)?,
+                        }
                         sink.candidates(&name, cands)?;
                     }
                 }
@@ -228,11 +232,11 @@ fn produce(
             })
             .collect();
         for m in made {
-            let (query, qt, cands) = m?;
+            let (query, photo, qt, cands) = m?;
             summary.queries += 1;
             summary.candidates += cands.len();
             truth.queries.push(qt);
-            if tx.send(Entity::Query(query, cands)).is_err() {
+            if tx.send(Entity::Query(query, photo, cands)).is_err() {
                 return Ok(None);
             }
         }
@@ -300,7 +304,7 @@ fn make_query(
     name: &str,
     split: Split,
     floor_index: usize,
-) -> Result<(Query, QueryTruth, Vec<rp_core::dataset::Candidate>), SynthError> {
+) -> Result<(Query, Option<QueryPhoto>, QueryTruth, Vec<rp_core::dataset::Candidate>), SynthError> {
     let qc = &cfg.queries;
     let floor = &building.floors[floor_index];
     let k = Intrinsics::iphone7(qc.width, qc.height);
@@ -430,7 +434,17 @@ fn make_query(
             white: white_balance(lerp(lc.query_colour_temperature, ui(3)), lc.colour_temperature_strength),
         };
         let samples = capture::render_view(building, &floor.query_scene, &building.query_lighting, &response, &k, &gt);
-        let rgb = capture::to_rgb(&samples, k.width, k.height, qc.blur_sigma_px, qc.noise_sigma, ik);
+        let render = capture::to_rgb(&samples, k.width, k.height, qc.blur_sigma_px, qc.noise_sigma, ik);
+        // The photo InLoc would read is full resolution; the working image is its 1/factor shrink.
+        let (rgb, photo) = match qc.full_resolution_factor {
+            1 => (render, None),
+            f => {
+                let full = imresize::replicate(&render, f);
+                let scale = 1.0 / f as f64;
+                let rgb = imresize::imresize(&full, scale);
+                (rgb, Some(QueryPhoto { query: name.to_string(), rgb: full, scale }))
+            }
+        };
         let lk = hash(cfg.seed, &[stream::QUERY_LABELS, split_tag, qindex]);
         let labels = capture::predict_labels(&samples, k.width, k.height, &cfg.semantics, lk);
         let nk = hash(cfg.seed, &[stream::QUERY_NORMALS, split_tag, qindex]);
@@ -478,7 +492,7 @@ fn make_query(
             labels: Some(labels),
             normals: Some(normals),
         };
-        return Ok((query, qt, cands));
+        return Ok((query, photo, qt, cands));
     }
     Err(SynthError::NoQueryPose { name: name.to_string(), attempts: qc.max_attempts })
 }

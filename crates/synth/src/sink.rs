@@ -2,9 +2,20 @@
 //! only the generator knows.
 
 use crate::building::ObjectState;
+use rp_core::Grid;
 use rp_core::Iso3;
 use rp_core::dataset::{Candidate, DbImage, Query, Scan};
 use std::collections::BTreeMap;
+
+/// A query's full-resolution photo: the query's working image (`Query::rgb`) is
+/// `crate::imresize::imresize(&rgb, scale)` (InLoc: the iPhone JPEG shrunk by 1/8).
+#[derive(Clone, Debug, PartialEq)]
+pub struct QueryPhoto {
+    pub query: String,
+    pub rgb: Grid<u8>,
+    /// Working size over full size, e.g. 0.125.
+    pub scale: f64,
+}
 
 /// Error a sink reports; the generator wraps it and stops.
 pub type SinkError = Box<dyn std::error::Error + Send + Sync>;
@@ -17,6 +28,12 @@ pub trait DatasetSink {
     fn scan(&mut self, scan: Scan) -> Result<(), SinkError>;
     fn db_image(&mut self, image: DbImage) -> Result<(), SinkError>;
     fn query(&mut self, query: Query) -> Result<(), SinkError>;
+    /// A query that has a full-resolution photo (its `rgb` is the photo's shrink); sinks that
+    /// cannot store the photo keep the query alone (the default).
+    fn query_with_photo(&mut self, query: Query, photo: QueryPhoto) -> Result<(), SinkError> {
+        let _ = photo;
+        self.query(query)
+    }
     fn candidates(&mut self, query: &str, candidates: Vec<Candidate>) -> Result<(), SinkError>;
     fn finish(&mut self) -> Result<(), SinkError>;
 }
@@ -30,6 +47,8 @@ pub struct Dataset {
     pub queries: Vec<Query>,
     /// All candidates, grouped by query in query order, each group in rank order.
     pub candidates: Vec<Candidate>,
+    /// Full-resolution photos of the queries that have one, in query order.
+    pub query_photos: Vec<QueryPhoto>,
 }
 
 /// A sink that keeps everything.
@@ -53,6 +72,11 @@ impl DatasetSink for MemorySink {
     }
     fn query(&mut self, query: Query) -> Result<(), SinkError> {
         self.dataset.queries.push(query);
+        Ok(())
+    }
+    fn query_with_photo(&mut self, query: Query, photo: QueryPhoto) -> Result<(), SinkError> {
+        self.dataset.queries.push(query);
+        self.dataset.query_photos.push(photo);
         Ok(())
     }
     fn candidates(&mut self, _query: &str, candidates: Vec<Candidate>) -> Result<(), SinkError> {

@@ -31,14 +31,14 @@ CUT_F = 14.0  # cut-out focal length, px
 QUERY_W, QUERY_H = 32, 24
 
 
-def cutout_camera_from_scan(yaw_deg, pitch_deg):
-    """rp-inloc's convention: forward at azimuth yaw (ccw about +z from +x), elevation pitch;
-    image x horizontal, image y towards scan -z; camera at the scan origin. Rows = camera axes."""
-    t, p = math.radians(yaw_deg), math.radians(pitch_deg)
-    x = [math.sin(t), -math.cos(t), 0.0]
-    y = [math.sin(p) * math.cos(t), math.sin(p) * math.sin(t), -math.cos(p)]
-    z = [math.cos(p) * math.cos(t), math.cos(p) * math.sin(t), math.sin(p)]
-    return np.array([x, y, z])
+def cutout_camera_from_scan(theta_deg, phi_deg):
+    """InLoc's P_db.m convention: R = Rp(-phi) Ry(-theta) R_s2p, R_s2p = [0 1 0; 0 0 -1; -1 0 0],
+    camera at the scan origin. Rows = camera axes in scan coordinates."""
+    a, b = -math.radians(phi_deg), -math.radians(theta_deg)
+    rp = np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
+    ry = np.array([[math.cos(b), 0, math.sin(b)], [0, 1, 0], [-math.sin(b), 0, math.cos(b)]])
+    s2p = np.array([[0, 1, 0], [0, 0, -1], [-1, 0, 0.0]])
+    return rp @ ry @ s2p
 
 
 def rot_z(deg):
@@ -86,16 +86,15 @@ def main():
         "invalid": [[0, 0], [2, 5]],
     }
 
-    # ----- alignment: P_after on lines 8-11 -----
+    # ----- alignment: P_before on lines 2-5, P_after on lines 8-11 -----
     world_from_scan = np.eye(4)
     world_from_scan[:3, :3] = rot_z(30.0)
     world_from_scan[:3, 3] = [10.0, -4.0, 1.5]
     al_dir = os.path.join(ROOT, "database/alignments/DUC1/transformations")
     os.makedirs(al_dir)
     with open(os.path.join(al_dir, "DUC_trans_024.txt"), "w") as f:
-        f.write("\n DUC_scan_024.ptx\n\n after general icp:\n")
-        f.write("P_before (identity)\n1 0 0 0\n")
-        f.write("P_after\n")
+        # InLoc's positional format: header, P_before (lines 2-5), line 6, header, P_after (8-11)
+        f.write("Before general icp:\n1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n\nAfter general icp:\n")
         for row in world_from_scan:
             f.write(" ".join(f"{v:.10f}" for v in row) + "\n")
     expected["world_from_scan"] = world_from_scan.tolist()
