@@ -58,7 +58,8 @@ const MAX_PIXELS_PARAM: usize = 1 << 16;
 
 /// Which VLFeat 0.9.21 computation [`dense_sift`] reproduces bit for bit. The two differ in
 /// the smoothing kernel and in the float summation order (which axis each pass runs along),
-/// so their descriptors differ by one or two in a fraction of a percent of the uint8 entries.
+/// so their uint8 descriptors differ in about 1 to 3% of the entries: almost all by one, and
+/// whole descriptors where a contrast near the threshold falls on the other side of it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum DsiftReference {

@@ -111,9 +111,10 @@ fn frame_map(name: &str, f: &Fixture, d: &DenseDescriptors) -> Vec<usize> {
         .collect()
 }
 
-/// Bit-equal entries of `d` and the fixture's descriptors, and the number compared.
-fn equal_entries(f: &Fixture, d: &DenseDescriptors, map: &[usize]) -> (usize, usize) {
-    let (mut equal, mut total) = (0, 0);
+/// Bit-equal entries of `d` and the fixture's descriptors, the number compared, and the
+/// largest difference.
+fn equal_entries(f: &Fixture, d: &DenseDescriptors, map: &[usize]) -> (usize, usize, f32) {
+    let (mut equal, mut total, mut max) = (0, 0, 0.0f32);
     for (row, m) in (0..f.frames.len()).step_by(f.stride).enumerate() {
         let ours = d.descriptor(map[m]).unwrap();
         let theirs = &f.descr[row * DESCRIPTOR_LEN..(row + 1) * DESCRIPTOR_LEN];
@@ -123,9 +124,10 @@ fn equal_entries(f: &Fixture, d: &DenseDescriptors, map: &[usize]) -> (usize, us
             }
             equal += (a.to_bits() == b.to_bits()) as usize;
             total += 1;
+            max = max.max((a - b).abs());
         }
     }
-    (equal, total)
+    (equal, total, max)
 }
 
 fn check(name: &str, pgm: &str) {
@@ -144,7 +146,7 @@ fn check(name: &str, pgm: &str) {
         contrast_rel = contrast_rel.max((ours - theirs).abs() / theirs.abs().max(f32::MIN_POSITIVE));
     }
 
-    let (equal, total) = equal_entries(&f, &d, &map);
+    let (equal, total, _) = equal_entries(&f, &d, &map);
     let nonzero = f.descr.iter().filter(|&&v| v != 0.0).count();
     // Guards against vacuous agreement (e.g. both sides all zero).
     assert!(nonzero * 10 > f.descr.len(), "{name}: fixture mostly zero");
@@ -152,13 +154,13 @@ fn check(name: &str, pgm: &str) {
 
     // The C-API computation on the same image, for contrast: the fixtures tell the two apart.
     let c_api = dense_sift(&f.image, f.width, f.height, &DsiftConfig { reference: DsiftReference::CApi, ..cfg });
-    let (c_equal, _) = equal_entries(&f, &c_api, &map);
+    let (c_equal, _, c_max) = equal_entries(&f, &c_api, &map);
 
     eprintln!(
         "{name}: {} x {}, {} frames (frames equal), {} descriptors compared: entries equal \
          {equal}/{total} ({nonzero} non-zero, {zeroed} frames below the contrast threshold){}; \
          contrast bit-equal {contrast_equal}/{}, max rel diff {contrast_rel:e}; \
-         the C-API computation differs in {} entries",
+         the C-API computation differs in {} entries (max {c_max})",
         f.width,
         f.height,
         d.len(),
