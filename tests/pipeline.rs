@@ -469,3 +469,94 @@ fn scan_size(name: &str) -> (u32, u32) {
     let s = m["scans"].as_array().unwrap().iter().find(|s| s["name"] == name).unwrap();
     (s["cols"].as_u64().unwrap() as u32, s["rows"].as_u64().unwrap() as u32)
 }
+
+/// Hard links of a dataset folder (files replaced later are removed first, never written through).
+fn linked_copy(src: &Path, dst: &Path) {
+    std::fs::create_dir_all(dst).unwrap();
+    for e in std::fs::read_dir(src).unwrap().flatten() {
+        let to = dst.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            linked_copy(&e.path(), &to);
+        } else if std::fs::hard_link(e.path(), &to).is_err() {
+            std::fs::copy(e.path(), &to).unwrap();
+        }
+    }
+}
+
+/// Defects 4 and 5 of issue 14 and the Table 1 denominator: a scan with no valid point, a
+/// training query and a test query without candidates. With `on_bad_item = "skip"` every stage
+/// finishes: the scan's skip reaches render, rp-train trains without the query, and the test
+/// query without candidates counts as a failure in the evaluation.
+#[test]
+fn bad_items_propagate_as_skips_through_every_stage() {
+    let dir = common::process_dir("badprop");
+    let ds = dir.join("ds");
+    linked_copy(tiny_dataset(), &ds);
+    let m = manifest();
+    let cands_text = std::fs::read_to_string(ds.join("candidates.txt")).unwrap();
+    let lines: Vec<&str> = cands_text.lines().filter(|l| !l.starts_with('#') && !l.trim().is_empty()).collect();
+    // The scan behind the first candidate's database image loses every point.
+    let db0 = lines[0].split_whitespace().nth(1).unwrap();
+    let db = m["db_images"].as_array().unwrap().iter().find(|d| d["name"] == db0).unwrap();
+    let scan_name = db["scan"].as_str().unwrap().to_string();
+    let scan = m["scans"].as_array().unwrap().iter().find(|s| s["name"] == scan_name.as_str()).unwrap();
+    let xyz_path = ds.join(scan["xyz"].as_str().unwrap());
+    let mut npy = std::fs::read(&xyz_path).unwrap();
+    let data_at = 10 + u16::from_le_bytes([npy[8], npy[9]]) as usize;
+    for c in npy[data_at..].chunks_exact_mut(4) {
+        c.copy_from_slice(&f32::NAN.to_le_bytes());
+    }
+    std::fs::remove_file(&xyz_path).unwrap();
+    std::fs::write(&xyz_path, &npy).unwrap();
+    // One training and one test query lose their candidates.
+    let first_of = |split: &str| {
+        m["queries"].as_array().unwrap().iter().find(|q| q["split"] == split).unwrap()["name"]
+            .as_str()
+            .unwrap()
+            .to_string()
+    };
+    let (train_q, test_q) = (first_of("train"), first_of("test"));
+    let kept: String = cands_text
+        .lines()
+        .filter(|l| {
+            let q = l.split_whitespace().next().unwrap_or("");
+            q != train_q && q != test_q
+        })
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::remove_file(ds.join("candidates.txt")).unwrap();
+    std::fs::write(ds.join("candidates.txt"), kept).unwrap();
+    // One epoch is enough to show training runs.
+    let text = std::fs::read_to_string(CONFIG).unwrap().replacen("epochs = 10", "epochs = 1", 1);
+    let config = dir.join("pipeline.toml");
+    std::fs::write(&config, text).unwrap();
+    let cache = dir.join("cache");
+    let out = dir.join("out");
+    let ds_s = ds.display().to_string();
+    let out_s = out.display().to_string();
+    let import = stage("rp-import", &config, &cache, &["--dataset", &ds_s]);
+    import.assert_ok();
+    let normals = stage("rp-normals", &config, &cache, &[]);
+    normals.assert_ok();
+    assert!(summary(&normals.stderr, "normals").skipped >= 1, "{}", normals.stderr);
+    for bin in ["rp-semantics", "rp-scangraph", "rp-render", "rp-score"] {
+        stage(bin, &config, &cache, &[]).assert_ok();
+    }
+    let train = std::process::Command::new(env!("CARGO_BIN_EXE_rp-train"))
+        .current_dir(common::ROOT)
+        .args(["--config", &config.display().to_string(), "--cache", &cache.display().to_string()])
+        .stdin(std::process::Stdio::null())
+        .output()
+        .unwrap();
+    assert!(train.status.success(), "rp-train failed: {}", String::from_utf8_lossy(&train.stderr));
+    let eval = stage("rp-eval", &config, &cache, &["--out", &out_s]);
+    eval.assert_ok();
+    let errors = std::fs::read_to_string(out.join("errors.csv")).unwrap();
+    let dense_pe_rows: Vec<&str> = errors.lines().filter(|l| l.starts_with("DensePE,")).collect();
+    assert_eq!(dense_pe_rows.len(), test_queries().len(), "every test query is evaluated:\n{errors}");
+    assert!(
+        errors.lines().any(|l| l.starts_with(&format!("DensePE,{test_q},,"))),
+        "the query without candidates is not a failure:\n{errors}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -67,19 +67,22 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
     check_upstream(ctx, stage::EVAL)?;
     let spec = stage_spec(ctx.cfg, stage::EVAL)?;
     let cat = Catalog::load(ctx.store)?;
+    // Every test query with a reference pose counts (the benchmark's denominator): one without
+    // candidates has no pose from any method, a failure at every threshold.
     let test: Vec<&String> = cat
         .queries
         .iter()
-        .filter(|(q, i)| i.row.split == "test" && i.gt_camera_from_world.is_some() && cat.candidates.contains_key(*q))
+        .filter(|(_, i)| i.row.split == "test" && i.gt_camera_from_world.is_some())
         .map(|(q, _)| q)
         .collect();
-    anyhow::ensure!(!test.is_empty(), "no test query with a reference pose and candidates to evaluate");
+    let scored: Vec<&String> = test.iter().copied().filter(|q| cat.candidates.contains_key(*q)).collect();
+    anyhow::ensure!(!scored.is_empty(), "no test query with a reference pose and candidates to evaluate");
     let mut w = WorkItem::new(ITEM, ());
     for q in &test {
-        w = w
-            .input(stage::SCORE, q.as_str())
-            .input(stage::IMPORT, query_key(q))
-            .input(stage::IMPORT, candidates_key(q));
+        w = w.input(stage::IMPORT, query_key(q));
+    }
+    for q in &scored {
+        w = w.input(stage::SCORE, q.as_str()).input(stage::IMPORT, candidates_key(q));
     }
     // TrainPV rows ("trained" section) when enabled and rp-train has scored the test queries.
     let trained =
@@ -89,7 +92,7 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
         if ctx.plan.is_none() {
             rp_runner::check_upstream(ctx.store, &stage_spec(ctx.cfg, stage::TRAINSCORE)?, stage::EVAL)?;
         }
-        for q in &test {
+        for q in &scored {
             w = w.input(stage::TRAINSCORE, q.as_str());
         }
     }
@@ -102,7 +105,7 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
     }
     let r = crate::exec(ctx, &spec, &items, |_, ictx| {
         let mut scores = Vec::new();
-        for q in &test {
+        for q in &scored {
             scores.extend(ictx.records::<ScoreRow>(stage::SCORE, q)?);
             if trained {
                 scores.extend(ictx.records::<ScoreRow>(stage::TRAINSCORE, q)?);
@@ -116,7 +119,7 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
             let id = method_id(m, mode);
             for q in &test {
                 let chosen = best.get(&(id.clone(), (*q).clone())).and_then(|(rank, db)| {
-                    let c = cat.candidates[*q].iter().find(|c| c.row.rank == *rank)?;
+                    let c = cat.candidates.get(*q)?.iter().find(|c| c.row.rank == *rank)?;
                     Some(Chosen { rank: *rank as usize, db_image: db.clone(), camera_from_world: c.camera_from_world? })
                 });
                 choices.push(MethodChoice { method: id.clone(), query: (*q).clone(), chosen });

@@ -166,6 +166,22 @@ pub fn scangraph(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
     Ok(r)
 }
 
+/// Scans whose `normals` or `semantics` head is a recorded skip, with the reason.
+pub fn skipped_scans(ctx: &Ctx<'_>) -> anyhow::Result<BTreeMap<String, String>> {
+    let mut out = BTreeMap::new();
+    for st in [stage::NORMALS, stage::SEMANTICS] {
+        for h in ctx.store.heads(st)? {
+            let Some(name) = h.item.strip_prefix("scan/") else { continue };
+            if let Some(i) = ctx.store.item(&h.fingerprint)? {
+                if i.status == "skipped" {
+                    out.entry(name.to_string()).or_insert_with(|| format!("{st}: {}", i.message.unwrap_or_default()));
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
 /// Item keys of a stage whose head is a recorded skip, with `prefix` removed.
 fn skipped_items(ctx: &Ctx<'_>, stage_name: &str, prefix: &str) -> anyhow::Result<std::collections::BTreeSet<String>> {
     let mut out = std::collections::BTreeSet::new();
@@ -202,6 +218,8 @@ pub fn render_key(query: &str, rank: i64) -> String {
 struct RenderItem {
     cand: CandInfo,
     own_scan: String,
+    /// Why the own scan has no normals or labels (a recorded skip upstream), if so.
+    own_skipped: Option<String>,
     /// Own scan first, then the linked ones.
     graph_scans: Vec<String>,
 }
@@ -213,6 +231,9 @@ pub fn render(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
     let cat = Catalog::load(ctx.store)?;
     let links = graph_links(ctx)?;
     let rcfg = &ctx.cfg.render;
+    // Scans whose normals or labels are recorded skips (no valid point, …): a candidate on such
+    // a scan is skipped in turn, and merged renders leave them out.
+    let skipped = skipped_scans(ctx)?;
     let mut items = Vec::new();
     for (q, cands) in &cat.candidates {
         for c in cands {
@@ -223,12 +244,19 @@ pub fn render(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
             let own_scan = db.row.scan.clone();
             let mut graph_scans = vec![own_scan.clone()];
             if rcfg.scan_graph {
-                graph_scans
-                    .extend(links.get(&c.row.db_image).into_iter().flatten().filter(|s| **s != own_scan).cloned());
+                graph_scans.extend(
+                    links
+                        .get(&c.row.db_image)
+                        .into_iter()
+                        .flatten()
+                        .filter(|s| **s != own_scan && !skipped.contains_key(*s))
+                        .cloned(),
+                );
             }
+            let own_skipped = skipped.get(&own_scan).cloned();
             let mut w = WorkItem::new(
                 render_key(q, c.row.rank),
-                RenderItem { cand: c.clone(), own_scan, graph_scans: graph_scans.clone() },
+                RenderItem { cand: c.clone(), own_scan, own_skipped, graph_scans: graph_scans.clone() },
             )
             .input(stage::IMPORT, candidates_key(q))
             .input(stage::IMPORT, query_key(q));
@@ -253,6 +281,10 @@ pub fn render(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
         };
         if let Err(e) = rp_geom::check_pose(&pose) {
             let why = format!("candidate pose is not rigid: {e}");
+            return if skip { Ok(Outcome::Skip(why)) } else { anyhow::bail!("{why}") };
+        }
+        if let Some(why) = &it.own_skipped {
+            let why = format!("scan {} was skipped upstream: {why}", it.own_scan);
             return if skip { Ok(Outcome::Skip(why)) } else { anyhow::bail!("{why}") };
         }
         let k = cat

@@ -199,9 +199,13 @@ pub fn trainset(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
     let tcfg = &ctx.cfg.trainpv;
     let mut items = Vec::new();
     if tcfg.enabled {
-        let names: Vec<&String> = cat.scans.keys().collect();
+        // Scans without normals or labels (recorded skips) cannot be rendered.
+        let skipped = crate::geometry::skipped_scans(ctx)?;
+        let usable: Vec<(&String, &crate::catalog::ScanInfo)> =
+            cat.scans.iter().filter(|(n, _)| !skipped.contains_key(*n)).collect();
+        let names: Vec<&String> = usable.iter().map(|(n, _)| *n).collect();
         let centers: Vec<Point3<f64>> =
-            cat.scans.values().map(|s| s.world_from_scan.translation.vector.into()).collect();
+            usable.iter().map(|(_, s)| s.world_from_scan.translation.vector.into()).collect();
         for (q, info) in &cat.queries {
             let Some(gt) = info.gt_camera_from_world else { continue };
             if info.row.split != "train" {
@@ -211,21 +215,27 @@ pub fn trainset(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
             let right = cands.iter().find(|c| {
                 c.camera_from_world.is_some_and(|p| rp_core::pose::position_error_m(&p, &gt) <= RIGHT_PLACE_M)
             });
-            let scan = match right.and_then(|c| cat.dbs.get(&c.row.db_image)) {
-                Some(d) => d.row.scan.clone(),
-                None => {
-                    let i = rp_geom::nearest_scans(&rp_core::pose::camera_center(&gt), &centers, 1)?;
-                    names[*i.first().context("no scan")?].clone()
-                }
-            };
+            let scan =
+                match right.and_then(|c| cat.dbs.get(&c.row.db_image)).filter(|d| !skipped.contains_key(&d.row.scan)) {
+                    Some(d) => d.row.scan.clone(),
+                    None => {
+                        let i = rp_geom::nearest_scans(&rp_core::pose::camera_center(&gt), &centers, 1)?;
+                        names[*i.first().context("no scan")?].clone()
+                    }
+                };
             let ranks: Vec<i64> = cands.iter().map(|c| c.row.rank).collect();
             let mut w =
                 WorkItem::new(q.clone(), SetItem { query: q.clone(), scan: scan.clone(), gt, ranks: ranks.clone() })
-                    .input(stage::IMPORT, query_key(q))
-                    .input(stage::IMPORT, crate::import::candidates_key(q))
-                    .input(stage::IMPORT, scan_key(&scan))
-                    .input(stage::NORMALS, scan_key(&scan))
-                    .input(stage::SEMANTICS, scan_key(&scan));
+                    .input(stage::IMPORT, query_key(q));
+            // A query without candidates has no candidate list in the store: its (DPE) set is
+            // empty and its (random) set is made all the same.
+            if cat.candidates.contains_key(q) {
+                w = w.input(stage::IMPORT, crate::import::candidates_key(q));
+            }
+            w = w
+                .input(stage::IMPORT, scan_key(&scan))
+                .input(stage::NORMALS, scan_key(&scan))
+                .input(stage::SEMANTICS, scan_key(&scan));
             for r in &ranks {
                 w = w.input(stage::RENDER, render_key(q, *r));
             }
