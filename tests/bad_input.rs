@@ -256,3 +256,193 @@ fn damaged_dataset_imports_nothing() {
     again.assert_ok();
     assert_eq!(common::summary(&again.stderr, "import").computed, 0, "{}", again.stderr);
 }
+
+/// Defect 2 of issue 14: two imports race into a folder that does not exist yet, one of a
+/// damaged dataset. The failing one must leave the other's cache alone.
+#[test]
+fn a_failing_import_racing_a_good_one_into_a_new_folder_removes_nothing() {
+    let original = common::tiny_dataset();
+    let dir = tempfile::tempdir_in(env!("CARGO_TARGET_TMPDIR")).unwrap();
+    let bad = dir.path().join("bad");
+    linked_copy(original, &bad);
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(original.join("dataset.json")).unwrap()).unwrap();
+    // The last query's photo is damaged: found late, after the good import has started writing.
+    let last = manifest["queries"].as_array().unwrap().last().unwrap()["rgb"].as_str().unwrap().to_string();
+    let png = bad.join(&last);
+    let bytes = std::fs::read(&png).unwrap();
+    replace(&png, &bytes[..bytes.len() / 3]);
+    for trial in 0..4 {
+        let cache = dir.path().join(format!("cache{trial}"));
+        let spawn = |ds: &Path| {
+            common::command("rp-import")
+                .args(["--config", CONFIG, "--cache", &s(&cache), "--dataset", &s(ds)])
+                .stdin(std::process::Stdio::null())
+                .stdout(std::process::Stdio::piped())
+                .stderr(std::process::Stdio::piped())
+                .spawn()
+                .unwrap()
+        };
+        // Alternate which one starts first.
+        let (good, badp) = if trial % 2 == 0 {
+            let g = spawn(original);
+            (g, spawn(&bad))
+        } else {
+            let b = spawn(&bad);
+            (spawn(original), b)
+        };
+        let g = good.wait_with_output().unwrap();
+        let b = badp.wait_with_output().unwrap();
+        assert!(g.status.success(), "trial {trial}: good import failed: {}", String::from_utf8_lossy(&g.stderr));
+        assert!(!b.status.success(), "trial {trial}: the damaged import succeeded");
+        assert!(String::from_utf8_lossy(&b.stderr).contains(&last), "{}", String::from_utf8_lossy(&b.stderr));
+        assert!(cache.join(rp_store::INDEX_FILE).exists(), "trial {trial}: the failing import removed the cache");
+        let store = Store::open(&cache, &StoreOptions::default()).unwrap();
+        assert_eq!(store.check_consistency().unwrap(), Vec::<String>::new(), "trial {trial}");
+        let n = store.heads("import").unwrap().len();
+        assert!(n > 0, "trial {trial}: no import items");
+        let again = stage("rp-import", Path::new(CONFIG), &cache, &["--dataset", &s(original)]);
+        again.assert_ok();
+        assert_eq!(common::summary(&again.stderr, "import").computed, 0, "trial {trial}: {}", again.stderr);
+    }
+}
+
+/// Defect 3: non-finite floats are refused with `file:line:col`, naming section and key.
+#[test]
+fn non_finite_config_values_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let cache = dir.path().join("cache");
+    for (key, value) in [
+        ("pnv_weight_without_normals = ", "nan"),
+        ("min_descriptor_distance = ", "inf"),
+        ("random_max_translation_m = ", "-inf"),
+        ("random_max_rotation_deg = ", "+nan"),
+        ("curve_max_rotation_deg = ", "inf"),
+        ("curve_max_distance_m = ", "nan"),
+        ("max_planarity_ratio = ", "inf"),
+        ("occlusion_tolerance_m = ", "nan"),
+    ] {
+        let name = key.trim_end_matches(" = ");
+        let (cfg, line) = edited(dir.path(), key, &format!("{key}{value}"), true);
+        let col = key.len() + 1;
+        let out = stage("rp-eval", &cfg, &cache, &[]);
+        assert_one_line_error(&out, "rp-eval", &[&format!("{}:{line}:{col}:", s(&cfg)), name, "finite"]);
+        assert!(!cache.exists());
+    }
+}
+
+/// Minor items of issue 14 about config errors.
+#[test]
+fn config_range_errors_name_line_column_and_key_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let cache = dir.path().join("cache");
+    // A range error: file:line:col, the section once, the key.
+    let (cfg, line) = edited(dir.path(), "window_size = 5", "window_size = 4", true);
+    let out = stage("rp-normals", &cfg, &cache, &[]);
+    assert_one_line_error(&out, "rp-normals", &[&format!("{}:{line}:", s(&cfg)), "[normals]", "window_size"]);
+    assert_eq!(out.stderr.matches("normals").count(), 2, "{}", out.stderr); // binary name + section
+    // window_size has an upper bound.
+    let (cfg, line) = edited(dir.path(), "window_size = 5", "window_size = 1001", true);
+    let out = stage("rp-normals", &cfg, &cache, &[]);
+    assert_one_line_error(&out, "rp-normals", &[&format!("{}:{line}:", s(&cfg)), "window_size"]);
+    // epochs = 0 and an unknown oracle method are refused at load, naming the key.
+    let (cfg, line) = edited(dir.path(), "epochs = 10", "epochs = 0", true);
+    let out = stage("rp-normals", &cfg, &cache, &[]);
+    assert_one_line_error(&out, "rp-normals", &[&format!("{}:{line}:", s(&cfg)), "epochs"]);
+    let (cfg, line) = edited(dir.path(), "oracle = ", "oracle = [\"DensePV@single\", \"NoSuchMethod@graph\"]", true);
+    let out = stage("rp-normals", &cfg, &cache, &[]);
+    assert_one_line_error(&out, "rp-normals", &[&format!("{}:{line}:", s(&cfg)), "oracle", "NoSuchMethod"]);
+    // An unknown top-level table is blamed on itself, not on the table before it.
+    let (cfg, line) = edited(dir.path(), "[eval]", "[evaluation]\nx = 1\n[eval]", true);
+    let out = stage("rp-normals", &cfg, &cache, &[]);
+    assert_one_line_error(&out, "rp-normals", &[&format!("{}:{line}:", s(&cfg)), "evaluation"]);
+    assert!(!out.stderr.contains("[trainpv"), "{}", out.stderr);
+    assert!(!cache.exists());
+}
+
+/// Defect 7: `rp-inspect check` finds damaged index pages, and stages refuse the index.
+#[test]
+fn check_finds_damaged_index_pages() {
+    let dir = tempfile::tempdir().unwrap();
+    let cache = dir.path().join("cache");
+    run("rp-selftest", &["--cache", &s(&cache), "--items", "300", "--floats", "10"]).assert_ok();
+    let db = cache.join(rp_store::INDEX_FILE);
+    let (root, page_size): (i64, i64) = {
+        let c = rusqlite::Connection::open(&db).unwrap();
+        let root = c
+            .query_row("SELECT rootpage FROM sqlite_master WHERE name = 'artifacts_by_blob'", [], |r| r.get(0))
+            .unwrap();
+        let ps = c.query_row("PRAGMA page_size", [], |r| r.get(0)).unwrap();
+        (root, ps)
+    };
+    let mut bytes = std::fs::read(&db).unwrap();
+    let start = ((root - 1) * page_size) as usize;
+    for b in &mut bytes[start + 8..start + page_size as usize] {
+        *b = 0x5A;
+    }
+    std::fs::write(&db, &bytes).unwrap();
+    let out = stage("rp-inspect", Path::new(CONFIG), &cache, &["check"]);
+    out.assert_failed();
+    assert!(!out.stdout.contains("cache is consistent"), "{}", out.stdout);
+    assert!(out.stdout.contains("damaged"), "{}", out.stdout);
+    let out = run("rp-selftest", &["--cache", &s(&cache), "--items", "301", "--floats", "10"]);
+    assert_one_line_error(&out, "rp-selftest", &["damaged", "index"]);
+}
+
+/// Defect 8: read-only `rp-inspect` commands work on a cache on a full disk.
+#[test]
+fn inspect_reads_a_cache_on_a_full_disk() {
+    let mnt = tempfile::tempdir().unwrap();
+    let mounted = std::process::Command::new("mount")
+        .args(["-t", "tmpfs", "-o", "size=4m", "tmpfs"])
+        .arg(mnt.path())
+        .stderr(std::process::Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if !mounted {
+        eprintln!("skipped: cannot mount a tmpfs here");
+        return;
+    }
+    struct Unmount(PathBuf);
+    impl Drop for Unmount {
+        fn drop(&mut self) {
+            let _ = std::process::Command::new("umount").arg(&self.0).status();
+        }
+    }
+    let _guard = Unmount(mnt.path().to_path_buf());
+    let cache = mnt.path().join("cache");
+    run("rp-selftest", &["--cache", &s(&cache), "--items", "20", "--floats", "100"]).assert_ok();
+    // Fill the disk.
+    let mut i = 0;
+    while std::fs::write(mnt.path().join(format!("fill{i}")), vec![7u8; 16 * 1024]).is_ok() {
+        i += 1;
+    }
+    let mut j = 0;
+    while std::fs::write(mnt.path().join(format!("byte{j}")), [7u8; 256]).is_ok() {
+        j += 1;
+    }
+    for args in [vec!["stages"], vec!["check"], vec!["items", "selftest"], vec!["sql", "SELECT COUNT(*) FROM items"]] {
+        let out = stage("rp-inspect", Path::new(CONFIG), &cache, &args);
+        out.assert_ok();
+    }
+    // A writer fails with one clear line and leaves no temporary file.
+    let out = run("rp-selftest", &["--cache", &s(&cache), "--items", "40", "--floats", "100000", "--seed", "9"]);
+    out.assert_failed();
+    let tmp = common::list_files(&cache.join("tmp"));
+    assert!(tmp.is_empty(), "temporary files left after running out of space: {tmp:?}");
+}
+
+/// Minor: an empty candidates.txt imports with a warning naming the file.
+#[test]
+fn empty_candidates_file_is_warned_about() {
+    let original = common::tiny_dataset();
+    let dir = tempfile::tempdir_in(env!("CARGO_TARGET_TMPDIR")).unwrap();
+    let d = dir.path().join("nocands");
+    linked_copy(original, &d);
+    replace(&d.join("candidates.txt"), b"# no candidates\n");
+    let out = stage("rp-import", Path::new(CONFIG), &dir.path().join("cache"), &["--dataset", &s(&d)]);
+    out.assert_ok();
+    let warn =
+        out.stderr.lines().find(|l| l.contains("warning")).unwrap_or_else(|| panic!("no warning: {}", out.stderr));
+    assert!(warn.contains("candidates.txt") && warn.contains("no candidates"), "{warn}");
+}

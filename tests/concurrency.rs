@@ -124,3 +124,43 @@ fn processes_creating_the_store_at_once() {
         }
     }
 }
+
+/// Defect 1 of issue 14: `rp-inspect gc` while a stage runs deleted blobs the stage had just
+/// written and not yet committed (`blob … was not written`, then missing blobs). gc now runs under
+/// the write lock and keeps unreferenced blobs younger than the oldest live run; a commit re-checks
+/// its blobs inside its transaction and the runner rewrites any that vanished.
+#[test]
+fn gc_while_a_stage_runs_deletes_nothing_it_needs() {
+    let dir = tempfile::tempdir().unwrap();
+    let cache = dir.path().join("cache");
+    drop(Store::open(&cache, &StoreOptions::default()).unwrap());
+    let writer = spawn(&cache, "busy", 400, 2000);
+    let mut gcs = 0;
+    let mut removed_any = false;
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
+    let mut writer = Some(writer);
+    loop {
+        let done = writer.as_mut().unwrap().try_wait().unwrap().is_some();
+        let out = common::run("rp-inspect", &["--cache", &cache.display().to_string(), "gc", "--items"]);
+        out.assert_ok();
+        removed_any |= !out.stdout.contains(" 0 blobs");
+        gcs += 1;
+        if done || std::time::Instant::now() > deadline {
+            break;
+        }
+    }
+    let out = finish(writer.take().unwrap(), "busy");
+    assert_clean(&out);
+    assert!(gcs >= 3, "gc ran only {gcs} times while the stage ran");
+    let _ = removed_any;
+    let store = Store::open(&cache, &StoreOptions::default()).unwrap();
+    assert_eq!(store.check_consistency().unwrap(), Vec::<String>::new());
+    assert_eq!(counts(&store, "busy"), (400, 400, 400));
+    for h in store.heads("busy").unwrap() {
+        store.verify_item(&h.fingerprint).unwrap();
+    }
+    // After the stage, gc still finds nothing to remove that an item needs.
+    let out = common::run("rp-inspect", &["--cache", &cache.display().to_string(), "gc", "--items"]);
+    out.assert_ok();
+    assert_eq!(store.check_consistency().unwrap(), Vec::<String>::new());
+}

@@ -43,6 +43,11 @@ impl Common {
     pub fn existing_store(&self, cfg: &PipelineConfig) -> anyhow::Result<Store> {
         Ok(Store::open_existing(&self.cache, &cfg.store)?)
     }
+
+    /// Opens an existing store for reading only (writes nothing, so it works on a full disk).
+    pub fn read_only_store(&self, cfg: &PipelineConfig) -> anyhow::Result<Store> {
+        Ok(Store::open_read_only(&self.cache, &cfg.store)?)
+    }
 }
 
 /// Runs a binary's body: errors are printed once as `<binary>: error: <chain>` and give exit 1.
@@ -109,7 +114,11 @@ pub fn one_line(e: &anyhow::Error) -> String {
     let mut msg = e.to_string();
     for cause in e.chain().skip(1) {
         let c = cause.to_string();
-        if !msg.contains(&c) {
+        if c.starts_with(&msg) {
+            // The cause repeats the context as its own prefix (`stage score` over
+            // `stage score: item … failed`): keep the cause alone.
+            msg = c;
+        } else if !msg.contains(&c) {
             msg.push_str(": ");
             msg.push_str(&c);
         }
@@ -131,5 +140,8 @@ mod tests {
         assert_eq!(super::one_line(&e), "stage normals: x.toml: cannot read: No such file");
         let e = anyhow::anyhow!("inner").context("outer");
         assert_eq!(super::one_line(&e), "outer: inner");
+        // A cause starting with the context is not prefixed with it again.
+        let e = anyhow::anyhow!("stage score: item 'q/01' failed: boom").context("stage score");
+        assert_eq!(super::one_line(&e), "stage score: item 'q/01' failed: boom");
     }
 }

@@ -72,7 +72,11 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     rightplace::main_with("rp-inspect", || {
         let cfg = cli.common.config()?;
-        let store = cli.common.existing_store(&cfg)?;
+        // Only gc writes; everything else reads, through a connection that writes nothing.
+        let store = match cli.command {
+            Command::Gc { .. } => cli.common.existing_store(&cfg)?,
+            _ => cli.common.read_only_store(&cfg)?,
+        };
         let ctx = rp_pipeline::Ctx::new(&store, &cfg, cli.common.config.clone());
         use rp_pipeline::inspect;
         match &cli.command {
