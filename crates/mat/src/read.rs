@@ -324,6 +324,14 @@ fn scan<R: Read + Seek>(r: &mut R) -> Result<(Endian, Vec<TopElement>), ErrorKin
                 what: format!("top-level element has invalid data type 0x{ty:08x}"),
             });
         }
+        // Level-5 files hold only arrays at the top level; any other type is a damaged tag (it
+        // would otherwise make a whole variable vanish without a word).
+        if ty != MiType::Matrix as u32 && ty != MiType::Compressed as u32 {
+            return Err(ErrorKind::Malformed {
+                at: Location::File(off),
+                what: format!("top-level element has data type {ty}, not miMATRIX or miCOMPRESSED"),
+            });
+        }
         let data_end = off + 8 + nbytes;
         if data_end > file_len {
             return Err(ErrorKind::Truncated { at: Location::File(off), needed: 8 + nbytes });

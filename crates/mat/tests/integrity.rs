@@ -84,3 +84,16 @@ fn containers_must_hold_exactly_what_their_dims_say() {
         assert!(msg.contains("left over") || msg.contains("after"), "{name}: {msg}");
     }
 }
+
+/// A damaged top-level tag type made a whole variable vanish (the element was skipped as of an
+/// unknown kind): it is an error.
+#[test]
+fn an_unknown_top_level_element_type_is_an_error() {
+    let bytes = fixture("cutout_v7.mat");
+    let mut b = bytes.clone();
+    // The second variable's miCOMPRESSED tag (15) becomes 31.
+    let second = 128 + 8 + u32::from_le_bytes(bytes[132..136].try_into().unwrap()) as usize;
+    assert_eq!(u32::from_le_bytes(b[second..second + 4].try_into().unwrap()), 15);
+    b[second] ^= 0x10;
+    assert!(read_all(&b).is_err(), "a variable vanished without an error");
+}
