@@ -446,3 +446,113 @@ fn empty_candidates_file_is_warned_about() {
         out.stderr.lines().find(|l| l.contains("warning")).unwrap_or_else(|| panic!("no warning: {}", out.stderr));
     assert!(warn.contains("candidates.txt") && warn.contains("no candidates"), "{warn}");
 }
+
+/// Mutation harness of the dataset readers (issue 14), run on demand:
+/// `cargo test --release --test bad_input -- --ignored dataset_readers_survive_mutations`
+/// (`RP_MUTATIONS` = executions per reader, default 20 000). Mutates real files — the tiny
+/// dataset's `.npy`, `dataset.json` and `candidates.txt`, and the InLoc `.mat` fixtures read by
+/// rp-inloc — with bit flips, byte overwrites, truncations, insertions and deletions, and checks
+/// that no reader panics or hangs and that a mutated v7 `.mat` (the one format here with a
+/// checksum) either fails or reads the original values.
+#[test]
+#[ignore]
+fn dataset_readers_survive_mutations() {
+    use rand::{Rng, SeedableRng};
+    let per: usize = std::env::var("RP_MUTATIONS").ok().and_then(|v| v.parse().ok()).unwrap_or(20_000);
+    let ds = common::tiny_dataset();
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(ds.join("dataset.json")).unwrap()).unwrap();
+    let npy = std::fs::read(ds.join(manifest["db_images"][0]["xyz"].as_str().unwrap())).unwrap();
+    let json = std::fs::read(ds.join("dataset.json")).unwrap();
+    let cands = std::fs::read(ds.join("candidates.txt")).unwrap();
+    let names = |k: &str| -> Vec<String> {
+        manifest[k].as_array().unwrap().iter().map(|x| x["name"].as_str().unwrap().to_string()).collect()
+    };
+    let (qn, dn) = (names("queries"), names("db_images"));
+    let queries: std::collections::BTreeSet<&str> = qn.iter().map(String::as_str).collect();
+    let dbs: std::collections::BTreeSet<&str> = dn.iter().map(String::as_str).collect();
+    let fixtures = Path::new(common::ROOT).join("crates/mat/tests/fixtures");
+    let cutout = std::fs::read(fixtures.join("cutout_v7.mat")).unwrap();
+    let ptx = std::fs::read(fixtures.join("ptx_v7.mat")).unwrap();
+    let dir = tempfile::tempdir_in("/dev/shm").or_else(|_| tempfile::tempdir()).unwrap();
+
+    fn mutate(b: &[u8], rng: &mut rand::rngs::StdRng) -> Vec<u8> {
+        let mut m = b.to_vec();
+        let n = m.len();
+        let p = if rng.random_bool(0.5) { n - 1 - rng.random_range(0..n.min(64)) } else { rng.random_range(0..n) };
+        match rng.random_range(0..5) {
+            0 => m[p] ^= 1 << rng.random_range(0..8),
+            1 => m[p] = rng.random(),
+            2 => m.truncate(rng.random_range(0..n)),
+            3 => m.insert(p, rng.random()),
+            _ => {
+                m.remove(p);
+            }
+        }
+        m
+    }
+    let cutout_digest = |path: &Path| -> Option<String> {
+        let c = rp_inloc::cutout::read_cutout_mat(path, true).ok()?;
+        let bits: Vec<u32> = c.xyz.data.iter().map(|v| v.to_bits()).collect();
+        Some(format!("{bits:?} {:?} {}", c.rgb.map(|g| g.data), c.k.is_some()))
+    };
+    let ptx_digest = |path: &Path| -> Option<String> {
+        let Ok(s) = std::panic::catch_unwind(|| rp_inloc::read_ptx(path, "A", None)) else {
+            return Some("PANIC".into());
+        };
+        let s = s.ok()?;
+        let bits: Vec<u32> = s.xyz.data.iter().map(|v| v.to_bits()).collect();
+        Some(format!("{bits:?} {:?}", s.rgb.data))
+    };
+    let cpath = dir.path().join("c.jpg.mat");
+    let ppath = dir.path().join("p.ptx.mat");
+    std::fs::write(&cpath, &cutout).unwrap();
+    std::fs::write(&ppath, &ptx).unwrap();
+    let (c0, p0) = (cutout_digest(&cpath), ptx_digest(&ppath));
+    let mut rng = rand::rngs::StdRng::seed_from_u64(14);
+    let t0 = std::time::Instant::now();
+    let (mut execs, mut findings, mut slowest) = (0usize, Vec::new(), std::time::Duration::ZERO);
+    for i in 0..per {
+        let t = std::time::Instant::now();
+        let m = mutate(&npy, &mut rng);
+        let _ = rp_dataset::npy::decode_f32(&m);
+        let m = mutate(&cands, &mut rng);
+        let _ = rp_dataset::reader::parse_candidates(
+            Path::new("candidates.txt"),
+            &String::from_utf8_lossy(&m),
+            &queries,
+            &dbs,
+        );
+        if i % 20 == 0 {
+            let m = mutate(&json, &mut rng);
+            let _ = serde_json::from_slice::<rp_dataset::Manifest>(&m);
+            execs += 1;
+        }
+        std::fs::write(&cpath, mutate(&cutout, &mut rng)).unwrap();
+        let c = cutout_digest(&cpath);
+        if c.is_some() && c0.is_some() && c != c0 {
+            findings.push(format!("cutout mutant {i} read other values"));
+        }
+        std::fs::write(&ppath, mutate(&ptx, &mut rng)).unwrap();
+        let p = ptx_digest(&ppath);
+        if p.as_deref() == Some("PANIC") {
+            findings.push(format!("ptx mutant {i} panicked"));
+        } else if p.is_some() && p0.is_some() && p != p0 {
+            findings.push(format!("ptx mutant {i} read other values"));
+        }
+        execs += 4;
+        slowest = slowest.max(t.elapsed());
+    }
+    let count = |what: &str| findings.iter().filter(|f| f.starts_with(what)).count();
+    eprintln!(
+        "dataset readers: {execs} executions in {:.1} s, slowest iteration {:.1} ms, findings {} (ptx {}, of them panics {}, cutout {}), first: {:?}",
+        t0.elapsed().as_secs_f64(),
+        slowest.as_secs_f64() * 1000.0,
+        findings.len(),
+        count("ptx"),
+        findings.iter().filter(|f| f.ends_with("panicked")).count(),
+        count("cutout"),
+        &findings[..findings.len().min(10)]
+    );
+    assert!(findings.is_empty(), "{} mutants read other values without an error", findings.len());
+}
