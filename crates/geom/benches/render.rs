@@ -5,7 +5,9 @@ use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_m
 use rayon::prelude::*;
 use rp_core::Intrinsics;
 use rp_geom::synthetic::{bench_candidates, bench_room, bench_scan, box_room_scan, equirect_shape};
-use rp_geom::{NormalsConfig, PreparedScan, RenderConfig, bake_scan_normals, points_in_visible_blocks, render};
+use rp_geom::{
+    NormalsConfig, PreparedScan, Projection, RenderConfig, bake_scan_normals, points_in_visible_blocks, render,
+};
 use std::hint::black_box;
 use std::time::Duration;
 
@@ -45,22 +47,28 @@ fn bench_render(c: &mut Criterion) {
         });
         drop(dst);
         drop(points);
-        let full = prepared(mpts * 1_000_000, &unculled);
-        group.bench_function(BenchmarkId::new("project_all_points_1thread", mpts), |b| {
-            let mut i = 0;
-            b.iter(|| {
-                i = (i + 1) % poses.len();
-                black_box(render(&[&full], &poses[i], &k, &unculled).unwrap())
-            })
-        });
-        drop(full);
-        group.bench_function(BenchmarkId::new("candidate_culled_1thread", mpts), |b| {
-            let mut i = 0;
-            b.iter(|| {
-                i = (i + 1) % poses.len();
-                black_box(render(&[&scan], &poses[i], &k, &cfg).unwrap())
-            })
-        });
+        // Both projections (names with `_f32` for the f32 one).
+        for (suffix, projection) in [("", Projection::F64), ("_f32", Projection::F32)] {
+            let unculled = RenderConfig { projection, ..unculled.clone() };
+            let cfg = RenderConfig { projection, ..cfg.clone() };
+            let full = prepared(mpts * 1_000_000, &unculled);
+            group.bench_function(BenchmarkId::new(format!("project_all_points_1thread{suffix}"), mpts), |b| {
+                let mut i = 0;
+                b.iter(|| {
+                    i = (i + 1) % poses.len();
+                    black_box(render(&[&full], &poses[i], &k, &unculled).unwrap())
+                })
+            });
+            drop(full);
+            let scan = prepared(mpts * 1_000_000, &cfg);
+            group.bench_function(BenchmarkId::new(format!("candidate_culled_1thread{suffix}"), mpts), |b| {
+                let mut i = 0;
+                b.iter(|| {
+                    i = (i + 1) % poses.len();
+                    black_box(render(&[&scan], &poses[i], &k, &cfg).unwrap())
+                })
+            });
+        }
         // All threads, candidates in parallel: one iteration renders every candidate, so the
         // throughput is points × candidates.
         group.throughput(Throughput::Elements((n * poses.len()) as u64));

@@ -7,8 +7,8 @@ use nalgebra::{Point3, UnitQuaternion, Vector3};
 use rp_core::{Grid, Intrinsics, Iso3};
 use rp_geom::synthetic::{BoxRoom, box_room_normals, box_room_rgb, box_room_scan};
 use rp_geom::{
-    BackfaceCulling, DbView, NormalsConfig, OcclusionTest, PreparedScan, Render, RenderConfig, ScanGraphConfig,
-    bake_image_normals, bake_scan_normals, db_depth_map, render, scan_overlap_counts,
+    BackfaceCulling, DbView, NormalsConfig, OcclusionTest, PreparedScan, Projection, Render, RenderConfig,
+    ScanGraphConfig, bake_image_normals, bake_scan_normals, db_depth_map, render, scan_overlap_counts,
 };
 
 /// FNV-1a over bytes.
@@ -117,7 +117,16 @@ fn main() {
     let (sa, sb, sc) = (scan(&a, 700, 1400, 0.0, 1), scan(&b, 400, 800, 0.7, 2), scan(&c, 500, 1000, -1.1, 3));
     let k = Intrinsics::iphone7(504, 378);
     let k_small = Intrinsics::from_hfov(160, 120, 1.2);
-    let base = RenderConfig::default();
+    // `--projection f64` digests the f64 projection; the f32 projection by default, so the output
+    // stays comparable with digests taken before the f64 projection existed.
+    let args: Vec<String> = std::env::args().collect();
+    let projection = match args.iter().position(|a| a == "--projection").map(|i| args.get(i + 1).map(String::as_str)) {
+        None | Some(Some("f32")) => Projection::F32,
+        Some(Some("f64")) => Projection::F64,
+        _ => panic!("usage: render_digest [--projection f32|f64]"),
+    };
+    let default_cfg = RenderConfig { projection, ..Default::default() };
+    let base = default_cfg.clone();
     let configs = [
         ("default", base.clone()),
         ("block7", RenderConfig { block_size_cells: 7, ..base.clone() }),
@@ -153,17 +162,13 @@ fn main() {
         all.bytes(&d.0.to_le_bytes());
     }
     // Scan-graph overlaps: database views from scan A's centre against every scan.
-    let (pa, pb, pc) = (
-        prepare(&sa, &RenderConfig::default()),
-        prepare(&sb, &RenderConfig::default()),
-        prepare(&sc, &RenderConfig::default()),
-    );
+    let (pa, pb, pc) = (prepare(&sa, &default_cfg), prepare(&sb, &default_cfg), prepare(&sc, &default_cfg));
     let gcfg = ScanGraphConfig::default();
     let mut d = Digest::new();
     let db_views = poses(12, 21, [1.9, 1.9, 1.4], [2.1, 2.1, 1.6]);
     let kd = Intrinsics::from_hfov(256, 192, 60f64.to_radians());
     for pose in &db_views {
-        let depth = render(&[&pa], pose, &kd, &RenderConfig::default()).unwrap().depth;
+        let depth = render(&[&pa], pose, &kd, &default_cfg).unwrap().depth;
         let xyz_db = Grid::filled(kd.width, kd.height, 3, 1.0f32);
         let dm = db_depth_map(&xyz_db, &(pose * sa.world_from_scan)).unwrap();
         d.f32s(&dm.data);
@@ -188,8 +193,7 @@ fn main() {
         (NormalsConfig { window_size: 3, reject_discontinuities: false, ..Default::default() }, &sb),
     ] {
         d.f32s(&bake_scan_normals(&s.xyz, &cfg).unwrap().data);
-        let cut =
-            render(&[&prepare(s, &RenderConfig::default())], &db_views[0], &kd, &RenderConfig::default()).unwrap();
+        let cut = render(&[&prepare(s, &default_cfg)], &db_views[0], &kd, &default_cfg).unwrap();
         // The cut-out's xyz in the scan frame: back-project its depth.
         let scan_from_camera = (db_views[0] * s.world_from_scan).inverse();
         let mut xyz = Grid::filled(kd.width, kd.height, 3, f32::NAN);

@@ -211,6 +211,7 @@ pub fn scan_overlap_counts(
         max_depth_m: None,
         backface_cos: Some(cfg.max_backface_angle_deg.to_radians().cos()),
         keep_points_without_normal: cfg.keep_points_without_normal,
+        projection: crate::render::Projection::F32,
     };
     let zb = rasterize(&[scan], &db.camera_from_world, k, &opts)?;
     let mut counts = OverlapCounts { consistent: 0, projected: 0, reference: 0, image: k.width * k.height };

@@ -5,7 +5,7 @@
 use nalgebra::{Point3, Vector3};
 use rp_core::{Grid, Iso3};
 
-use crate::render::RenderConfig;
+use crate::render::{Projection, RenderConfig};
 use crate::{GeomError, check_pose, xyz_channels};
 
 /// Scale of the signed 16-bit fixed-point normals (`n · NORMAL_SCALE`, rounded).
@@ -48,6 +48,9 @@ pub struct PreparedScan {
     block_size: usize,
     /// World-frame coordinates `[x, y, z]`, one array each.
     pub(crate) xyz_world: [Vec<f32>; 3],
+    /// Scan-frame coordinates `[x, y, z]` in the same order, kept only for
+    /// [`Projection::F64`], which recomputes the world points from them in `f64`.
+    pub(crate) xyz_scan: Option<[Vec<f32>; 3]>,
     /// Per-point attributes, packed so a z-buffer winner costs one cache access.
     pub(crate) attrs: Vec<PointAttrs>,
     /// Per-point sampling spacing on the surface, metres (distance to the nearest grid neighbours,
@@ -110,6 +113,7 @@ impl PreparedScan {
             cols,
             block_size: bs,
             xyz_world: std::array::from_fn(|_| Vec::with_capacity(valid)),
+            xyz_scan: (cfg.projection == Projection::F64).then(|| std::array::from_fn(|_| Vec::with_capacity(valid))),
             attrs: Vec::with_capacity(valid),
             spacing: Vec::with_capacity(valid),
             blocks: Vec::new(),
@@ -130,6 +134,11 @@ impl PreparedScan {
                         block_points.push(pw);
                         for (a, v) in out.xyz_world.iter_mut().zip([pw.x, pw.y, pw.z]) {
                             a.push(v as f32);
+                        }
+                        if let Some(scan) = &mut out.xyz_scan {
+                            for (a, &v) in scan.iter_mut().zip(p) {
+                                a.push(v);
+                            }
                         }
                         out.spacing.push(spacing[i]);
                         let n = &normals.data[i * 3..i * 3 + 3];
@@ -207,12 +216,18 @@ impl PreparedScan {
         [&self.xyz_world[0], &self.xyz_world[1], &self.xyz_world[2]]
     }
 
+    /// The scan-frame coordinate arrays `[x, y, z]` in storage order, if the scan was prepared for
+    /// [`Projection::F64`].
+    pub fn coordinates_scan(&self) -> Option<[&[f32]; 3]> {
+        self.xyz_scan.as_ref().map(|[x, y, z]| [x.as_slice(), y.as_slice(), z.as_slice()])
+    }
+
     /// Per-point surface sampling spacing (metres) in storage order, 0 where unknown.
     pub fn spacing(&self) -> &[f32] {
         &self.spacing
     }
 
-    /// Bytes of point coordinates a full projection pass streams.
+    /// Bytes of point coordinates a full projection pass streams (the same for either projection).
     pub fn point_bytes(&self) -> usize {
         self.len() * std::mem::size_of::<[f32; 3]>()
     }

@@ -45,6 +45,23 @@ pub enum OcclusionTest {
     Always,
 }
 
+/// The arithmetic of the projection pass (see [`RenderConfig::projection`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Projection {
+    /// `f32` throughout, from the prepared world-frame `f32` points: camera z, x, y, then
+    /// `u = fx·x·(1/z) + cx + ½`; kept for `0 < u < width` (alike for v); on equal depth the lower
+    /// scan index, then the earlier point, wins.
+    F32,
+    /// InLoc's reference arithmetic in `f64`: the world point from the scan-frame `f32`
+    /// coordinates and `world_from_scan`, then the homogeneous pixel `(K·[R t])·[X; 1]` with the
+    /// camera matrix multiplied out first and continuous pixel coordinates (`K`'s centre at
+    /// `cx + ½`), `u = h₀/h₂`, `v = h₁/h₂`; kept for `0 ≤ u < width`, `0 ≤ v < height`; pixel
+    /// `(⌊v⌋, ⌊u⌋)`; on equal depth the later point (later scan, then later in storage order) wins.
+    /// Scans must be prepared with this mode (they then keep their scan-frame coordinates).
+    F64,
+}
+
 /// How candidates are rendered and scans prepared.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -76,6 +93,9 @@ pub struct RenderConfig {
     /// `occlusion_tolerance_m + occlusion_tolerance_rel · d`.
     pub occlusion_tolerance_m: f64,
     pub occlusion_tolerance_rel: f64,
+    /// Arithmetic of the projection pass: [`Projection::F64`] reproduces InLoc's single-scan
+    /// rendering pixel for pixel (up to the order of points within exact depth ties).
+    pub projection: Projection,
 }
 
 impl Default for RenderConfig {
@@ -92,6 +112,7 @@ impl Default for RenderConfig {
             occlusion_max_splat_px: 16,
             occlusion_tolerance_m: 0.05,
             occlusion_tolerance_rel: 0.03,
+            projection: Projection::F64,
         }
     }
 }
@@ -161,6 +182,7 @@ pub(crate) struct RasterOptions {
     /// for no back-face culling.
     pub backface_cos: Option<f64>,
     pub keep_points_without_normal: bool,
+    pub projection: Projection,
 }
 
 /// A z-buffer over the image: per pixel `(depth bits << 32) | global point id`, [`EMPTY_KEY`] where
@@ -218,8 +240,30 @@ pub(crate) fn rasterize(
     }
     let mut zb = ZBuffer { width: k.width, height: k.height, keys: vec![EMPTY_KEY; pixels], offsets };
     let frustum = Frustum::new(camera_from_world, k, opts);
-    for (s, scan) in scans.iter().enumerate() {
-        project_scan(scan, zb.offsets[s], &frustum, &mut zb.keys);
+    match opts.projection {
+        Projection::F32 => {
+            for (s, scan) in scans.iter().enumerate() {
+                project_scan(scan, zb.offsets[s], &frustum, &mut zb.keys);
+            }
+        }
+        Projection::F64 => {
+            if scans.iter().any(|s| s.coordinates_scan().is_none()) {
+                return Err(GeomError::BadConfig(
+                    "render: projection = \"f64\" needs scans prepared with it (scan-frame coordinates)".into(),
+                ));
+            }
+            let mut depth = vec![f64::INFINITY; pixels];
+            let mut ids = vec![u32::MAX; pixels];
+            for (s, scan) in scans.iter().enumerate() {
+                project_scan_f64(scan, zb.offsets[s], &frustum, camera_from_world, k, &mut depth, &mut ids);
+            }
+            for ((key, &d), &id) in zb.keys.iter_mut().zip(&depth).zip(&ids) {
+                if id != u32::MAX {
+                    // d > 0, so its f32 rounding orders like its bits (0 at worst).
+                    *key = (((d as f32).to_bits() as u64) << 32) | id as u64;
+                }
+            }
+        }
     }
     Ok(zb)
 }
@@ -408,6 +452,7 @@ pub fn points_in_visible_blocks(
         max_depth_m: cfg.max_depth_m,
         backface_cos: None,
         keep_points_without_normal: true,
+        projection: cfg.projection,
     };
     let f = Frustum::new(camera_from_world, k, &opts);
     Ok(scan.blocks.iter().filter(|b| f.block_visible(b)).map(|b| (b.end - b.start) as usize).sum())
@@ -489,6 +534,160 @@ fn project_chunk(xs: &[f32], ys: &[f32], zs: &[f32], f: &Frustum, pixels: &mut [
     any
 }
 
+/// `a · b` for a 3 × 4 row-major `a` and a 3 × 4 `b` taken as 4 × 4 with the row `[0 0 0 1]`,
+/// each entry summed in index order (a plain matrix product).
+fn mul_3x4(a: &[[f64; 4]; 3], b: &[[f64; 4]; 3]) -> [[f64; 4]; 3] {
+    std::array::from_fn(|i| {
+        std::array::from_fn(|j| {
+            let s = a[i][0] * b[0][j] + a[i][1] * b[1][j] + a[i][2] * b[2][j];
+            if j == 3 { s + a[i][3] } else { s }
+        })
+    })
+}
+
+/// `m · [p; 1]` for a 3 × 4 `m`, each row summed in index order.
+#[inline(always)]
+fn apply_3x4(m: &[[f64; 4]; 3], p: [f64; 3]) -> [f64; 3] {
+    std::array::from_fn(|i| m[i][0] * p[0] + m[i][1] * p[1] + m[i][2] * p[2] + m[i][3])
+}
+
+/// The top three rows of an isometry's homogeneous matrix.
+fn rows_3x4(iso: &Iso3) -> [[f64; 4]; 3] {
+    let m = iso.to_homogeneous();
+    std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]))
+}
+
+/// [`Projection::F64`]'s pass over one scan's visible blocks, in storage order, into per-pixel
+/// `f64` depths and global ids: a point replaces the pixel's when its depth is not larger (the
+/// later of equal depths wins). The arithmetic, per point: `X = A·[s; 1]` with `s` the scan-frame
+/// `f32` coordinates as `f64` and `A = world_from_scan`; `h = P·[X; 1]` with
+/// `P = K·[R t]` (`K = [fx 0 cx+½; 0 fy cy+½; 0 0 1]`) multiplied out first; kept iff
+/// `near < h₂ ≤ far`, `0 ≤ h₀/h₂ < width`, `0 ≤ h₁/h₂ < height`.
+///
+/// Block culling stays conservative: the blocks' boxes bound the `f32` roundings of the same world
+/// points (from `f64`, within half an `f32` ulp, far inside the box test's slack) and their spheres
+/// the `f64` points themselves, and the side planes lie a pixel outside the image.
+fn project_scan_f64(
+    scan: &PreparedScan,
+    first_id: u32,
+    f: &Frustum,
+    camera_from_world: &Iso3,
+    k: &Intrinsics,
+    depth: &mut [f64],
+    ids: &mut [u32],
+) {
+    let Some([xs, ys, zs]) = scan.coordinates_scan() else { return };
+    let a = rows_3x4(scan.world_from_scan());
+    let kmat = [[k.fx, 0.0, k.cx + 0.5, 0.0], [0.0, k.fy, k.cy + 0.5, 0.0], [0.0, 0.0, 1.0, 0.0]];
+    let p = mul_3x4(&kmat, &rows_3x4(camera_from_world));
+    let (wf, hf) = (k.width as f64, k.height as f64);
+    let (near, far) = (f.near_f64, f.far_f64);
+    let width = f.width as u32;
+    let mut pixels = [NO_PIXEL; CHUNK];
+    let mut depths = [0f64; CHUNK];
+    for block in &scan.blocks {
+        if !f.block_visible(block) {
+            continue;
+        }
+        let (start, end) = (block.start as usize, block.end as usize);
+        for c0 in (start..end).step_by(CHUNK) {
+            let c1 = (c0 + CHUNK).min(end);
+            let n = c1 - c0;
+            let any = project_chunk_f64(
+                [&xs[c0..c1], &ys[c0..c1], &zs[c0..c1]],
+                &a,
+                &p,
+                [near, far, wf, hf],
+                width,
+                &mut pixels[..n],
+                &mut depths[..n],
+            );
+            if !any {
+                continue;
+            }
+            for j in 0..n {
+                let pixel = pixels[j];
+                if pixel == NO_PIXEL {
+                    continue;
+                }
+                let (i, d) = (c0 + j, depths[j]);
+                let Some(cell) = depth.get_mut(pixel as usize) else { continue };
+                if d <= *cell && (f.backface_cos.is_none() || faces_camera(scan, i, &scan.point_world(i), f)) {
+                    *cell = d;
+                    ids[pixel as usize] = first_id + i as u32;
+                }
+            }
+        }
+    }
+}
+
+/// [`project_scan_f64`]'s arithmetic over one chunk: pixel index (or [`NO_PIXEL`]) and depth of each
+/// point, and whether any landed in the image. With AVX2 where the CPU has it (the same IEEE
+/// operations, no fused multiply-adds: the same bits), baseline SIMD otherwise.
+#[inline(always)]
+fn project_chunk_f64(
+    pts: [&[f32]; 3],
+    a: &[[f64; 4]; 3],
+    p: &[[f64; 4]; 3],
+    limits: [f64; 4],
+    width: u32,
+    pixels: &mut [u32],
+    depths: &mut [f64],
+) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2.
+        return unsafe { project_chunk_f64_avx2(pts, a, p, limits, width, pixels, depths) };
+    }
+    project_chunk_f64_body(pts, a, p, limits, width, pixels, depths)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn project_chunk_f64_avx2(
+    pts: [&[f32]; 3],
+    a: &[[f64; 4]; 3],
+    p: &[[f64; 4]; 3],
+    limits: [f64; 4],
+    width: u32,
+    pixels: &mut [u32],
+    depths: &mut [f64],
+) -> bool {
+    project_chunk_f64_body(pts, a, p, limits, width, pixels, depths)
+}
+
+/// Branch-free so that it vectorises: `X = A·[s; 1]`, `h = P·[X; 1]`, `u = h₀/h₂`, `v = h₁/h₂`,
+/// kept iff `near < h₂ ≤ far`, `0 ≤ u < width`, `0 ≤ v < height`.
+#[inline(always)]
+fn project_chunk_f64_body(
+    pts: [&[f32]; 3],
+    a: &[[f64; 4]; 3],
+    p: &[[f64; 4]; 3],
+    limits: [f64; 4],
+    width: u32,
+    pixels: &mut [u32],
+    depths: &mut [f64],
+) -> bool {
+    let [sx, sy, sz] = pts;
+    let [near, far, wf, hf] = limits;
+    let n = sx.len().min(sy.len()).min(sz.len()).min(pixels.len()).min(depths.len());
+    let mut any = false;
+    for j in 0..n {
+        let w = apply_3x4(a, [sx[j] as f64, sy[j] as f64, sz[j] as f64]);
+        let h = apply_3x4(p, w);
+        let (u, v) = (h[0] / h[2], h[1] / h[2]);
+        let inside = (h[2] > near) & (h[2] <= far) & (u >= 0.0) & (u < wf) & (v >= 0.0) & (v < hf);
+        let (u, v) = if inside { (u, v) } else { (0.0, 0.0) };
+        // SAFETY: u and v are in [0, width) and [0, height), so they truncate (= floor) to an i32.
+        let (ui, vi) = unsafe { (u.to_int_unchecked::<i32>(), v.to_int_unchecked::<i32>()) };
+        let pixel = (vi as u32).wrapping_mul(width).wrapping_add(ui as u32);
+        pixels[j] = if inside { pixel } else { NO_PIXEL };
+        depths[j] = h[2];
+        any |= inside;
+    }
+    any
+}
+
 /// Whether point `i` (at world position `p`) faces the camera closely enough.
 #[inline]
 fn faces_camera(scan: &PreparedScan, i: usize, p: &[f32; 3], f: &Frustum) -> bool {
@@ -528,6 +727,7 @@ pub fn render(
         max_depth_m: cfg.max_depth_m,
         backface_cos: cull.then(|| cfg.max_backface_angle_deg.to_radians().cos()),
         keep_points_without_normal: cfg.keep_points_without_normal,
+        projection: cfg.projection,
     };
     let mut zb = rasterize(scans, camera_from_world, k, &opts)?;
     let occlude = match cfg.occlusion {

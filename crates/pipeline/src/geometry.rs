@@ -17,7 +17,7 @@ use crate::{Ctx, check_upstream, stage, stage_spec};
 
 pub const NORMALS_CODE_VERSION: u32 = 1;
 pub const SCANGRAPH_CODE_VERSION: u32 = 1;
-pub const RENDER_CODE_VERSION: u32 = 2;
+pub const RENDER_CODE_VERSION: u32 = 3;
 
 /// Render modes as stored: artifact prefixes and the `mode` column.
 pub const MODE_SINGLE: &str = "single";

@@ -4,7 +4,30 @@
 use nalgebra::{Point3, UnitQuaternion, Vector3};
 use rp_core::{Grid, Intrinsics, Iso3};
 use rp_geom::synthetic::{BoxRoom, box_room_normals, box_room_rgb, box_room_scan, hit_box};
-use rp_geom::{PreparedScan, RenderConfig};
+use rp_geom::{PreparedScan, Projection, RenderConfig};
+use std::cell::Cell;
+
+thread_local! {
+    static MODE: Cell<Projection> = const { Cell::new(Projection::F64) };
+}
+
+/// The default render config in the projection mode [`both_modes`] is running (this thread).
+pub fn base() -> RenderConfig {
+    RenderConfig { projection: mode(), ..Default::default() }
+}
+
+/// The projection mode [`both_modes`] is running on this thread.
+pub fn mode() -> Projection {
+    MODE.with(Cell::get)
+}
+
+/// Runs `f` with each projection mode.
+pub fn both_modes(f: impl Fn()) {
+    for m in [Projection::F32, Projection::F64] {
+        MODE.with(|c| c.set(m));
+        f();
+    }
+}
 
 /// A room scan with its scan frame turned by `yaw_rad` about world z.
 pub struct RoomScan {
@@ -32,8 +55,7 @@ pub fn room_scan(room: &BoxRoom, rows: usize, cols: usize, yaw_rad: f64, label: 
 }
 
 pub fn prepare(s: &RoomScan) -> PreparedScan {
-    PreparedScan::new(&s.xyz, &s.rgb, &s.normals, Some(&s.labels), &s.world_from_scan, &RenderConfig::default())
-        .unwrap()
+    PreparedScan::new(&s.xyz, &s.rgb, &s.normals, Some(&s.labels), &s.world_from_scan, &base()).unwrap()
 }
 
 /// Depth (camera z) of the room boundary along the ray of image point `(u, v)` and the axis of the
