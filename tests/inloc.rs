@@ -1,5 +1,6 @@
 //! The InLoc path end to end: the tiny built-in dataset exported to the InLoc layout and imported
-//! back gives exactly the scores and the table of the native import.
+//! back gives exactly the scores and the table of the native import, and DensePV scores as
+//! InLoc's own code scores the export.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -78,6 +79,7 @@ fn inloc_export_imports_back_to_the_same_scores_and_table() {
     let b = pipeline(&inloc_config, &t.join("cache-inloc"), &inloc, &t.join("out-inloc"));
     assert!(a.lines().count() > 100, "scores listed: {a}");
     assert_eq!(a, b, "scores differ between the native and the InLoc import");
+    densepv_equals_inlocs_own(&t.join("cache-inloc"));
     let ta = std::fs::read_to_string(t.join("out-native/table.txt")).unwrap();
     let tb = std::fs::read_to_string(t.join("out-inloc/table.txt")).unwrap();
     assert!(ta.contains("DensePV"));
@@ -151,4 +153,90 @@ fn walk(dir: &Path) -> Vec<PathBuf> {
     }
     out.sort();
     out
+}
+
+/// InLoc_demo's DensePV (its `parfor_densePV`, unmodified, under Octave with VLFeat 0.9.21) on
+/// the tiny export, as `tools/inloc_reference/run_densepv.sh` wrote it: one row per candidate
+/// in ImgList (= rank) order, `status` ok (a score) or where InLoc's code gives none
+/// (`no_pose`: a NaN pose, scored 0; `no_point`, `no_frame`: its code stops with an error).
+const INLOC_DENSEPV: &str = include_str!("data/inloc_reference/tiny_densepv.csv");
+/// Largest tolerated relative difference from InLoc's DensePV score (it computes in single
+/// precision; measured here: ~1e-7 wherever the render is the same).
+const MAX_DENSEPV_REL_DIFF: f64 = 1e-4;
+
+/// Every candidate's single-scan DensePV in `cache` equals the reference's, its render covers
+/// as many pixels as InLoc's, where InLoc gives no score the project gives none either (the
+/// candidate ranks last), and each query's top-1 is the same.
+fn densepv_equals_inlocs_own(cache: &Path) {
+    let db = rusqlite::Connection::open(cache.join(rp_store::INDEX_FILE)).unwrap();
+    let lookup = |sql: &str, q: &str, rank: i64| -> Option<Option<f64>> {
+        db.query_row(sql, rusqlite::params![q, rank], |r| r.get::<_, Option<f64>>(0)).ok()
+    };
+    let stem = |s: &str| Path::new(s).file_stem().unwrap().to_string_lossy().into_owned();
+    let mut lines = INLOC_DENSEPV.lines();
+    assert_eq!(lines.next(), Some("query,db,status,score,mask_pixels,query_width,query_height"));
+    let mut rank_of: std::collections::BTreeMap<String, i64> = Default::default();
+    let mut best: std::collections::BTreeMap<String, [(f64, i64); 2]> = Default::default();
+    let (mut compared, mut worst) = (0, (0.0f64, String::new()));
+    for line in lines {
+        let f: Vec<&str> = line.split(',').collect();
+        let q = stem(f[0]);
+        let rank = *rank_of.entry(q.clone()).and_modify(|r| *r += 1).or_insert(0);
+        let what = format!("{q} rank {rank} ({})", f[1]);
+        // The cut-out InLoc scored is the candidate's database image (else the fixture is stale:
+        // regenerate it with tools/inloc_reference/run_densepv.sh on a fresh export).
+        let file = Path::new(f[1]).file_name().unwrap().to_str().unwrap();
+        let (_, id, theta, phi) = rp_inloc::layout::parse_cutout_file(file).unwrap();
+        let floor = f[1].split('/').next().unwrap();
+        let want_db = rp_inloc::layout::db_image_name(&rp_inloc::layout::scan_name(floor, &id), theta, phi);
+        let got_db: String = db
+            .query_row(
+                "SELECT db_image FROM current_candidates WHERE query = ?1 AND rank = ?2",
+                rusqlite::params![q, rank],
+                |r| r.get(0),
+            )
+            .unwrap_or_else(|e| panic!("{what}: no candidate ({e}); is the fixture stale?"));
+        assert_eq!(got_db, want_db, "{what}: the fixture is stale (regenerate it)");
+        let ours = lookup(
+            "SELECT value FROM current_scores WHERE query = ?1 AND rank = ?2 AND method = 'DensePV' AND mode = 'single'",
+            &q,
+            rank,
+        )
+        .unwrap_or_else(|| panic!("{what}: no DensePV row"));
+        if f[2] != "ok" {
+            assert_eq!(ours, None, "{what}: InLoc gives no score ({}), the project {ours:?}", f[2]);
+            continue;
+        }
+        let theirs: f64 = f[3].parse().unwrap();
+        let ours = ours.unwrap_or_else(|| panic!("{what}: InLoc scores {theirs}, the project gives none"));
+        let rel = (ours - theirs).abs() / theirs;
+        if rel > worst.0 {
+            worst = (rel, what.clone());
+        }
+        let coverage = lookup(
+            "SELECT valid_fraction FROM current_renders WHERE query = ?1 AND rank = ?2 AND mode = 'single'",
+            &q,
+            rank,
+        )
+        .flatten()
+        .unwrap();
+        let (w, h): (f64, f64) = (f[5].parse().unwrap(), f[6].parse().unwrap());
+        assert_eq!((coverage * w * h).round(), f[4].parse::<f64>().unwrap(), "{what}: rendered pixels");
+        let b = best.entry(q).or_insert([(f64::NEG_INFINITY, -1); 2]);
+        for (slot, v) in b.iter_mut().zip([theirs, ours]) {
+            if v > slot.0 {
+                *slot = (v, rank);
+            }
+        }
+        compared += 1;
+    }
+    println!(
+        "DensePV vs InLoc's own: {compared} candidates, largest relative difference {:.2e} ({})",
+        worst.0, worst.1
+    );
+    assert!(compared >= 100, "{compared} candidates compared");
+    assert!(worst.0 <= MAX_DENSEPV_REL_DIFF, "largest relative difference {:.2e} at {}", worst.0, worst.1);
+    for (q, [theirs, ours]) in &best {
+        assert_eq!(theirs.1, ours.1, "{q}: InLoc's top-1 is rank {}, the project's {}", theirs.1, ours.1);
+    }
 }
