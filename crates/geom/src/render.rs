@@ -611,10 +611,17 @@ fn project_scan_f64(
                     continue;
                 }
                 let (i, d) = (c0 + j, depths[j]);
-                let Some(cell) = depth.get_mut(pixel as usize) else { continue };
-                if d <= *cell && (f.backface_cos.is_none() || faces_camera(scan, i, &scan.point_world(i), f)) {
+                let (Some(cell), Some(id)) = (depth.get_mut(pixel as usize), ids.get_mut(pixel as usize)) else {
+                    continue;
+                };
+                if f.backface_cos.is_none() {
+                    // Branch-free: which point wins a dense pixel is unpredictable.
+                    let take = d <= *cell;
+                    *cell = if take { d } else { *cell };
+                    *id = if take { first_id + i as u32 } else { *id };
+                } else if d <= *cell && faces_camera(scan, i, &scan.point_world(i), f) {
                     *cell = d;
-                    ids[pixel as usize] = first_id + i as u32;
+                    *id = first_id + i as u32;
                 }
             }
         }
