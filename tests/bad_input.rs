@@ -509,6 +509,18 @@ fn dataset_readers_survive_mutations() {
     std::fs::write(&cpath, &cutout).unwrap();
     std::fs::write(&ppath, &ptx).unwrap();
     let (c0, p0) = (cutout_digest(&cpath), ptx_digest(&ppath));
+    // A cut-out truncated exactly at the end of a top-level element is a valid file without
+    // the later variables (the format has no count of them): an optional variable genuinely
+    // absent, not damage a reader could see.
+    let boundaries: Vec<usize> = {
+        let (mut at, mut out) = (128usize, Vec::new());
+        while at + 8 <= cutout.len() {
+            out.push(at); // a compressed (v7) element is not padded
+            at += 8 + u32::from_le_bytes(cutout[at + 4..at + 8].try_into().unwrap()) as usize;
+        }
+        out
+    };
+    let mut valid_prefixes = 0usize;
     let mut rng = rand::rngs::StdRng::seed_from_u64(14);
     let t0 = std::time::Instant::now();
     let (mut execs, mut findings, mut slowest) = (0usize, Vec::new(), std::time::Duration::ZERO);
@@ -528,9 +540,12 @@ fn dataset_readers_survive_mutations() {
             let _ = serde_json::from_slice::<rp_dataset::Manifest>(&m);
             execs += 1;
         }
-        std::fs::write(&cpath, mutate(&cutout, &mut rng)).unwrap();
+        let m = mutate(&cutout, &mut rng);
+        std::fs::write(&cpath, &m).unwrap();
         let c = cutout_digest(&cpath);
-        if c.is_some() && c0.is_some() && c != c0 {
+        if boundaries.contains(&m.len()) && cutout.starts_with(&m) {
+            valid_prefixes += 1;
+        } else if c.is_some() && c0.is_some() && c != c0 {
             findings.push(format!("cutout mutant {i} read other values"));
         }
         std::fs::write(&ppath, mutate(&ptx, &mut rng)).unwrap();
@@ -545,7 +560,7 @@ fn dataset_readers_survive_mutations() {
     }
     let count = |what: &str| findings.iter().filter(|f| f.starts_with(what)).count();
     eprintln!(
-        "dataset readers: {execs} executions in {:.1} s, slowest iteration {:.1} ms, findings {} (ptx {}, of them panics {}, cutout {}), first: {:?}",
+        "dataset readers: {execs} executions in {:.1} s, slowest iteration {:.1} ms, findings {} (ptx {}, of them panics {}, cutout {}), cut-outs cut at an element boundary (valid, not counted) {valid_prefixes}, first: {:?}",
         t0.elapsed().as_secs_f64(),
         slowest.as_secs_f64() * 1000.0,
         findings.len(),

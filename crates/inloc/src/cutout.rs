@@ -50,26 +50,27 @@ fn var_err(path: &Path, variable: &str, message: impl Into<String>) -> InlocErro
 /// Reads `XYZcut` (required, H×W×3), `RGBcut` (if present and `want_rgb`) and `Kcut` (if present).
 pub fn read_cutout_mat(path: &Path, want_rgb: bool) -> Result<CutoutMat> {
     let mut r = rp_mat::MatReader::open(path)?;
-    let names: Vec<String> = r.variables()?.into_iter().map(|v| v.name).collect();
-    let has = |n: &str| names.iter().any(|v| v == n);
-    if !has(XYZ_VARIABLE) {
-        return Err(rp_mat::ErrorKind::VariableNotFound { name: XYZ_VARIABLE.into(), available: names.clone() }
+    // One pass over every element, each checked to its end (zlib trailer and Adler-32 for v7),
+    // the ones not read too: a damaged element is an error instead of an optional variable that
+    // silently vanishes (its name garbled, so that no listing would find it).
+    let f32_opts = ReadOptions { doubles_as_f32: true };
+    let mut wanted = vec![(XYZ_VARIABLE, f32_opts), (K_VARIABLE, ReadOptions::default())];
+    if want_rgb {
+        wanted.push((RGB_VARIABLE, ReadOptions::default()));
+    }
+    let values = r.read_present(&wanted)?;
+    if values[0].is_none() {
+        let names: Vec<String> = r.variables()?.into_iter().map(|v| v.name).collect();
+        return Err(rp_mat::ErrorKind::VariableNotFound { name: XYZ_VARIABLE.into(), available: names }
             .in_file(path)
             .into());
-    }
-    let mut wanted = vec![XYZ_VARIABLE];
-    if want_rgb && has(RGB_VARIABLE) {
-        wanted.push(RGB_VARIABLE);
-    }
-    if has(K_VARIABLE) {
-        wanted.push(K_VARIABLE);
     }
     let mut xyz = None;
     let mut rgb = None;
     let mut k = None;
-    for name in &wanted {
-        // XYZcut streams as f32 (never as f64 in memory); Kcut keeps its doubles.
-        let v = r.read_with(name, &ReadOptions { doubles_as_f32: *name == XYZ_VARIABLE })?;
+    // XYZcut streams as f32 (never as f64 in memory); Kcut keeps its doubles.
+    for ((name, _), v) in wanted.iter().zip(values) {
+        let Some(v) = v else { continue };
         match *name {
             XYZ_VARIABLE => {
                 let a = v.as_numeric().map_err(|e| var_err(path, name, e.to_string()))?;
@@ -297,6 +298,47 @@ mod tests {
         assert_eq!(m.k.unwrap().with_size(8, 6), k);
         for (a, b) in m.xyz.data.iter().zip(&xyz.data) {
             assert!(a == b || (a.is_nan() && b.is_nan()));
+        }
+    }
+
+    /// Issue 14, defect 3: a garbled variable name inside a compressed element made `Kcut` or
+    /// `RGBcut` vanish without an error (only the elements read were checked to their end).
+    #[test]
+    fn damaged_optional_variable_is_an_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let k = Intrinsics::from_hfov(8, 6, 1.0);
+        let xyz = synthetic(&k, &cutout_camera_from_scan(30.0, 0.0));
+        let rgb = Grid::from_vec(8, 6, 3, (0..144).map(|i| i as u8).collect()).unwrap();
+        let p = dir.path().join("x.jpg.mat");
+        write_cutout_mat(&p, &xyz, &rgb, &k).unwrap();
+        // The same variables in stored (level 0) zlib blocks: names appear as plain bytes.
+        let vars = rp_mat::read_all(&p).unwrap();
+        let refs: Vec<(&str, &Value)> = vars.iter().map(|(n, v)| (n.as_str(), v)).collect();
+        let stored = WriteOptions { compression_level: 0, ..WriteOptions::default() };
+        rp_mat::write_file(&p, &refs, &stored).unwrap();
+        let m = read_cutout_mat(&p, true).unwrap();
+        assert!(m.k.is_some() && m.rgb.is_some());
+        let bytes = std::fs::read(&p).unwrap();
+        for name in [K_VARIABLE, RGB_VARIABLE] {
+            let at = bytes.windows(name.len()).position(|w| w == name.as_bytes()).unwrap();
+            let mut bad = bytes.clone();
+            bad[at + 1] ^= 0x01; // `Kcut` -> `Jcut`-like: a name no listing would match
+            let q = dir.path().join("bad.jpg.mat");
+            std::fs::write(&q, &bad).unwrap();
+            for want_rgb in [true, false] {
+                let e = read_cutout_mat(&q, want_rgb).err().unwrap_or_else(|| panic!("{name}: damage not detected"));
+                let msg = e.to_string();
+                assert!(msg.contains("bad.jpg.mat") && !msg.contains('\n'), "{msg}");
+            }
+        }
+        // Genuinely absent (or another, intact variable in its place): fine.
+        let without: Vec<(&str, &Value)> = refs.iter().filter(|(n, _)| *n == XYZ_VARIABLE).copied().collect();
+        let mut with_other = without.clone();
+        with_other.push(("Kcux", refs.iter().find(|(n, _)| *n == K_VARIABLE).unwrap().1));
+        for vars in [without, with_other] {
+            rp_mat::write_file(&p, &vars, &WriteOptions::default()).unwrap();
+            let m = read_cutout_mat(&p, true).unwrap();
+            assert!(m.k.is_none() && m.rgb.is_none());
         }
     }
 }

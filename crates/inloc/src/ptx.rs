@@ -8,7 +8,6 @@
 use crate::error::{InlocError, Result, io_err};
 use crate::layout::{GridShape, PointOrder};
 use flate2::Compression;
-use flate2::read::ZlibDecoder;
 use flate2::write::ZlibEncoder;
 use rp_core::Grid;
 use rp_mat::{Class, Endian};
@@ -45,7 +44,7 @@ pub struct PtxScan {
 }
 
 struct Stream<'a> {
-    r: Box<dyn Read + 'a>,
+    r: &'a mut dyn Read,
     endian: Endian,
     pos: u64,
     path: &'a Path,
@@ -92,10 +91,34 @@ impl Stream<'_> {
         Ok(())
     }
 
-    /// A data element tag: `(type, bytes, small)`; a small element's data fills the next 4 bytes.
+    /// A data element tag: `(type, bytes, small)`; a small element's data fills the next 4 bytes,
+    /// so one claiming more than 4 is an error (as rp-mat has it).
     fn tag(&mut self) -> Result<(u32, u32, bool)> {
+        let at = self.pos;
         let first = self.u32()?;
-        if first >> 16 != 0 { Ok((first & 0xffff, first >> 16, true)) } else { Ok((first, self.u32()?, false)) }
+        if first >> 16 == 0 {
+            return Ok((first, self.u32()?, false));
+        }
+        let n = first >> 16;
+        if n > 4 {
+            return Err(
+                self.err(format!("small data element at byte {at} of the variable claims {n} bytes (at most 4 fit)"))
+            );
+        }
+        Ok((first & 0xffff, n, true))
+    }
+
+    /// Skips what is left of an element ending at `end` (padding: fewer than 8 bytes); more
+    /// left over, or an element that ran past its end, is an error (the counts disagree).
+    fn end_element(&mut self, end: u64, what: &str) -> Result<()> {
+        if self.pos > end {
+            return Err(self.err(format!("{what} runs {} bytes past the end its tag gives", self.pos - end)));
+        }
+        let left = end - self.pos;
+        if left >= 8 {
+            return Err(self.err(format!("{left} bytes left over at the end of {what}")));
+        }
+        self.skip(left)
     }
 
     /// A small metadata element (flags, dims, name) as raw bytes in file order.
@@ -104,7 +127,7 @@ impl Stream<'_> {
         if small {
             let mut b = [0u8; 4];
             self.read_exact(&mut b)?;
-            return Ok((ty, b[..(n as usize).min(4)].to_vec()));
+            return Ok((ty, b[..n as usize].to_vec()));
         }
         if n > 1 << 16 {
             return Err(self.err(format!("{what} element claims {n} bytes")));
@@ -308,22 +331,47 @@ pub fn read_ptx(path: &Path, variable: &str, shape: Option<GridShape>) -> Result
     }
     let mut file = File::open(path).map_err(|e| io_err(path, e))?;
     file.seek(SeekFrom::Start(info.offset)).map_err(|e| io_err(path, e))?;
-    let mut raw = Stream { r: Box::new(BufReader::with_capacity(1 << 20, &mut file)), endian, pos: 0, path };
-    let (ty, nbytes, _) = raw.tag()?;
-    let mut s = if ty == MI_COMPRESSED {
-        let inner = raw.r;
-        let limited = inner.take(u64::from(nbytes));
-        let mut s = Stream { r: Box::new(ZlibDecoder::new(limited)), endian, pos: 0, path };
-        let (ty, _, _) = s.tag()?;
+    let mut file = BufReader::with_capacity(1 << 20, file);
+    let (ty, nbytes, _) = Stream { r: &mut file, endian, pos: 0, path }.tag()?;
+    let (xyz, rgb, grid) = if ty == MI_COMPRESSED {
+        // Inflated as it is parsed, then checked to the stream's end by rp-mat as its own reader
+        // checks a variable: ends exactly at the element's end, Adler-32 equal to the trailer.
+        let mut z = rp_mat::CompressedElement::new(&mut file, info.offset, u64::from(nbytes));
+        let mut s = Stream { r: &mut z, endian, pos: 0, path };
+        let (ty, mbytes, _) = s.tag()?;
         if ty != MI_MATRIX {
             return Err(s.err(format!("compressed element holds data type {ty}, not miMATRIX")));
         }
-        s
+        // zlib cannot expand more than about 1032:1 (bounds allocations on damaged input).
+        if u64::from(mbytes) > u64::from(nbytes) * 1032 + (1 << 20) {
+            return Err(s.err(format!("array claims {mbytes} bytes, more than {nbytes} compressed bytes can hold")));
+        }
+        let out = read_cell(&mut s, u64::from(mbytes), variable, shape, &var_err)?;
+        z.finish().map_err(|k| InlocError::Mat(k.in_file(path)))?;
+        out
     } else if ty == MI_MATRIX {
-        raw
+        let mut s = Stream { r: &mut file, endian, pos: 8, path };
+        read_cell(&mut s, u64::from(nbytes), variable, shape, &var_err)?
     } else {
-        return Err(raw.err(format!("variable element has data type {ty}, not miMATRIX")));
+        return Err(InlocError::Ptx {
+            path: path.to_path_buf(),
+            message: format!("variable element has data type {ty}, not miMATRIX"),
+        });
     };
+    finish_scan(xyz, rgb, grid)
+}
+
+/// Parses the `miMATRIX` element whose tag was just read (`nbytes` of content follow): the cell
+/// of seven columns, each checked to end where its tag says, the cell likewise.
+fn read_cell(
+    s: &mut Stream<'_>,
+    nbytes: u64,
+    variable: &str,
+    shape: Option<GridShape>,
+    var_err: &dyn Fn(String) -> InlocError,
+) -> Result<(Vec<f32>, Vec<u8>, GridShape)> {
+    let end = s.pos + nbytes;
+    let endian = s.endian;
     let (class, _, _) = s.array_header()?;
     if class != MX_CELL {
         return Err(s.err(format!("variable `{variable}` is not a cell array (class {class})")));
@@ -335,9 +383,15 @@ pub fn read_ptx(path: &Path, variable: &str, shape: Option<GridShape>) -> Result
     let big = endian == Endian::Big;
     let mut buf = vec![0u8; CHUNK_BYTES];
     for k in 0..PTX_COLUMNS {
-        let (ty, _, _) = s.tag()?;
-        if ty != MI_MATRIX {
+        let (ty, cbytes, small) = s.tag()?;
+        if ty != MI_MATRIX || small {
             return Err(s.err(format!("{variable}{{{}}} is not an array element (type {ty})", k + 1)));
+        }
+        let cell_end = s.pos + u64::from(cbytes);
+        if cell_end > end {
+            return Err(
+                s.err(format!("{variable}{{{}}} claims {cbytes} bytes, more than the cell's element has left", k + 1))
+            );
         }
         let (class, flags, dims) = s.array_header()?;
         if !(MX_DOUBLE..=15).contains(&class) {
@@ -349,6 +403,24 @@ pub fn read_ptx(path: &Path, variable: &str, shape: Option<GridShape>) -> Result
         let n = dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d)).unwrap_or(usize::MAX);
         if dims.len() != 2 || (dims[0] != 1 && dims[1] != 1 && n != 0) {
             return Err(var_err(format!("{variable}{{{}}} has dims {dims:?}, expected a vector", k + 1)));
+        }
+        if k > 0 && n != n_points {
+            return Err(var_err(format!("{variable}{{{}}} has {n} values, {variable}{{1}} has {n_points}", k + 1)));
+        }
+        let (dty, dbytes, small) = s.tag()?;
+        let size =
+            type_size(dty).ok_or_else(|| s.err(format!("{variable}{{{}}}: unsupported data type {dty}", k + 1)))?;
+        if n.checked_mul(size) != Some(dbytes as usize) {
+            return Err(s.err(format!(
+                "{variable}{{{}}}: data element holds {dbytes} bytes for {n} values of {size} bytes",
+                k + 1
+            )));
+        }
+        if !small && s.pos + u64::from(dbytes) > cell_end {
+            return Err(s.err(format!(
+                "{variable}{{{}}}: data element claims {dbytes} bytes, more than its array's element has left",
+                k + 1
+            )));
         }
         if k == 0 {
             n_points = n;
@@ -364,17 +436,6 @@ pub fn read_ptx(path: &Path, variable: &str, shape: Option<GridShape>) -> Result
             let total = n.checked_mul(3).ok_or_else(|| var_err("too many points".into()))?;
             xyz = vec![f32::NAN; total];
             rgb = vec![0u8; total];
-        } else if n != n_points {
-            return Err(var_err(format!("{variable}{{{}}} has {n} values, {variable}{{1}} has {n_points}", k + 1)));
-        }
-        let (dty, dbytes, small) = s.tag()?;
-        let size =
-            type_size(dty).ok_or_else(|| s.err(format!("{variable}{{{}}}: unsupported data type {dty}", k + 1)))?;
-        if dbytes as usize != n * size {
-            return Err(s.err(format!(
-                "{variable}{{{}}}: data element holds {dbytes} bytes for {n} values of {size} bytes",
-                k + 1
-            )));
         }
         // Values arrive in file order; column-major files are transposed through a tile of
         // whole scanner columns so that the writes into the row-major grid stay sequential.
@@ -385,38 +446,36 @@ pub fn read_ptx(path: &Path, variable: &str, shape: Option<GridShape>) -> Result
             for c in b[..dbytes as usize].chunks_exact(size) {
                 sink.push(decode(dty, c, big));
             }
-            sink.finish();
-            continue;
-        }
-        let per_chunk = CHUNK_BYTES / size;
-        let mut i = 0usize;
-        while i < n {
-            let m = per_chunk.min(n - i);
-            let bytes = &mut buf[..m * size];
-            s.read_exact(bytes)?;
-            if k == 3 {
-                // intensity: not part of a Scan record
-            } else if dty == MI_DOUBLE && !big {
-                for c in bytes.chunks_exact(8) {
-                    sink.push(f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]));
+        } else {
+            let per_chunk = CHUNK_BYTES / size;
+            let mut i = 0usize;
+            while i < n {
+                let m = per_chunk.min(n - i);
+                let bytes = &mut buf[..m * size];
+                s.read_exact(bytes)?;
+                if k == 3 {
+                    // intensity: not part of a Scan record
+                } else if dty == MI_DOUBLE && !big {
+                    for c in bytes.chunks_exact(8) {
+                        sink.push(f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]));
+                    }
+                } else {
+                    for c in bytes.chunks_exact(size) {
+                        sink.push(decode(dty, c, big));
+                    }
                 }
-            } else {
-                for c in bytes.chunks_exact(size) {
-                    sink.push(decode(dty, c, big));
-                }
+                i += m;
             }
-            i += m;
         }
         sink.finish();
-        let padded = pad8(dbytes as u64) - dbytes as u64;
-        if k + 1 < PTX_COLUMNS {
-            s.skip(padded)?;
-        } else {
-            // MATLAB sometimes omits the last padding; ignore a short tail.
-            let mut tail = vec![0u8; padded as usize];
-            let _ = s.r.read(&mut tail);
-        }
+        // The data's padding, if counted (MATLAB may omit a last element's padding).
+        s.end_element(cell_end, &format!("{variable}{{{}}}", k + 1))?;
     }
+    s.end_element(end, &format!("variable `{variable}`"))?;
+    Ok((xyz, rgb, grid))
+}
+
+fn finish_scan(mut xyz: Vec<f32>, rgb: Vec<u8>, grid: GridShape) -> Result<PtxScan> {
     for p in xyz.chunks_exact_mut(3) {
         if p.iter().any(|v| !v.is_finite()) || p.iter().all(|&v| v == 0.0) {
             p.fill(f32::NAN);
@@ -655,5 +714,55 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Issue 14, defect 1: the zlib stream of a v7 scan was never checked to its end, so damage
+    /// read as other values. In stored (level 0) blocks a value's bytes are plain in the file.
+    #[test]
+    fn damaged_v7_stream_is_an_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let (xyz, rgb) = grids(3, 4);
+        let p = dir.path().join("s.ptx.mat");
+        let opts = PtxWriteOptions { compression_level: Some(0), order: PointOrder::ColumnMajor };
+        write_ptx(&p, "A", &xyz, &rgb, &opts).unwrap();
+        let shape = Some(GridShape { rows: 3, cols: 4, order: PointOrder::ColumnMajor });
+        read_ptx(&p, "A", shape).unwrap();
+        let bytes = std::fs::read(&p).unwrap();
+        let x0 = f64::from(xyz.data[0]).to_le_bytes();
+        let at = bytes.windows(8).position(|w| w == x0).unwrap();
+        let mut changed_value = bytes.clone();
+        changed_value[at + 7] ^= 0x40;
+        let mut bad_adler = bytes.clone();
+        *bad_adler.last_mut().unwrap() ^= 1;
+        // A longer element (its tag says so) with bytes after the stream.
+        let mut trailing = bytes.clone();
+        trailing.extend_from_slice(&[0u8; 8]);
+        let n = u32::from_le_bytes(trailing[132..136].try_into().unwrap()) + 8;
+        trailing[132..136].copy_from_slice(&n.to_le_bytes());
+        for (what, b) in [("value", changed_value), ("adler", bad_adler), ("trailing", trailing)] {
+            let q = dir.path().join("bad.ptx.mat");
+            std::fs::write(&q, &b).unwrap();
+            let e = read_ptx(&q, "A", shape).err().unwrap_or_else(|| panic!("{what}: damage not detected"));
+            let msg = e.to_string();
+            assert!(msg.contains("bad.ptx.mat") && !msg.contains('\n'), "{what}: {msg}");
+        }
+    }
+
+    /// Issue 14, defect 2: a small data element claiming more than 4 bytes panicked.
+    #[test]
+    fn small_element_claiming_more_than_4_bytes_is_an_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let (xyz, rgb) = grids(1, 5);
+        let p = dir.path().join("s.ptx.mat");
+        write_ptx(&p, "A", &xyz, &rgb, &PtxWriteOptions { compression_level: None, ..Default::default() }).unwrap();
+        let mut bytes = std::fs::read(&p).unwrap();
+        // The r column's data tag (uint8, 5 bytes) made a small element claiming 5 bytes.
+        let tag: Vec<u8> = [MI_UINT8, 5].iter().flat_map(|v| v.to_le_bytes()).collect();
+        let at = bytes.windows(8).position(|w| w == tag).unwrap();
+        bytes[at..at + 4].copy_from_slice(&((5u32 << 16) | MI_UINT8).to_le_bytes());
+        std::fs::write(&p, &bytes).unwrap();
+        let got = std::panic::catch_unwind(|| read_ptx(&p, "A", None));
+        let msg = got.expect("panicked").err().expect("no error").to_string();
+        assert!(msg.contains("s.ptx.mat") && msg.contains("small data element") && !msg.contains('\n'), "{msg}");
     }
 }

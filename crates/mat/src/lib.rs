@@ -32,8 +32,8 @@ pub mod write;
 pub use error::{ErrorKind, Location, MatError, ValueError};
 pub use format::{Class, Endian, NumericClass};
 pub use read::{
-    MatReader, ReadOptions, VariableInfo, list_variables, read_all, read_cell_columns_as_f32, read_numeric_as_f32,
-    read_variable, read_variable_with, read_variables,
+    CompressedElement, MatReader, ReadOptions, VariableInfo, list_variables, read_all, read_cell_columns_as_f32,
+    read_numeric_as_f32, read_variable, read_variable_with, read_variables,
 };
 pub use value::{
     CellArray, CharArray, ImageHwc, LogicalArray, NumericArray, NumericData, StructArray, Value,

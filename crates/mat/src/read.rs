@@ -163,6 +163,37 @@ impl<R: Read + Seek> MatReader<R> {
         Ok(out)
     }
 
+    /// Read those of the named variables that are present (`None` for an absent one), each
+    /// with its own options, in one pass that checks every element of the file to its end as a
+    /// variable read is checked — the elements of the other variables too, so that damage
+    /// there (a garbled name in a compressed element) is an error instead of making an optional
+    /// variable vanish.
+    pub fn read_present(&mut self, wanted: &[(&str, ReadOptions)]) -> Result<Vec<Option<Value>>, MatError> {
+        let mut found: Vec<Option<Value>> = vec![None; wanted.len()];
+        for i in 0..self.elements.len() {
+            let el = self.elements[i];
+            let got = self.with_element(el, true, |src, h| {
+                let want = (0..wanted.len()).find(|&j| wanted[j].0 == h.name && found[j].is_none());
+                match want {
+                    Some(j) => {
+                        let v = src.read_body(h, &wanted[j].1, 0)?;
+                        src.finish(el.nbytes)?;
+                        Ok(Some((j, v)))
+                    }
+                    None => {
+                        src.skip(src.limit - src.pos)?;
+                        src.finish(el.nbytes)?;
+                        Ok(None)
+                    }
+                }
+            });
+            if let Some(Some((j, v))) = got.map_err(|k| k.in_file(&self.file))? {
+                found[j] = Some(v);
+            }
+        }
+        Ok(found)
+    }
+
     /// Read every variable, in file order.
     pub fn read_all(&mut self, opts: &ReadOptions) -> Result<Vec<(String, Value)>, MatError> {
         let mut out = Vec::new();
@@ -198,7 +229,7 @@ impl<R: Read + Seek> MatReader<R> {
         let limited = inner.take(el.nbytes);
         let mut src = if el.ty == MiType::Compressed as u32 {
             let tail = Tail { inner: limited, last: [0; 4], seen: 0 };
-            let z = Rc::new(RefCell::new(Checked { z: ZlibDecoder::new(tail), adler: Adler32::default() }));
+            let z = Rc::new(RefCell::new(Checked::new(tail)));
             let mut src = Src {
                 r: Box::new(Shared(z.clone())),
                 zlib: Some(z),
@@ -377,7 +408,7 @@ struct Tag {
 struct Src<'a> {
     r: Box<dyn Read + 'a>,
     /// The zlib stream of a compressed element, shared with `r`, for the end-of-stream check.
-    zlib: Option<Rc<RefCell<Checked<'a>>>>,
+    zlib: Option<Rc<RefCell<Checked<ElementInput<'a>>>>>,
     /// File offset (uncompressed) or offset in the decompressed data.
     pos: u64,
     /// End of the innermost enclosing element.
@@ -503,42 +534,10 @@ impl Src<'_> {
         let element = self.compressed_at.unwrap_or(0);
         let mut z = z.borrow_mut();
         // Drain: the stream must end here (a few bytes of padding at most).
-        let mut rest = [0u8; 64];
-        let mut extra = 0usize;
-        loop {
-            match z.read(&mut rest) {
-                Ok(0) => break,
-                Ok(n) => {
-                    extra += n;
-                    if extra > 7 {
-                        return Err(self.malformed(self.pos, "data after the variable in its compressed element"));
-                    }
-                }
-                Err(e) => return Err(ErrorKind::Decompress { element, source: e }),
-            }
+        if z.drain(element)? > 7 {
+            return Err(self.malformed(self.pos, "data after the variable in its compressed element"));
         }
-        let consumed = z.z.total_in();
-        if consumed != element_bytes {
-            let what = if consumed < element_bytes {
-                format!("zlib stream ends after {consumed} of the element's {element_bytes} bytes")
-            } else {
-                format!("zlib stream runs past the element's {element_bytes} bytes")
-            };
-            return Err(ErrorKind::Decompress { element, source: io::Error::new(io::ErrorKind::InvalidData, what) });
-        }
-        // The stream's last 4 bytes are the Adler-32 of the data, big-endian; the decoder hands
-        // out only data, so the trailer is read back from the inner reader's tail.
-        let want = z.z.get_ref().tail();
-        let got = z.adler.value();
-        if want != Some(got) {
-            return Err(ErrorKind::Decompress {
-                element,
-                source: io::Error::new(
-                    io::ErrorKind::InvalidData,
-                    "Adler-32 checksum of the decompressed data does not match",
-                ),
-            });
-        }
+        z.check_end(element, element_bytes)?;
         Ok(())
     }
 
@@ -981,19 +980,19 @@ impl Adler32 {
 }
 
 /// The compressed input of one element, remembering its last 4 bytes (the zlib trailer).
-struct Tail<'a> {
-    inner: io::Take<&'a mut dyn ReadSeek>,
+struct Tail<R> {
+    inner: R,
     last: [u8; 4],
     seen: u64,
 }
 
-impl Tail<'_> {
+impl<R> Tail<R> {
     fn tail(&self) -> Option<u32> {
         (self.seen >= 4).then(|| u32::from_be_bytes(self.last))
     }
 }
 
-impl Read for Tail<'_> {
+impl<R: Read> Read for Tail<R> {
     fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
         let n = self.inner.read(buf)?;
         let got = &buf[..n];
@@ -1011,21 +1010,121 @@ impl Read for Tail<'_> {
 }
 
 /// A zlib decoder that keeps the Adler-32 of what it hands out.
-struct Checked<'a> {
-    z: ZlibDecoder<Tail<'a>>,
+struct Checked<R> {
+    z: ZlibDecoder<Tail<R>>,
     adler: Adler32,
+    /// Decompressed bytes handed out.
+    out: u64,
 }
 
-impl Read for Checked<'_> {
+/// The compressed input of a top-level element as [`MatReader`] reads it.
+type ElementInput<'a> = io::Take<&'a mut dyn ReadSeek>;
+
+impl<R: Read> Checked<R> {
+    fn new(tail: Tail<R>) -> Self {
+        Checked { z: ZlibDecoder::new(tail), adler: Adler32::default(), out: 0 }
+    }
+
+    /// Reads the stream to its end; returns how many more decompressed bytes there were
+    /// (stopping once more than 7, the most padding can explain).
+    fn drain(&mut self, element: u64) -> Result<usize, ErrorKind> {
+        let mut rest = [0u8; 64];
+        let mut extra = 0usize;
+        loop {
+            match self.read(&mut rest) {
+                Ok(0) => return Ok(extra),
+                Ok(n) => {
+                    extra += n;
+                    if extra > 7 {
+                        return Ok(extra);
+                    }
+                }
+                Err(e) => return Err(ErrorKind::Decompress { element, source: e }),
+            }
+        }
+    }
+
+    /// After [`Checked::drain`]: the stream ended exactly at the element's end and the Adler-32
+    /// of the decompressed data equals the stream's trailer.
+    fn check_end(&self, element: u64, element_bytes: u64) -> Result<(), ErrorKind> {
+        let consumed = self.z.total_in();
+        if consumed != element_bytes {
+            let what = if consumed < element_bytes {
+                format!("zlib stream ends after {consumed} of the element's {element_bytes} bytes")
+            } else {
+                format!("zlib stream runs past the element's {element_bytes} bytes")
+            };
+            return Err(ErrorKind::Decompress { element, source: io::Error::new(io::ErrorKind::InvalidData, what) });
+        }
+        // The stream's last 4 bytes are the Adler-32 of the data, big-endian; the decoder hands
+        // out only data, so the trailer is read back from the inner reader's tail.
+        if self.z.get_ref().tail() != Some(self.adler.value()) {
+            return Err(ErrorKind::Decompress {
+                element,
+                source: io::Error::new(
+                    io::ErrorKind::InvalidData,
+                    "Adler-32 checksum of the decompressed data does not match",
+                ),
+            });
+        }
+        Ok(())
+    }
+}
+
+impl<R: Read> Read for Checked<R> {
     fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
         let n = self.z.read(buf)?;
         self.adler.update(&buf[..n]);
+        self.out += n as u64;
         Ok(n)
     }
 }
 
+/// The zlib stream of one `miCOMPRESSED` element, decompressed as it is read, for a caller that
+/// parses the element's array itself (rp-inloc streams scans this way). [`CompressedElement::finish`]
+/// checks the end of the stream exactly as this crate's own reader checks a variable it read.
+pub struct CompressedElement<R: Read> {
+    z: Checked<io::Take<R>>,
+    offset: u64,
+    nbytes: u64,
+}
+
+impl<R: Read> CompressedElement<R> {
+    /// `inner` is positioned just after the element's 8-byte tag; `offset` is the file offset
+    /// of that tag (for messages) and `nbytes` the byte count it gives.
+    pub fn new(inner: R, offset: u64, nbytes: u64) -> Self {
+        CompressedElement { z: Checked::new(Tail { inner: inner.take(nbytes), last: [0; 4], seen: 0 }), offset, nbytes }
+    }
+
+    /// Decompressed bytes read so far.
+    pub fn position(&self) -> u64 {
+        self.z.out
+    }
+
+    /// Call after the array the element holds was read: the stream must end there (at most 7
+    /// bytes of padding may follow), exactly at the element's last byte, with the Adler-32 of
+    /// the decompressed data equal to the stream's trailer. Errors name no file: use
+    /// [`ErrorKind::in_file`].
+    pub fn finish(&mut self) -> Result<(), ErrorKind> {
+        let at = self.z.out;
+        if self.z.drain(self.offset)? > 7 {
+            return Err(ErrorKind::Malformed {
+                at: Location::Compressed { element: self.offset, offset: at },
+                what: "data after the variable in its compressed element".into(),
+            });
+        }
+        self.z.check_end(self.offset, self.nbytes)
+    }
+}
+
+impl<R: Read> Read for CompressedElement<R> {
+    fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+        self.z.read(buf)
+    }
+}
+
 /// [`Checked`] behind the `Src`'s reader, shared with its end-of-stream check.
-struct Shared<'a>(Rc<RefCell<Checked<'a>>>);
+struct Shared<'a>(Rc<RefCell<Checked<ElementInput<'a>>>>);
 
 impl Read for Shared<'_> {
     fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
