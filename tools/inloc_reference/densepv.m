@@ -20,14 +20,7 @@ addpath(fullfile(inloc_demo, 'functions', 'wustl_function'));
 addpath(fullfile(inloc_demo, 'functions', 'utils'));
 addpath(shim_dir);
 
-params = struct();
-params.data.dir = data_dir;
-params.data.db.dir = 'database';
-params.data.db.scan.dir = fullfile(params.data.db.dir, 'scans');
-params.data.db.scan.matformat = '.ptx.mat';
-params.data.db.cutout.dir = fullfile(params.data.db.dir, 'cutouts');
-params.data.db.trans.dir = fullfile(params.data.db.dir, 'alignments');
-params.data.q.dir = 'query/iphone7';
+params = inloc_params(data_dir);
 params.output.dir = out_dir;
 params.output.synth.dir = fullfile(params.output.dir, 'synthesized');
 params.output.synth.matformat = '.synth.mat';

@@ -12,14 +12,7 @@ addpath(fullfile(inloc_demo, 'functions', 'wustl_function'));
 addpath(fullfile(inloc_demo, 'functions', 'utils'));
 
 % The fields of setup_project_ht_WUSTL.m's params that these functions read, pointed at data_dir.
-params = struct();
-params.data.dir = data_dir;
-params.data.db.dir = 'database';
-params.data.db.scan.dir = fullfile(params.data.db.dir, 'scans');
-params.data.db.scan.matformat = '.ptx.mat';
-params.data.db.cutout.dir = fullfile(params.data.db.dir, 'cutouts');
-params.data.db.trans.dir = fullfile(params.data.db.dir, 'alignments');
-params.data.q.dir = 'query/iphone7';
+params = inloc_params(data_dir);
 dslevel = 8^-1;   % parfor_densePV.m's shrink
 
 % 1. Every alignment file, through load_WUSTL_transformation.
