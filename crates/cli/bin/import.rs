@@ -47,7 +47,7 @@ fn main() -> ExitCode {
             None => cli.common.store(&cfg)?,
         };
         let ctx = rp_pipeline::Ctx::new(&store, &cfg, cli.common.config.clone());
-        let report = rp_pipeline::import::run(&ctx, source.as_ref())?;
+        let report = rp_pipeline::import::run_validated(&ctx, source.as_ref())?;
         rp_pipeline::report(&report);
         Ok(())
     })

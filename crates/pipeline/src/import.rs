@@ -179,9 +179,15 @@ pub fn candidates_key(query: &str) -> String {
     format!("cand/{query}")
 }
 
-/// Runs the import stage.
+/// Runs the import stage: validates `source` whole, then imports it.
 pub fn run(ctx: &Ctx<'_>, source: &dyn Source) -> anyhow::Result<rp_runner::RunReport> {
     source.validate()?;
+    run_validated(ctx, source)
+}
+
+/// Runs the import stage on a source the caller has just validated whole ([`Source::validate`]),
+/// so that it is not read twice (rp-import validates before it creates the cache folder).
+pub fn run_validated(ctx: &Ctx<'_>, source: &dyn Source) -> anyhow::Result<rp_runner::RunReport> {
     let spec = stage_spec(ctx.cfg, stage::IMPORT)?;
     let mut items = Vec::new();
     for (i, (name, bytes)) in source.scans()?.into_iter().enumerate() {
