@@ -185,6 +185,8 @@ pub enum ScoreError {
     SizeMismatch { what: &'static str, found: usize, expected: usize },
     #[error("dense SIFT: {0}")]
     Dsift(String),
+    #[error("the photo was prepared without normalisation and no query descriptors were given")]
+    NoQueryDescriptors,
 }
 
 fn check_len(what: &'static str, found: usize, expected: usize) -> Result<(), ScoreError> {
@@ -372,7 +374,7 @@ pub fn describe(
             .map_err(dsift_err)?;
             (grid, grid.len().min(qd.len()))
         }
-        (None, None) => unreachable!("prepare normalises the query unless its descriptors are given"),
+        (None, None) => return Err(ScoreError::NoQueryDescriptors),
     };
     Ok(Frames { grid, compared, distance, dot })
 }
