@@ -189,6 +189,12 @@ pub enum ScoreError {
     NoQueryDescriptors,
 }
 
+impl From<rp_dsift::DsiftError> for ScoreError {
+    fn from(e: rp_dsift::DsiftError) -> Self {
+        ScoreError::Dsift(e.to_string())
+    }
+}
+
 fn check_len(what: &'static str, found: usize, expected: usize) -> Result<(), ScoreError> {
     if found != expected { Err(ScoreError::SizeMismatch { what, found, expected }) } else { Ok(()) }
 }
@@ -267,9 +273,7 @@ pub fn query_descriptors_once(
 ) -> Result<Option<BlockedDescriptors>, ScoreError> {
     let all = vec![true; q.width * q.height];
     let Some(z) = image_normalization(q.gray, &all) else { return Ok(None) };
-    rp_dsift::try_dense_sift_blocked(&z, q.width, q.height, dsift)
-        .map(Some)
-        .map_err(|e| ScoreError::Dsift(e.to_string()))
+    Ok(Some(rp_dsift::try_dense_sift_blocked(&z, q.width, q.height, dsift)?))
 }
 
 /// Scores one render against its query with every method, in four steps: [`prepare`] the
@@ -332,8 +336,7 @@ impl Frames {
     /// No frame compared (appearance undefined), on the grid the image size gives.
     fn none(w: usize, h: usize, dsift: &DsiftConfig) -> Result<Frames, ScoreError> {
         let zeros = vec![0.0f32; w * h];
-        let grid = rp_dsift::try_dense_sift_blocks(&zeros, w, h, dsift, |_, _| {})
-            .map_err(|e| ScoreError::Dsift(e.to_string()))?;
+        let grid = rp_dsift::try_dense_sift_blocks(&zeros, w, h, dsift, |_, _| {})?;
         Ok(Frames { grid, compared: 0, distance: Vec::new(), dot: Vec::new() })
     }
 }
@@ -350,15 +353,13 @@ pub fn describe(
 ) -> Result<Frames, ScoreError> {
     let mut distance = Vec::new();
     let mut dot = Vec::new();
-    let dsift_err = |e: rp_dsift::DsiftError| ScoreError::Dsift(e.to_string());
     let (grid, compared) = match (&p.query, query_once) {
         (Some(qz), _) => {
             let grid = rp_dsift::try_dense_sift_pair_blocks(qz, &p.render, w, h, dsift, |_, qb, rb| {
                 let (d, c) = block_distances_and_dots(qb, rb);
                 distance.extend_from_slice(&d);
                 dot.extend_from_slice(&c);
-            })
-            .map_err(dsift_err)?;
+            })?;
             (grid, grid.len())
         }
         (None, Some(qd)) => {
@@ -370,8 +371,7 @@ pub fn describe(
                     distance.extend_from_slice(&d);
                     dot.extend_from_slice(&c);
                 }
-            })
-            .map_err(dsift_err)?;
+            })?;
             (grid, grid.len().min(qd.len()))
         }
         (None, None) => return Err(ScoreError::NoQueryDescriptors),

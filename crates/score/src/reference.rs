@@ -45,7 +45,7 @@ pub fn query_descriptors_once_reference(
 ) -> Result<Option<DenseDescriptors>, ScoreError> {
     let all = vec![true; q.width * q.height];
     let Some(z) = normalise_plainly(q.gray, &all) else { return Ok(None) };
-    rp_dsift::try_dense_sift(&z, q.width, q.height, dsift).map(Some).map_err(|e| ScoreError::Dsift(e.to_string()))
+    Ok(Some(rp_dsift::try_dense_sift(&z, q.width, q.height, dsift)?))
 }
 
 /// Scores one render against its query with every method.
@@ -60,35 +60,21 @@ pub fn score_candidate_reference(
 ) -> Result<(Vec<Score>, Option<SimilarityMaps>), ScoreError> {
     let (w, h) = (q.width, q.height);
     let n = w * h;
-    check_len("query grey image", q.gray.len(), n)?;
-    check_len("render grey image", r.gray.len(), n)?;
-    check_len("render valid mask", r.valid.len(), n)?;
-    check_len("render normals", r.normals.data.len(), n * 3)?;
-    check_len("render labels", r.labels.data.len(), n)?;
-    if let Some(k) = q.keep {
-        check_len("query semantic mask", k.len(), n)?;
-    }
-    if let Some(qn) = q.normals {
-        check_len("query normals", qn.data.len(), n * 3)?;
-    }
-    if let Some(ql) = q.labels {
-        check_len("query labels", ql.data.len(), n)?;
-    }
+    check_inputs(q, r)?;
 
     // Appearance: both images normalised with the render's mask, dense RootSIFT on both; an
     // undefined normalisation leaves no frame to compare.
-    let dsift_err = |e: rp_dsift::DsiftError| ScoreError::Dsift(e.to_string());
     let query_once = if cfg.query_descriptors == QueryDescriptors::PerQuery { query_once } else { None };
     let rz = normalise_plainly(r.gray, r.valid);
     let qz = if query_once.is_some() { None } else { normalise_plainly(q.gray, r.valid) };
     let appearance = rz.is_some() && (query_once.is_some() || qz.is_some());
     let zeros = vec![0.0f32; n];
-    let rd = rp_dsift::try_dense_sift(rz.as_deref().unwrap_or(&zeros), w, h, dsift).map_err(dsift_err)?;
+    let rd = rp_dsift::try_dense_sift(rz.as_deref().unwrap_or(&zeros), w, h, dsift)?;
     let qd_own;
     let qd = match query_once {
         Some(d) => d,
         None => {
-            qd_own = rp_dsift::try_dense_sift(qz.as_deref().unwrap_or(&zeros), w, h, dsift).map_err(dsift_err)?;
+            qd_own = rp_dsift::try_dense_sift(qz.as_deref().unwrap_or(&zeros), w, h, dsift)?;
             &qd_own
         }
     };
