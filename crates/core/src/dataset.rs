@@ -3,7 +3,56 @@
 
 use crate::{Grid, Intrinsics, Iso3};
 
-/// A panoramic RGB-D scan in scanner (grid) order: `rows × cols` points in the scan frame.
+/// What a scan's grid is: how its rows and columns were captured.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum ScanProjection {
+    /// A panorama from a terrestrial scanner (InLoc's scans, the built-in building): rows are
+    /// elevations, columns azimuths over the full turn, so the first and last columns are
+    /// neighbours.
+    #[default]
+    Panoramic,
+    /// A perspective depth frame (an RGB-D camera): grid point (row r, column c) is pixel
+    /// (u = c, v = r) of a pinhole camera with these intrinsics (`width = cols`,
+    /// `height = rows`), back-projected with its depth; the scan frame is that camera's frame
+    /// (x right, y down, z forward) and the columns do not wrap.
+    Perspective { intrinsics: Intrinsics },
+}
+
+impl ScanProjection {
+    /// Whether the first and last grid columns are neighbours (panoramas only).
+    pub fn wraps_columns(&self) -> bool {
+        matches!(self, ScanProjection::Panoramic)
+    }
+
+    pub fn is_panoramic(&self) -> bool {
+        matches!(self, ScanProjection::Panoramic)
+    }
+
+    /// The depth camera of a perspective scan.
+    pub fn intrinsics(&self) -> Option<&Intrinsics> {
+        match self {
+            ScanProjection::Panoramic => None,
+            ScanProjection::Perspective { intrinsics } => Some(intrinsics),
+        }
+    }
+
+    /// Checks that a perspective camera is usable and has the grid's size (`rows × cols`).
+    pub fn check_grid(&self, rows: usize, cols: usize) -> Result<(), String> {
+        let Some(k) = self.intrinsics() else { return Ok(()) };
+        k.validate().map_err(|e| format!("perspective scan camera: {e}"))?;
+        if (k.width, k.height) != (cols, rows) {
+            return Err(format!(
+                "perspective scan camera is {}x{} but the grid is {cols}x{rows} (cols x rows)",
+                k.width, k.height
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// An RGB-D scan in scanner (grid) order: `rows × cols` points in the scan frame, from a
+/// panoramic scanner or a perspective depth camera (`projection`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Scan {
     /// Unique name, e.g. `DUC1_024`.
@@ -17,6 +66,8 @@ pub struct Scan {
     pub xyz: Grid<f32>,
     /// `rows × cols × 3` colour at scan time.
     pub rgb: Grid<u8>,
+    /// Panorama or perspective depth frame.
+    pub projection: ScanProjection,
 }
 
 impl Scan {
@@ -94,4 +145,24 @@ pub struct Candidate {
     pub camera_from_world: Option<Iso3>,
     /// The localiser's score (DensePE: number of inliers).
     pub score: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn projection_json_is_tagged_and_checks_the_grid() {
+        let k = Intrinsics::centered(64, 48, 50.0);
+        let p = ScanProjection::Perspective { intrinsics: k };
+        let text = serde_json::to_string(&p).unwrap();
+        assert!(text.starts_with(r#"{"kind":"perspective","intrinsics":{"width":64"#), "{text}");
+        assert_eq!(serde_json::from_str::<ScanProjection>(&text).unwrap(), p);
+        assert_eq!(serde_json::from_str::<ScanProjection>(r#"{"kind":"panoramic"}"#).unwrap(), ScanProjection::Panoramic);
+        assert!(serde_json::from_str::<ScanProjection>(r#"{"kind":"fisheye"}"#).is_err());
+        assert!(p.check_grid(48, 64).is_ok());
+        assert!(p.check_grid(64, 48).unwrap_err().contains("64x48"));
+        assert!(!p.wraps_columns() && ScanProjection::Panoramic.wraps_columns());
+        assert!(ScanProjection::Panoramic.check_grid(1, 1).is_ok());
+    }
 }

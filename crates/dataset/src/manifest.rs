@@ -1,5 +1,6 @@
 //! `dataset.json`: the manifest of a native dataset (format name, version, entities, file paths).
 
+use rp_core::dataset::ScanProjection;
 use rp_core::{Intrinsics, Iso3};
 use serde::{Deserialize, Serialize};
 
@@ -41,6 +42,10 @@ pub struct ScanEntry {
     pub world_from_scan: PoseJson,
     pub xyz: String,
     pub rgb: String,
+    /// `{"kind": "perspective", "intrinsics": {...}}` for a depth frame; absent = panoramic
+    /// (and not written for panoramas, so older manifests and outputs stay as they were).
+    #[serde(default, skip_serializing_if = "ScanProjection::is_panoramic")]
+    pub projection: ScanProjection,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

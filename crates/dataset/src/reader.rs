@@ -69,6 +69,7 @@ impl NativeDataset {
                 return Err(fmt(format!("scan {} is on unknown floor {:?}", s.name, s.floor)));
             }
             pose(&s.name, &s.world_from_scan)?;
+            s.projection.check_grid(s.rows, s.cols).map_err(|m| fmt(format!("scan {}: {m}", s.name)))?;
             relative(&path, &s.xyz)?;
             relative(&path, &s.rgb)?;
         }
@@ -150,6 +151,7 @@ impl NativeDataset {
             world_from_scan: self.pose(&e.name, &e.world_from_scan)?,
             xyz,
             rgb,
+            projection: e.projection,
         })
     }
 

@@ -43,6 +43,10 @@ impl NativeWriter {
     fn write_scan(&mut self, scan: &Scan) -> Result<()> {
         let xyz = format!("scans/{}.xyz.npy", scan.name);
         let rgb = format!("scans/{}.rgb.png", scan.name);
+        scan.projection.check_grid(scan.xyz.height, scan.xyz.width).map_err(|message| DatasetError::Format {
+            path: self.root.join(&xyz),
+            message: format!("scan {}: {message}", scan.name),
+        })?;
         npy::write_f32(&self.root.join(&xyz), &scan.xyz.shape(), &scan.xyz.data)?;
         write_rgb(&self.root.join(&rgb), &scan.rgb)?;
         self.scans.push(ScanEntry {
@@ -53,6 +57,7 @@ impl NativeWriter {
             world_from_scan: PoseJson::from_iso(&scan.world_from_scan),
             xyz,
             rgb,
+            projection: scan.projection,
         });
         Ok(())
     }

@@ -479,6 +479,7 @@ impl InlocDataset {
             world_from_scan: e.world_from_scan,
             xyz: s.xyz,
             rgb: s.rgb,
+            projection: rp_core::dataset::ScanProjection::Panoramic,
         })
     }
 

@@ -3,6 +3,7 @@
 
 use std::collections::BTreeMap;
 
+use rp_core::dataset::ScanProjection;
 use rp_core::{Intrinsics, Iso3};
 use rp_store::Store;
 use rp_store::records::{CandidateRow, DbImageRow, QueryRow, ScanRow};
@@ -15,6 +16,7 @@ use crate::stage;
 pub struct ScanInfo {
     pub row: ScanRow,
     pub world_from_scan: Iso3,
+    pub projection: ScanProjection,
 }
 
 /// An imported database image.
@@ -50,12 +52,24 @@ pub struct Catalog {
     pub candidates: BTreeMap<String, Vec<CandInfo>>,
 }
 
+/// A scan row's projection (`panoramic`, or `perspective` with its camera columns).
+fn scan_projection(row: &ScanRow) -> anyhow::Result<ScanProjection> {
+    match (row.projection.as_str(), row.fx, row.fy, row.cx, row.cy) {
+        ("panoramic", ..) => Ok(ScanProjection::Panoramic),
+        ("perspective", Some(fx), Some(fy), Some(cx), Some(cy)) => Ok(ScanProjection::Perspective {
+            intrinsics: intrinsics(row.cols, row.rows, fx, fy, cx, cy),
+        }),
+        (p, ..) => anyhow::bail!("scan {}: stored projection {p:?} without a usable camera", row.name),
+    }
+}
+
 impl Catalog {
     pub fn load(store: &Store) -> anyhow::Result<Catalog> {
         let mut c = Catalog::default();
         for row in store.current_records::<ScanRow>(stage::IMPORT)? {
             let world_from_scan = pose_from_cols([row.qw, row.qx, row.qy, row.qz, row.tx, row.ty, row.tz])?;
-            c.scans.insert(row.name.clone(), ScanInfo { row, world_from_scan });
+            let projection = scan_projection(&row)?;
+            c.scans.insert(row.name.clone(), ScanInfo { row, world_from_scan, projection });
         }
         for row in store.current_records::<DbImageRow>(stage::IMPORT)? {
             let camera_from_world = pose_from_cols([row.qw, row.qx, row.qy, row.qz, row.tx, row.ty, row.tz])?;

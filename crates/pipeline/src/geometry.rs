@@ -24,7 +24,8 @@ pub const MODE_SINGLE: &str = "single";
 pub const MODE_GRAPH: &str = "graph";
 
 enum NormalsItem {
-    Scan,
+    /// `wrap`: the scan is a panorama whose first and last columns are neighbours.
+    Scan { wrap: bool },
     Db { camera_from_scan: rp_core::Iso3 },
 }
 
@@ -33,8 +34,9 @@ pub fn normals(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
     let spec = stage_spec(ctx.cfg, stage::NORMALS)?;
     let cat = Catalog::load(ctx.store)?;
     let mut items = Vec::new();
-    for name in cat.scans.keys() {
-        items.push(WorkItem::new(scan_key(name), NormalsItem::Scan).input(stage::IMPORT, scan_key(name)));
+    for (name, s) in &cat.scans {
+        let wrap = s.projection.wraps_columns();
+        items.push(WorkItem::new(scan_key(name), NormalsItem::Scan { wrap }).input(stage::IMPORT, scan_key(name)));
     }
     for (name, d) in &cat.dbs {
         let scan = cat
@@ -50,13 +52,18 @@ pub fn normals(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
     let r = crate::exec(ctx, &spec, &items, |item, ictx| {
         let key = ictx.key;
         match item {
-            NormalsItem::Scan => {
+            NormalsItem::Scan { wrap } => {
                 let xyz: Grid<f32> = load_grid(ictx, stage::IMPORT, key, "xyz")?;
                 if !xyz.data.iter().any(|v| v.is_finite()) {
                     let why = "scan has no valid point".to_string();
                     return if skip { Ok(Outcome::Skip(why)) } else { anyhow::bail!(why) };
                 }
-                let n = rp_geom::bake_scan_normals(&xyz, cfg)?;
+                // A perspective depth frame never wraps its columns, whatever the config says.
+                let n = if *wrap {
+                    rp_geom::bake_scan_normals(&xyz, cfg)?
+                } else {
+                    rp_geom::bake_scan_normals(&xyz, &rp_geom::NormalsConfig { wrap_columns: false, ..cfg.clone() })?
+                };
                 Ok(Outcome::Done(Output::new().grid("normals", &n)))
             }
             NormalsItem::Db { camera_from_scan } => {

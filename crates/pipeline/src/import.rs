@@ -224,6 +224,9 @@ pub fn run_validated(ctx: &Ctx<'_>, source: &dyn Source) -> anyhow::Result<rp_ru
             Entity::Scan(i) => {
                 let s = source.load_scan(*i)?;
                 let p = pose_cols(&s.world_from_scan);
+                s.projection.check_grid(s.xyz.height, s.xyz.width).map_err(|m| anyhow::anyhow!("scan {}: {m}", s.name))?;
+                let k = s.projection.intrinsics();
+                let projection = if k.is_some() { "perspective" } else { "panoramic" }.to_string();
                 Output::new().grid("xyz", &s.xyz).grid("rgb", &s.rgb).record(ScanRow {
                     valid_points: s.valid_points() as i64,
                     name: s.name,
@@ -237,6 +240,11 @@ pub fn run_validated(ctx: &Ctx<'_>, source: &dyn Source) -> anyhow::Result<rp_ru
                     tx: p[4],
                     ty: p[5],
                     tz: p[6],
+                    projection,
+                    fx: k.map(|k| k.fx),
+                    fy: k.map(|k| k.fy),
+                    cx: k.map(|k| k.cx),
+                    cy: k.map(|k| k.cy),
                 })
             }
             Entity::Db(i) => {

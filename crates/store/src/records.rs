@@ -66,10 +66,13 @@ macro_rules! record {
 }
 
 record! {
-    /// An imported panoramic scan. Pose columns are `world_from_scan` (quaternion w,x,y,z; t).
+    /// An imported scan. Pose columns are `world_from_scan` (quaternion w,x,y,z; t).
+    /// `projection` is `panoramic` or `perspective`; a perspective scan's depth camera is
+    /// `fx, fy, cx, cy` at `cols × rows` (NULL for panoramas). Schema version 2 added these.
     ScanRow => "scans" {
         name: String, floor: String, rows: i64, cols: i64, valid_points: i64,
         qw: f64, qx: f64, qy: f64, qz: f64, tx: f64, ty: f64, tz: f64,
+        projection: String, fx: Option<f64>, fy: Option<f64>, cx: Option<f64>, cy: Option<f64>,
     }
 }
 

@@ -6,7 +6,17 @@ use rusqlite::Connection;
 use crate::records::all_tables;
 
 /// Schema version this build writes. A database with a higher version is refused.
-pub const SCHEMA_VERSION: u32 = 1;
+pub const SCHEMA_VERSION: u32 = 2;
+
+/// Version 2: a scan says whether it is a panorama or a perspective depth frame (with the depth
+/// camera's intrinsics); scans imported before are panoramas.
+const SCANS_V2: &str = "
+ALTER TABLE scans ADD COLUMN projection TEXT NOT NULL DEFAULT 'panoramic';
+ALTER TABLE scans ADD COLUMN fx REAL;
+ALTER TABLE scans ADD COLUMN fy REAL;
+ALTER TABLE scans ADD COLUMN cx REAL;
+ALTER TABLE scans ADD COLUMN cy REAL;
+";
 
 const CORE_V1: &str = "
 CREATE TABLE IF NOT EXISTS meta(key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -99,6 +109,9 @@ pub(crate) fn migrate(conn: &mut Connection, found: u32) -> rusqlite::Result<()>
                 cols.join(", ")
             ))?;
         }
+    } else if now < 2 {
+        // Version 1 made the tables from the record types of its day.
+        tx.execute_batch(SCANS_V2)?;
     }
     tx.execute("INSERT OR REPLACE INTO meta(key, value) VALUES ('schema_version', ?1)", [SCHEMA_VERSION.to_string()])?;
     tx.commit()

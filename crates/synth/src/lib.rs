@@ -109,6 +109,7 @@ fn scan_of(building: &Building, index: usize, pano: capture::Panorama) -> Scan {
         world_from_scan: site.stored_world_from_scan,
         xyz: pano.xyz,
         rgb: pano.rgb,
+        projection: rp_core::dataset::ScanProjection::Panoramic,
     }
 }
 
