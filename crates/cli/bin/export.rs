@@ -63,7 +63,9 @@ fn main() -> ExitCode {
                     let ds = rp_inloc::InlocDataset::open(std::path::Path::new(&cfg.dataset.path), &cfg.dataset.inloc)?;
                     ds.write_imglist(&tmp, &ranked)?;
                 }
-                rp_config::DatasetFormat::Native => rp_inloc::write_imglist(&tmp, &ranked)?,
+                rp_config::DatasetFormat::Native | rp_config::DatasetFormat::Kapture => {
+                    rp_inloc::write_imglist(&tmp, &ranked)?
+                }
             }
             std::fs::rename(&tmp, out).with_context(|| format!("{}", out.display()))?;
             eprintln!("rp-export: {} queries re-ranked by {method} -> {}", ranked.len(), out.display());

@@ -45,6 +45,8 @@ pub enum DatasetFormat {
     Native,
     /// The InLoc dataset layout.
     Inloc,
+    /// The kapture 1.1 text format (RGB-D frames: depth maps as perspective scans).
+    Kapture,
 }
 
 /// `[dataset]`: the dataset `rp-import` reads.
@@ -58,6 +60,8 @@ pub struct DatasetConfig {
     pub preset: String,
     /// How the InLoc layout is read (`[dataset.inloc]`; used when `format = "inloc"`).
     pub inloc: rp_inloc::InlocOptions,
+    /// How a kapture dataset is read (`[dataset.kapture]`; used when `format = "kapture"`).
+    pub kapture: rp_kapture::KaptureOptions,
 }
 
 /// `[render]`: the candidate rendering stage.

@@ -155,6 +155,9 @@ pub fn open_source(ctx: &Ctx<'_>, path_override: Option<&Path>) -> anyhow::Resul
     match ctx.cfg.dataset.format {
         rp_config::DatasetFormat::Native => Ok(Box::new(rp_dataset::NativeDataset::open(&path)?)),
         rp_config::DatasetFormat::Inloc => Ok(Box::new(rp_inloc::InlocDataset::open(&path, &ctx.cfg.dataset.inloc)?)),
+        rp_config::DatasetFormat::Kapture => {
+            Ok(Box::new(rp_kapture::KaptureDataset::open(&path, &ctx.cfg.dataset.kapture)?))
+        }
     }
 }
 

@@ -8,6 +8,7 @@ pub mod codec;
 pub mod eval;
 pub mod geometry;
 pub mod import;
+pub mod import_kapture;
 pub mod inspect;
 pub mod score;
 pub mod semantics;

@@ -1,0 +1,642 @@
+//! The kapture 1.1 text format read into rightplace's dataset records: a `mapping` part whose
+//! RGB-D frames (a depth map and a colour image per timestamp, from separate sensors) become
+//! perspective scans and database images, a `query` part whose images become queries (with
+//! ground truth where its trajectories give one), and a candidate file in the benchmark's text
+//! format. The conventions are in the crate's README.
+
+pub mod error;
+pub mod text;
+pub mod write;
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Point3, Vector3};
+use rp_core::dataset::{Candidate, DbImage, Query, Scan, ScanProjection, Split};
+use rp_core::{Grid, Intrinsics, Iso3};
+use serde::{Deserialize, Serialize};
+
+pub use error::{KaptureError, Result};
+use error::{io_err, line_err};
+use text::{Part, RECORDS_CAMERA_FILE, RECORDS_DEPTH_FILE, Record};
+
+/// How record names are made from a record's path (relative to `sensors/records_data/`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Naming {
+    /// The file name without its extension (`mapping/cam/00001.png` → `00001`).
+    Stem,
+    /// The whole path without the extension, `/` replaced by `_` (`mapping_cam_00001`).
+    Path,
+}
+
+/// What a scan point that the colour camera does not see (behind it or outside its image) gets.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Uncoloured {
+    /// The point is left out (no return, NaN), so no render shows an invented colour.
+    Drop,
+    /// The point is kept, coloured black (0, 0, 0).
+    Black,
+}
+
+/// `[dataset.kapture]`: how a kapture dataset is read.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct KaptureOptions {
+    /// Folder of the mapping kapture (scans, database images), relative to the dataset root.
+    pub mapping: String,
+    /// Folder of the query kapture, relative to the dataset root.
+    pub query: String,
+    /// Candidate file (benchmark text format), relative to the dataset root (or absolute).
+    pub candidates: String,
+    /// File listing the training queries (one name a line), relative to the dataset root (or
+    /// absolute); empty: every query is a test query.
+    pub train_queries: String,
+    /// Floor name of every scan (kapture has no floors).
+    pub floor: String,
+    /// How scan, database image and query names are made from record paths.
+    pub names: Naming,
+    /// What a depth point outside the colour camera's view gets.
+    pub uncoloured_points: Uncoloured,
+}
+
+impl Default for KaptureOptions {
+    fn default() -> Self {
+        KaptureOptions {
+            mapping: "mapping".into(),
+            query: "query".into(),
+            candidates: "candidates.txt".into(),
+            train_queries: String::new(),
+            floor: "kapture".into(),
+            names: Naming::Stem,
+            uncoloured_points: Uncoloured::Drop,
+        }
+    }
+}
+
+/// One RGB-D frame of the mapping part: a scan (its depth map) and a database image (its colour
+/// image), taken at the same timestamp.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrameEntry {
+    pub scan: String,
+    pub db_image: String,
+    pub timestamp: u64,
+    pub depth_file: PathBuf,
+    pub depth_sensor: String,
+    pub depth_intrinsics: Intrinsics,
+    pub depth_from_world: Iso3,
+    pub colour_file: PathBuf,
+    pub colour_sensor: String,
+    pub colour_intrinsics: Intrinsics,
+    pub colour_from_world: Iso3,
+    /// `records_depth.txt` and the depth record's line; `records_camera.txt` and the colour's.
+    pub depth_record: (PathBuf, usize),
+    pub colour_record: (PathBuf, usize),
+}
+
+/// One image of the query part.
+#[derive(Clone, Debug, PartialEq)]
+pub struct QueryEntry {
+    pub name: String,
+    pub split: Split,
+    /// The record's path relative to `records_data/` (candidate files may name it so).
+    pub record_path: String,
+    pub file: PathBuf,
+    pub sensor: String,
+    pub intrinsics: Intrinsics,
+    pub gt_camera_from_world: Option<Iso3>,
+    pub record: (PathBuf, usize),
+}
+
+/// What `validate_all` checked.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct ValidationReport {
+    pub scans: usize,
+    pub db_images: usize,
+    pub queries: usize,
+    pub candidates: usize,
+    pub failed_candidates: usize,
+}
+
+/// An opened kapture dataset: the text files parsed and cross-checked, data files read on demand.
+#[derive(Clone, Debug)]
+pub struct KaptureDataset {
+    root: PathBuf,
+    opts: KaptureOptions,
+    /// Sorted by scan name.
+    frames: Vec<FrameEntry>,
+    /// Database image `i` (sorted by name) is frame `db_order[i]`.
+    db_order: Vec<usize>,
+    /// Sorted by name.
+    queries: Vec<QueryEntry>,
+    candidates: Vec<Candidate>,
+}
+
+fn record_name(path: &str, naming: Naming) -> String {
+    let p = Path::new(path);
+    match naming {
+        Naming::Stem => p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
+        Naming::Path => p.with_extension("").to_string_lossy().replace(['/', '\\'], "_"),
+    }
+}
+
+fn resolve(root: &Path, p: &str) -> PathBuf {
+    if Path::new(p).is_absolute() { PathBuf::from(p) } else { root.join(p) }
+}
+
+impl KaptureDataset {
+    /// Parses and cross-checks every text file of `root` (not the data files; see
+    /// [`KaptureDataset::validate_all`]).
+    pub fn open(root: &Path, opts: &KaptureOptions) -> Result<KaptureDataset> {
+        let mapping = Part::open(&root.join(&opts.mapping))?;
+        let frames = Self::pair_frames(&mapping, opts)?;
+        let mut db_order: Vec<usize> = (0..frames.len()).collect();
+        db_order.sort_by(|a, b| frames[*a].db_image.cmp(&frames[*b].db_image));
+        let query = Part::open(&root.join(&opts.query))?;
+        let train = Self::train_names(root, opts)?;
+        let mut queries = Vec::new();
+        let qfile = query.file(RECORDS_CAMERA_FILE);
+        let mut seen: BTreeMap<String, usize> = BTreeMap::new();
+        for r in &query.records_camera {
+            let name = record_name(&r.path, opts.names);
+            if let Some(prev) = seen.insert(name.clone(), r.line) {
+                return Err(line_err(
+                    &qfile,
+                    r.line,
+                    format!("query name {name:?} is already used on line {prev} (set names = \"path\")"),
+                ));
+            }
+            let intrinsics = query.sensors[&r.sensor].intrinsics.expect("camera sensors have intrinsics");
+            let split = if train.iter().any(|t| t == &name || t == &r.path || Some(t.as_str()) == file_name(&r.path)) {
+                Split::Train
+            } else {
+                Split::Test
+            };
+            queries.push(QueryEntry {
+                name,
+                split,
+                record_path: r.path.clone(),
+                file: query.data_path(r),
+                sensor: r.sensor.clone(),
+                intrinsics,
+                gt_camera_from_world: query.pose(r.timestamp, &r.sensor),
+                record: (qfile.clone(), r.line),
+            });
+        }
+        queries.sort_by(|a, b| a.name.cmp(&b.name));
+        for t in &train {
+            if !queries
+                .iter()
+                .any(|q| &q.name == t || &q.record_path == t || file_name(&q.record_path) == Some(t.as_str()))
+            {
+                let p = resolve(root, &opts.train_queries);
+                return Err(KaptureError::File { path: p, message: format!("training query {t:?} is not a query") });
+            }
+        }
+        let mut ds = KaptureDataset {
+            root: root.to_path_buf(),
+            opts: opts.clone(),
+            frames,
+            db_order,
+            queries,
+            candidates: vec![],
+        };
+        if !opts.candidates.is_empty() {
+            ds.candidates = ds.read_candidates(&resolve(root, &opts.candidates))?;
+        }
+        Ok(ds)
+    }
+
+    fn train_names(root: &Path, opts: &KaptureOptions) -> Result<Vec<String>> {
+        if opts.train_queries.is_empty() {
+            return Ok(vec![]);
+        }
+        let p = resolve(root, &opts.train_queries);
+        let text = std::fs::read_to_string(&p).map_err(|e| io_err(&p, e))?;
+        Ok(text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')).map(String::from).collect())
+    }
+
+    /// Pairs the depth and colour records of the mapping part by timestamp.
+    fn pair_frames(m: &Part, opts: &KaptureOptions) -> Result<Vec<FrameEntry>> {
+        let dfile = m.file(RECORDS_DEPTH_FILE);
+        let cfile = m.file(RECORDS_CAMERA_FILE);
+        if m.records_depth.is_empty() {
+            return Err(KaptureError::File {
+                path: dfile,
+                message: "the mapping part has no depth records (missing or empty)".into(),
+            });
+        }
+        let by_ts = |records: &[Record], file: &Path, what: &str| -> Result<BTreeMap<u64, usize>> {
+            let mut out = BTreeMap::new();
+            for (i, r) in records.iter().enumerate() {
+                if let Some(prev) = out.insert(r.timestamp, i) {
+                    return Err(line_err(
+                        file,
+                        r.line,
+                        format!(
+                            "second {what} record at timestamp {} (first on line {}); one depth and one colour frame are paired per timestamp",
+                            r.timestamp, records[prev].line
+                        ),
+                    ));
+                }
+            }
+            Ok(out)
+        };
+        let depth_at = by_ts(&m.records_depth, &dfile, "depth")?;
+        let colour_at = by_ts(&m.records_camera, &cfile, "colour")?;
+        for (ts, i) in &colour_at {
+            if !depth_at.contains_key(ts) {
+                return Err(line_err(
+                    &cfile,
+                    m.records_camera[*i].line,
+                    format!("colour frame at timestamp {ts} has no depth frame in {RECORDS_DEPTH_FILE}"),
+                ));
+            }
+        }
+        let pose = |r: &Record, file: &Path| -> Result<Iso3> {
+            m.pose(r.timestamp, &r.sensor).ok_or_else(|| {
+                line_err(
+                    file,
+                    r.line,
+                    format!("record without a pose: sensor {:?} has none at timestamp {} (neither in trajectories.txt nor through a rig)", r.sensor, r.timestamp),
+                )
+            })
+        };
+        let mut frames = Vec::new();
+        for (ts, di) in &depth_at {
+            let d = &m.records_depth[*di];
+            let Some(ci) = colour_at.get(ts) else {
+                return Err(line_err(
+                    &dfile,
+                    d.line,
+                    format!("depth frame at timestamp {ts} has no colour frame in {RECORDS_CAMERA_FILE}"),
+                ));
+            };
+            let c = &m.records_camera[*ci];
+            frames.push(FrameEntry {
+                scan: record_name(&d.path, opts.names),
+                db_image: record_name(&c.path, opts.names),
+                timestamp: *ts,
+                depth_file: m.data_path(d),
+                depth_sensor: d.sensor.clone(),
+                depth_intrinsics: m.sensors[&d.sensor].intrinsics.expect("depth sensors have intrinsics"),
+                depth_from_world: pose(d, &dfile)?,
+                colour_file: m.data_path(c),
+                colour_sensor: c.sensor.clone(),
+                colour_intrinsics: m.sensors[&c.sensor].intrinsics.expect("camera sensors have intrinsics"),
+                colour_from_world: pose(c, &cfile)?,
+                depth_record: (dfile.clone(), d.line),
+                colour_record: (cfile.clone(), c.line),
+            });
+        }
+        for (kind, get) in [("scan", 0), ("database image", 1)] {
+            let mut seen: BTreeMap<&str, &(PathBuf, usize)> = BTreeMap::new();
+            for f in &frames {
+                let (name, rec) =
+                    if get == 0 { (f.scan.as_str(), &f.depth_record) } else { (f.db_image.as_str(), &f.colour_record) };
+                if let Some(prev) = seen.insert(name, rec) {
+                    return Err(line_err(
+                        &rec.0,
+                        rec.1,
+                        format!("{kind} name {name:?} is already used on line {} (set names = \"path\")", prev.1),
+                    ));
+                }
+            }
+        }
+        frames.sort_by(|a, b| a.scan.cmp(&b.scan));
+        Ok(frames)
+    }
+
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+    pub fn options(&self) -> &KaptureOptions {
+        &self.opts
+    }
+    /// The mapping frames, sorted by scan name (scan `i` is frame `i`).
+    pub fn frames(&self) -> &[FrameEntry] {
+        &self.frames
+    }
+    /// The frame of database image `i` (database images sorted by name).
+    pub fn db_frame(&self, i: usize) -> Option<&FrameEntry> {
+        self.db_order.get(i).map(|j| &self.frames[*j])
+    }
+    pub fn queries(&self) -> &[QueryEntry] {
+        &self.queries
+    }
+    /// All candidates, grouped by query (sorted by name), in rank order.
+    pub fn candidates(&self) -> &[Candidate] {
+        &self.candidates
+    }
+
+    fn range_err(&self, what: &str, i: usize) -> KaptureError {
+        KaptureError::File { path: self.root.clone(), message: format!("{what} index {i} out of range") }
+    }
+
+    /// Scan `i` (sorted by name): the depth grid back-projected, coloured from the colour frame.
+    pub fn load_scan(&self, i: usize) -> Result<Scan> {
+        let f = self.frames.get(i).ok_or_else(|| self.range_err("scan", i))?;
+        let depth = read_depth(f)?;
+        let colour = read_image(&f.colour_file, &f.colour_intrinsics, &f.colour_record)?;
+        Ok(depth_frame_scan(f, &depth, &colour, self.opts.uncoloured_points, &self.opts.floor))
+    }
+
+    /// Database image `i` (sorted by name): the colour frame with its depth frame's points.
+    pub fn load_db_image(&self, i: usize) -> Result<DbImage> {
+        let f = self.db_frame(i).ok_or_else(|| self.range_err("database image", i))?;
+        let depth = read_depth(f)?;
+        let rgb = read_image(&f.colour_file, &f.colour_intrinsics, &f.colour_record)?;
+        Ok(DbImage {
+            name: f.db_image.clone(),
+            scan: f.scan.clone(),
+            intrinsics: f.colour_intrinsics,
+            camera_from_world: f.colour_from_world,
+            rgb,
+            xyz: colour_frame_points(f, &depth),
+            labels: None,
+        })
+    }
+
+    /// Query `i` (sorted by name).
+    pub fn load_query(&self, i: usize) -> Result<Query> {
+        let q = self.queries.get(i).ok_or_else(|| self.range_err("query", i))?;
+        let rgb = read_image(&q.file, &q.intrinsics, &q.record)?;
+        Ok(Query {
+            name: q.name.clone(),
+            split: q.split,
+            intrinsics: q.intrinsics,
+            rgb,
+            gt_camera_from_world: q.gt_camera_from_world,
+            labels: None,
+            normals: None,
+        })
+    }
+
+    /// Reads every data file (depth maps, images) and checks it, keeping nothing.
+    pub fn validate_all(&self) -> Result<ValidationReport> {
+        for i in 0..self.frames.len() {
+            self.load_scan(i)?;
+            self.load_db_image(i)?;
+        }
+        for i in 0..self.queries.len() {
+            self.load_query(i)?;
+        }
+        Ok(ValidationReport {
+            scans: self.frames.len(),
+            db_images: self.frames.len(),
+            queries: self.queries.len(),
+            candidates: self.candidates.len(),
+            failed_candidates: self.candidates.iter().filter(|c| c.camera_from_world.is_none()).count(),
+        })
+    }
+
+    /// The candidate file: `name qw qx qy qz tx ty tz [db_image [score]]`, whitespace-separated,
+    /// `camera_from_world`, `#` comments; lines of one query in rank order.
+    fn read_candidates(&self, path: &Path) -> Result<Vec<Candidate>> {
+        let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
+        let centres: Vec<Vector3<f64>> =
+            self.db_order.iter().map(|j| camera_centre(&self.frames[*j].colour_from_world)).collect();
+        let mut per_query: BTreeMap<&str, Vec<CandidateLine>> = BTreeMap::new();
+        for (i, raw) in text.lines().enumerate() {
+            let no = i + 1;
+            let t = raw.trim();
+            if t.is_empty() || t.starts_with('#') {
+                continue;
+            }
+            let f: Vec<&str> = t.split_whitespace().collect();
+            if !(8..=10).contains(&f.len()) {
+                return Err(line_err(
+                    path,
+                    no,
+                    format!("expected name qw qx qy qz tx ty tz [db_image [score]], found {} fields", f.len()),
+                ));
+            }
+            let Some(q) = self
+                .queries
+                .iter()
+                .find(|q| q.name == f[0] || q.record_path == f[0] || file_name(&q.record_path) == Some(f[0]))
+            else {
+                return Err(line_err(path, no, format!("unknown query {:?}", f[0])));
+            };
+            let mut v = [0.0; 7];
+            for (j, name) in ["qw", "qx", "qy", "qz", "tx", "ty", "tz"].iter().enumerate() {
+                v[j] = f[1 + j]
+                    .parse::<f64>()
+                    .map_err(|_| line_err(path, no, format!("bad number {:?} in field {name}", f[1 + j])))?;
+            }
+            let pose = if v.iter().all(|x| x.is_nan()) {
+                None
+            } else {
+                Some(
+                    rp_core::pose::iso_from_qt([v[0], v[1], v[2], v[3]], [v[4], v[5], v[6]])
+                        .map_err(|e| line_err(path, no, format!("pose is not a rotation: {e}")))?,
+                )
+            };
+            let db = match f.get(8) {
+                Some(name) => Some(
+                    self.db_order
+                        .iter()
+                        .position(|j| {
+                            let fr = &self.frames[*j];
+                            fr.db_image == *name || fr.colour_file.ends_with(name)
+                        })
+                        .ok_or_else(|| line_err(path, no, format!("unknown database image {name:?}")))?,
+                ),
+                None => None,
+            };
+            let score = match f.get(9) {
+                Some(s) => Some(
+                    s.parse::<f64>()
+                        .ok()
+                        .filter(|x| x.is_finite())
+                        .ok_or_else(|| line_err(path, no, format!("bad number {s:?} in field score")))?,
+                ),
+                None => None,
+            };
+            per_query.entry(q.name.as_str()).or_default().push((pose, db, score));
+        }
+        let mut out = Vec::new();
+        for (q, list) in per_query {
+            let n = list.len();
+            for (rank, (pose, db, score)) in list.into_iter().enumerate() {
+                let db = db.or_else(|| pose.as_ref().map(|p| nearest(&centres, &camera_centre(p)))).unwrap_or(0);
+                let name = self.db_frame(db).map(|f| f.db_image.clone()).ok_or_else(|| KaptureError::File {
+                    path: path.to_path_buf(),
+                    message: "candidates need at least one database image".into(),
+                })?;
+                out.push(Candidate {
+                    query: q.to_string(),
+                    rank,
+                    db_image: name,
+                    camera_from_world: pose,
+                    score: score.unwrap_or((n - rank) as f64),
+                });
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// A candidate line read: its pose, database image index (given) and score (given).
+type CandidateLine = (Option<Iso3>, Option<usize>, Option<f64>);
+
+fn file_name(path: &str) -> Option<&str> {
+    Path::new(path).file_name().and_then(|s| s.to_str())
+}
+
+/// c = −Rᵀt.
+fn camera_centre(camera_from_world: &Iso3) -> Vector3<f64> {
+    camera_from_world.inverse().translation.vector
+}
+
+/// Index of the nearest centre (the first of equals).
+fn nearest(centres: &[Vector3<f64>], c: &Vector3<f64>) -> usize {
+    let mut best = (f64::INFINITY, 0);
+    for (i, x) in centres.iter().enumerate() {
+        let d = (x - c).norm_squared();
+        if d < best.0 {
+            best = (d, i);
+        }
+    }
+    best.1
+}
+
+/// The raw little-endian `f32` depth map of a frame, `height × width` of its depth sensor.
+fn read_depth(f: &FrameEntry) -> Result<Grid<f32>> {
+    let bytes = std::fs::read(&f.depth_file).map_err(|e| match e.kind() {
+        std::io::ErrorKind::NotFound => {
+            line_err(&f.depth_record.0, f.depth_record.1, format!("{}: missing depth map", f.depth_file.display()))
+        }
+        _ => io_err(&f.depth_file, e),
+    })?;
+    let k = &f.depth_intrinsics;
+    let want = k.width * k.height * 4;
+    if bytes.len() != want {
+        return Err(line_err(
+            &f.depth_record.0,
+            f.depth_record.1,
+            format!(
+                "depth map {} has {} bytes, expected {} x {} x 4 = {want} (sensor {:?})",
+                f.depth_file.display(),
+                bytes.len(),
+                k.width,
+                k.height,
+                f.depth_sensor
+            ),
+        ));
+    }
+    let data = bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+    Ok(Grid { width: k.width, height: k.height, channels: 1, data })
+}
+
+/// An 8-bit RGB image of the sensor's size.
+fn read_image(path: &Path, k: &Intrinsics, record: &(PathBuf, usize)) -> Result<Grid<u8>> {
+    if !path.is_file() {
+        return Err(line_err(&record.0, record.1, format!("{}: missing image", path.display())));
+    }
+    let img = image::ImageReader::open(path)
+        .map_err(|e| io_err(path, e))?
+        .with_guessed_format()
+        .map_err(|e| io_err(path, e))?
+        .decode()
+        .map_err(|source| KaptureError::Image { path: path.to_path_buf(), source })?
+        .to_rgb8();
+    if (img.width() as usize, img.height() as usize) != (k.width, k.height) {
+        return Err(line_err(
+            &record.0,
+            record.1,
+            format!(
+                "image {} is {}x{}, its sensor's camera {}x{}",
+                path.display(),
+                img.width(),
+                img.height(),
+                k.width,
+                k.height
+            ),
+        ));
+    }
+    Ok(Grid { width: k.width, height: k.height, channels: 3, data: img.into_raw() })
+}
+
+/// The point of depth pixel `(u, v)` in the depth camera's frame, if the depth is a return
+/// (finite and positive): `d · K⁻¹ (u, v, 1)`.
+pub fn back_project(k: &Intrinsics, u: usize, v: usize, d: f32) -> Option<Vector3<f64>> {
+    (d.is_finite() && d > 0.0).then(|| k.ray(u as f64, v as f64) * d as f64)
+}
+
+/// The pixel a camera-frame point falls in: the one whose centre is nearest its projection
+/// (`⌊x + ½⌋`), if it is in front of the camera and inside the image.
+pub fn pixel_of(k: &Intrinsics, p: &Point3<f64>) -> Option<(usize, usize)> {
+    let uv = k.project(p)?;
+    let (u, v) = ((uv.x + 0.5).floor(), (uv.y + 0.5).floor());
+    (u >= 0.0 && v >= 0.0 && u < k.width as f64 && v < k.height as f64).then_some((u as usize, v as usize))
+}
+
+/// A depth frame as a perspective scan: the depth grid kept, each return back-projected into the
+/// depth camera's frame (`world_from_scan = depth_from_world⁻¹`), coloured by the colour-image
+/// pixel it projects into; a point the colour camera does not see is dropped or black.
+pub fn depth_frame_scan(
+    f: &FrameEntry,
+    depth: &Grid<f32>,
+    colour: &Grid<u8>,
+    uncoloured: Uncoloured,
+    floor: &str,
+) -> Scan {
+    let k = &f.depth_intrinsics;
+    let colour_from_depth = f.colour_from_world * f.depth_from_world.inverse();
+    let mut xyz = Grid::filled(k.width, k.height, 3, f32::NAN);
+    let mut rgb = Grid::filled(k.width, k.height, 3, 0u8);
+    for v in 0..k.height {
+        for u in 0..k.width {
+            let i = v * k.width + u;
+            let Some(p) = back_project(k, u, v, depth.data[i]) else { continue };
+            let seen = pixel_of(&f.colour_intrinsics, &(colour_from_depth * Point3::from(p)));
+            if seen.is_none() && uncoloured == Uncoloured::Drop {
+                continue;
+            }
+            xyz.data[i * 3..i * 3 + 3].copy_from_slice(&[p.x as f32, p.y as f32, p.z as f32]);
+            if let Some((cu, cv)) = seen {
+                let j = (cv * colour.width + cu) * 3;
+                rgb.data[i * 3..i * 3 + 3].copy_from_slice(&colour.data[j..j + 3]);
+            }
+        }
+    }
+    Scan {
+        name: f.scan.clone(),
+        floor: floor.to_string(),
+        world_from_scan: f.depth_from_world.inverse(),
+        xyz,
+        rgb,
+        projection: ScanProjection::Perspective { intrinsics: *k },
+    }
+}
+
+/// The points of a colour frame, in its scan's (the depth camera's) frame: each depth return
+/// projected into the colour image lands in the pixel nearest its projection; where several
+/// land, the nearest to the colour camera wins (the first in depth-grid order among equals);
+/// pixels no return lands in have no point (NaN).
+pub fn colour_frame_points(f: &FrameEntry, depth: &Grid<f32>) -> Grid<f32> {
+    let (kd, kc) = (&f.depth_intrinsics, &f.colour_intrinsics);
+    let colour_from_depth = f.colour_from_world * f.depth_from_world.inverse();
+    let mut xyz = Grid::filled(kc.width, kc.height, 3, f32::NAN);
+    let mut zbuf = vec![f64::INFINITY; kc.width * kc.height];
+    for v in 0..kd.height {
+        for u in 0..kd.width {
+            let Some(p) = back_project(kd, u, v, depth.data[v * kd.width + u]) else { continue };
+            let q = colour_from_depth * Point3::from(p);
+            let Some((cu, cv)) = pixel_of(kc, &q) else { continue };
+            let j = cv * kc.width + cu;
+            if q.z < zbuf[j] {
+                zbuf[j] = q.z;
+                xyz.data[j * 3..j * 3 + 3].copy_from_slice(&[p.x as f32, p.y as f32, p.z as f32]);
+            }
+        }
+    }
+    xyz
+}
+
+/// Names of the frames' scans, for checks.
+pub fn scan_names(ds: &KaptureDataset) -> BTreeSet<&str> {
+    ds.frames.iter().map(|f| f.scan.as_str()).collect()
+}
