@@ -2,6 +2,8 @@
 //! back gives exactly the scores and the table of the native import, and DensePV scores as
 //! InLoc's own code scores the export.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -72,8 +74,7 @@ fn inloc_export_imports_back_to_the_same_scores_and_table() {
         1,
     );
     assert_ne!(inloc_text, text);
-    let inloc_config = t.join("inloc.toml");
-    std::fs::write(&inloc_config, inloc_text).unwrap();
+    let inloc_config = common::write_config(t, "inloc.toml", &inloc_text);
 
     let a = pipeline(&config, &t.join("cache-native"), &native, &t.join("out-native"));
     let b = pipeline(&inloc_config, &t.join("cache-inloc"), &inloc, &t.join("out-inloc"));
@@ -97,7 +98,7 @@ fn inloc_export_imports_back_to_the_same_scores_and_table() {
         &format!("path = \"{}\"", inloc.display()),
         1,
     );
-    std::fs::write(&inloc_config, cfg_text).unwrap();
+    common::write_config(t, "inloc.toml", &cfg_text);
     run(env!("CARGO_BIN_EXE_rp-export"), &args);
     let read = rp_inloc::read_imglist(&list, "ImgList").unwrap();
     assert_eq!(read.len(), 12, "every query with candidates");
@@ -121,7 +122,7 @@ fn damaged_inloc_dataset_imports_nothing() {
     bad[7] = "2 0 0 0".into();
     std::fs::write(&trans, bad.join("\n")).unwrap();
     let cfg = std::fs::read_to_string(&config).unwrap().replacen("format = \"native\"", "format = \"inloc\"", 1);
-    std::fs::write(t.join("inloc.toml"), cfg).unwrap();
+    common::write_config(t, "inloc.toml", &cfg);
     let cache = t.join("cache");
     let out = Command::new(env!("CARGO_BIN_EXE_rp-import"))
         .args([

@@ -200,9 +200,7 @@ fn edited_config(dir: &Path) -> PathBuf {
     let text = std::fs::read_to_string(CONFIG).unwrap();
     let old = "max_neighbor_distance_m = 0.1\n";
     assert_eq!(text.matches(old).count(), 1, "pipeline.toml no longer has '{old}'");
-    let path = dir.join("pipeline-edited.toml");
-    std::fs::write(&path, text.replace(old, "max_neighbor_distance_m = 0.12\n")).unwrap();
-    path
+    common::write_config(dir, "pipeline-edited.toml", &text.replace(old, "max_neighbor_distance_m = 0.12\n"))
 }
 
 #[test]
@@ -331,6 +329,31 @@ fn why_predicts_the_downstream_recomputation() {
         let line = why.stdout.lines().find(|l| l.starts_with(&format!("{name}:"))).unwrap();
         assert!(!line.contains("nothing to recompute"), "why says {name} is up to date:\n{}", why.stdout);
     }
+}
+
+/// Issue 13, item 6: `rp-inspect why` without stage names plans every stage but import (whose
+/// dataset folder is rp-import's argument), as the README says; `why import` plans it.
+#[test]
+fn why_without_stage_names_leaves_import_out() {
+    let b = baseline();
+    // The config's [dataset] path is not the folder the baseline imported: planning import
+    // against it would report changes that propagate to every stage.
+    let why = inspect(&b.cache, &["why"]);
+    why.assert_ok();
+    assert!(!why.stdout.lines().any(|l| l.starts_with("import:")), "why planned import:\n{}", why.stdout);
+    for (_, name) in STAGES.iter().filter(|(_, n)| *n != "import") {
+        let line = why
+            .stdout
+            .lines()
+            .find(|l| l.starts_with(&format!("{name}:")))
+            .unwrap_or_else(|| panic!("no line for {name}:\n{}", why.stdout));
+        assert!(line.contains("nothing to recompute"), "{name} after a full run:\n{}", why.stdout);
+    }
+    // rp-train never ran on the baseline: its stages are planned too.
+    assert!(why.stdout.lines().any(|l| l.starts_with("trainset:")), "{}", why.stdout);
+    let named = inspect(&b.cache, &["why", "import"]);
+    named.assert_ok();
+    assert!(named.stdout.starts_with("import:"), "{}", named.stdout);
 }
 
 #[test]
@@ -528,8 +551,7 @@ fn bad_items_propagate_as_skips_through_every_stage() {
     std::fs::write(ds.join("candidates.txt"), kept).unwrap();
     // One epoch is enough to show training runs.
     let text = std::fs::read_to_string(CONFIG).unwrap().replacen("epochs = 10", "epochs = 1", 1);
-    let config = dir.join("pipeline.toml");
-    std::fs::write(&config, text).unwrap();
+    let config = common::write_config(&dir, "pipeline.toml", &text);
     let cache = dir.join("cache");
     let out = dir.join("out");
     let ds_s = ds.display().to_string();
@@ -558,5 +580,171 @@ fn bad_items_propagate_as_skips_through_every_stage() {
         errors.lines().any(|l| l.starts_with(&format!("DensePE,{test_q},,"))),
         "the query without candidates is not a failure:\n{errors}"
     );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Runs a binary of the package from `cwd` (not the package folder) with `--config` and
+/// `--cache`.
+fn stage_in(bin: &str, cwd: &Path, config: &Path, cache: &Path, extra: &[&str]) -> Out {
+    let mut c = common::command(bin);
+    c.current_dir(cwd).arg("--config").arg(config).arg("--cache").arg(cache).args(extra);
+    let o = c.stdin(std::process::Stdio::null()).output().unwrap();
+    Out {
+        what: format!("{bin} (in {})", cwd.display()),
+        code: o.status.code(),
+        stdout: String::from_utf8_lossy(&o.stdout).to_string(),
+        stderr: String::from_utf8_lossy(&o.stderr).to_string(),
+    }
+}
+
+/// Issue 13, item 5: relative paths in a config file are relative to the file's folder, whatever
+/// the working directory; command-line paths stay relative to the working directory; the
+/// fingerprints do not depend on where the config file is.
+#[test]
+fn config_paths_are_relative_to_the_config_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let t = dir.path();
+    linked_copy(tiny_dataset(), &t.join("ds"));
+    let text = std::fs::read_to_string(CONFIG).unwrap();
+    assert_eq!(text.matches("path = \"out/demo/dataset\"").count(), 1);
+    let text = text.replacen("path = \"out/demo/dataset\"", "path = \"../ds\"", 1);
+    // conf/pipeline.toml with conf/data linked: superclass_csv = "data/..." as in the package.
+    let config = common::write_config(&t.join("conf"), "pipeline.toml", &text);
+    let cache = t.join("cache");
+    let elsewhere = t.join("elsewhere");
+    std::fs::create_dir_all(&elsewhere).unwrap();
+    // Started in a folder holding neither the dataset nor the mapping, without --dataset.
+    let import = stage_in("rp-import", &elsewhere, &config, &cache, &[]);
+    import.assert_ok();
+    assert!(summary(&import.stderr, "import").items > 0, "{}", import.stderr);
+    stage_in("rp-normals", &elsewhere, &config, &cache, &[]).assert_ok();
+    let sem = stage_in("rp-semantics", &elsewhere, &config, &cache, &[]);
+    sem.assert_ok();
+    assert!(summary(&sem.stderr, "semantics").computed > 0, "{}", sem.stderr);
+    // The package's own config (the same text, another folder) finds everything up to date.
+    let again = stage("rp-semantics", Path::new(CONFIG), &cache, &[]);
+    again.assert_ok();
+    assert_eq!(summary(&again.stderr, "semantics").computed, 0, "{}", again.stderr);
+    // --dataset is relative to the working directory, not to the config's folder.
+    let wrong = stage_in("rp-import", &t.join("conf"), &config, &cache, &["--dataset", "ds"]);
+    wrong.assert_failed();
+    assert!(wrong.stderr.contains("ds"), "{}", wrong.stderr);
+    stage_in("rp-import", t, &config, &cache, &["--dataset", "ds"]).assert_ok();
+}
+
+/// Issue 13, items 2 and 4: a dataset whose queries have neither labels nor normals and with no
+/// training query. rp-train finishes (its stages run with no items), also with TrainPV
+/// disabled; the table shows "n/a" (not 0.0) for the methods without any score with a note of
+/// what is missing; the submission falls back to `submission_fallback` with a warning, or,
+/// without a fallback, rp-eval fails and writes nothing.
+#[test]
+fn missing_inputs_show_na_and_no_training_queries_still_train_and_evaluate() {
+    let dir = common::process_dir("noinputs");
+    let ds = dir.join("ds");
+    linked_copy(tiny_dataset(), &ds);
+    let mut m = manifest();
+    for q in m["queries"].as_array_mut().unwrap() {
+        let q = q.as_object_mut().unwrap();
+        q.remove("labels");
+        q.remove("normals");
+        q.insert("split".into(), "test".into());
+    }
+    std::fs::remove_file(ds.join("dataset.json")).unwrap();
+    std::fs::write(ds.join("dataset.json"), serde_json::to_string_pretty(&m).unwrap()).unwrap();
+    let text = std::fs::read_to_string(CONFIG).unwrap();
+    let config = common::write_config(&dir, "pipeline.toml", &text);
+    let cache = dir.join("cache");
+    let ds_s = ds.display().to_string();
+    stage("rp-import", &config, &cache, &["--dataset", &ds_s]).assert_ok();
+    for bin in ["rp-normals", "rp-semantics", "rp-scangraph", "rp-render", "rp-score"] {
+        stage(bin, &config, &cache, &[]).assert_ok();
+    }
+    let train = |config: &Path| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_rp-train"))
+            .current_dir(common::ROOT)
+            .args(["--config", &config.display().to_string(), "--cache", &cache.display().to_string()])
+            .stdin(std::process::Stdio::null())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr).to_string();
+        assert!(o.status.success(), "rp-train failed: {err}");
+        err
+    };
+    let err = train(&config);
+    assert_eq!(summary(&err, "trainset").items, 0, "{err}");
+    let tr = summary(&err, "train");
+    assert_eq!((tr.items, tr.skipped), (2, 2), "no model without training queries: {err}");
+
+    let out = dir.join("out");
+    let eval = stage("rp-eval", &config, &cache, &["--out", &out.display().to_string()]);
+    eval.assert_ok();
+    let table = std::fs::read_to_string(out.join("table.txt")).unwrap();
+    assert_eq!(eval.stdout.trim_end(), table.trim_end(), "rp-eval prints the table");
+    let row = |label: &str, section: &str| -> Vec<String> {
+        let from = table.find(&format!("-- {section} --")).unwrap_or_else(|| panic!("no {section}:\n{table}"));
+        let line = table[from..].lines().find(|l| l.split("  ").next() == Some(label)).unwrap_or_else(|| {
+            panic!("no row {label} in {section}:\n{table}");
+        });
+        line[label.len()..].split_whitespace().map(|c| c.trim_end_matches('*').to_string()).collect()
+    };
+    for section in ["w/o scan-graph", "w/ scan-graph"] {
+        for na in ["PSC", "DensePV+S", "DenseNV", "DenseNV+S", "DensePNV", "DensePNV+S"] {
+            assert_eq!(row(na, section), ["n/a"; 4], "{na} {section}:\n{table}");
+        }
+        assert!(row("DensePV", section).iter().all(|c| c.parse::<f64>().is_ok()), "{table}");
+    }
+    for (label, what) in [("TrainPV (random)", "TrainPV"), ("TrainPV (DPE)", "TrainPV")] {
+        assert_eq!(row(label, "trained"), ["n/a"; 4], "{what}:\n{table}");
+    }
+    assert!(table.contains("\nn/a: no test query has predicted normals"), "{table}");
+    assert!(table.contains("\nn/a: no test query has semantic labels"), "{table}");
+    assert!(table.contains("\ntied top-1 picks (equal scores; the lower localiser rank wins): "), "{table}");
+    let csv = std::fs::read_to_string(out.join("table.csv")).unwrap();
+    assert!(csv.lines().any(|l| l.starts_with("w/ scan-graph,DensePNV,n/a,n/a,n/a,n/a,")), "{csv}");
+    // The default submission method (DensePV+S@graph) has nothing: DensePV@graph with a warning.
+    assert!(
+        eval.stderr.contains("rp-eval: warning: submission.txt holds DensePV@graph ([eval] submission_fallback)"),
+        "{}",
+        eval.stderr
+    );
+    assert!(table.contains("\nsubmission.txt: DensePV@graph\n"), "{table}");
+    let sub = std::fs::read_to_string(out.join("submission.txt")).unwrap();
+    let tests = manifest()["queries"].as_array().unwrap().len();
+    assert!(sub.lines().count() > 0 && sub.lines().count() <= tests, "submission.txt:\n{sub}");
+    // The percentages of n/a methods are not recorded as numbers.
+    let rows = inspect(&cache, &["sql", "SELECT COUNT(*) FROM current_eval_summary WHERE method = 'DenseNV@graph'"]);
+    rows.assert_ok();
+    assert_eq!(rows.stdout.lines().nth(1), Some("0"), "{}", rows.stdout);
+
+    // Without a fallback rp-eval fails, one line, and writes nothing.
+    let strict = common::write_config(
+        &dir,
+        "strict.toml",
+        &text.replacen("submission_fallback = \"DensePV@graph\"", "submission_fallback = \"\"", 1),
+    );
+    let out2 = dir.join("out-strict");
+    let failed = stage("rp-eval", &strict, &cache, &["--out", &out2.display().to_string()]);
+    failed.assert_failed();
+    assert_eq!(failed.stderr.trim_end().lines().count(), 1, "{}", failed.stderr);
+    assert!(
+        failed.stderr.contains("submission_method 'DensePV+S@graph' has no pose for any query")
+            && failed.stderr.contains("submission_fallback is empty"),
+        "{}",
+        failed.stderr
+    );
+    assert!(!out2.exists(), "a failed rp-eval wrote {:?}", common::list_files(&out2));
+
+    // TrainPV disabled: rp-train runs its stages with no items, and eval has no trained rows.
+    let off = common::write_config(
+        &dir,
+        "off.toml",
+        &text.replacen("[trainpv]\nenabled = true", "[trainpv]\nenabled = false", 1),
+    );
+    assert_ne!(std::fs::read_to_string(&off).unwrap(), text);
+    train(&off);
+    let out3 = dir.join("out-off");
+    let e = stage("rp-eval", &off, &cache, &["--out", &out3.display().to_string()]);
+    e.assert_ok();
+    assert!(!e.stdout.contains("-- trained --"), "{}", e.stdout);
     let _ = std::fs::remove_dir_all(&dir);
 }

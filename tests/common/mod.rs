@@ -263,3 +263,18 @@ pub fn query_size(dataset: &Path, query: &str) -> (u32, u32) {
     let q = m["queries"].as_array().unwrap().iter().find(|q| q["name"] == query).expect("query in manifest");
     (q["intrinsics"]["width"].as_u64().unwrap() as u32, q["intrinsics"]["height"].as_u64().unwrap() as u32)
 }
+
+/// Writes a config file `name` into `dir` with the package's `data` folder linked beside it: the
+/// config's relative paths (resolved against its own folder, issue 13 item 5) then name the same
+/// files with the same text, so the fingerprints equal those of the package's `pipeline.toml`.
+pub fn write_config(dir: &Path, name: &str, text: &str) -> PathBuf {
+    std::fs::create_dir_all(dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
+    let data = dir.join("data");
+    if !data.exists() {
+        std::os::unix::fs::symlink(Path::new(ROOT).join("data"), &data)
+            .unwrap_or_else(|e| panic!("{}: {e}", data.display()));
+    }
+    let path = dir.join(name);
+    std::fs::write(&path, text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    path
+}

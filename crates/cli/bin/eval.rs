@@ -28,6 +28,9 @@ fn main() -> ExitCode {
         rp_pipeline::report(&report);
         let table = rp_pipeline::eval::write_outputs(&ctx, &cli.out)?;
         println!("{table}");
+        for w in rp_pipeline::eval::warnings(&store)? {
+            eprintln!("rp-eval: warning: {w}");
+        }
         eprintln!("wrote {}", rp_pipeline::eval::FILES.map(|f| cli.out.join(f).display().to_string()).join(", "));
         Ok(())
     })

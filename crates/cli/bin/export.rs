@@ -60,7 +60,7 @@ fn main() -> ExitCode {
             let tmp = out.with_extension("mat.tmp");
             match cfg.dataset.format {
                 rp_config::DatasetFormat::Inloc => {
-                    let ds = rp_inloc::InlocDataset::open(std::path::Path::new(&cfg.dataset.path), &cfg.dataset.inloc)?;
+                    let ds = rp_inloc::InlocDataset::open(&cfg.resolve(&cfg.dataset.path), &cfg.dataset.inloc)?;
                     ds.write_imglist(&tmp, &ranked)?;
                 }
                 rp_config::DatasetFormat::Native | rp_config::DatasetFormat::Kapture => {

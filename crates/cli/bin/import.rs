@@ -35,7 +35,8 @@ fn main() -> ExitCode {
             check_creatable(&cli.common.cache)?;
             None
         };
-        let path = cli.dataset.clone().unwrap_or_else(|| cfg.dataset.path.clone().into());
+        // --dataset is relative to the working directory, [dataset] path to the config's folder.
+        let path = cli.dataset.clone().unwrap_or_else(|| cfg.resolve(&cfg.dataset.path));
         let source: Box<dyn Source> = match cfg.dataset.format {
             rp_config::DatasetFormat::Native => Box::new(rp_dataset::NativeDataset::open(&path)?),
             rp_config::DatasetFormat::Inloc => Box::new(rp_inloc::InlocDataset::open(&path, &cfg.dataset.inloc)?),

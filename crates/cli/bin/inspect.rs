@@ -37,7 +37,7 @@ enum Command {
     Show { stage: String, item: String },
     /// What a stage would recompute with the current config, and why (computes nothing).
     Why {
-        /// Stages to plan (default: all, in order).
+        /// Stages to plan (default: all but import, in order; import only when named).
         stages: Vec<String>,
     },
     /// Exports an image-like artifact as PNG.
@@ -86,15 +86,16 @@ fn main() -> ExitCode {
             Command::Show { stage, item } => print!("{}", inspect::show(&store, stage, item)?),
             Command::Why { stages } => {
                 // plan every stage in pipeline order so upstream changes reach downstream ones;
-                // print the stages asked for (all by default). Import reads the dataset folder
-                // named on rp-import's command line, which `why` does not know: it is planned
-                // (and propagated) only when asked for.
+                // print the stages asked for (all but import by default). Import reads the
+                // dataset folder named on rp-import's command line, which `why` does not know:
+                // it is planned (and propagated) only when named.
                 let mut changing = inspect::Changing::new();
                 for s in rp_pipeline::stage::ALL {
-                    let asked = stages.is_empty() || stages.iter().any(|x| x == s);
-                    if !asked && s == rp_pipeline::stage::IMPORT {
+                    let named = stages.iter().any(|x| x == s);
+                    if s == rp_pipeline::stage::IMPORT && !named {
                         continue;
                     }
+                    let asked = named || stages.is_empty();
                     let text = inspect::why_after(&ctx, s, &mut changing)?;
                     if asked {
                         print!("{text}");

@@ -36,7 +36,7 @@ fn main() -> ExitCode {
         let cfg = rp_config::PipelineConfig::load(&cli.config)?;
         let name = cli.preset.clone().unwrap_or_else(|| cfg.dataset.preset.clone());
         let preset = cfg.preset(&name).map_err(anyhow::Error::msg).with_context(|| cli.config.display().to_string())?;
-        let out = cli.out.clone().unwrap_or_else(|| cfg.dataset.path.clone().into());
+        let out = cli.out.clone().unwrap_or_else(|| cfg.resolve(&cfg.dataset.path));
         let stamp = rp_store::canonical_json(preset)?;
         if !cli.force
             && std::fs::read_to_string(out.join(STAMP)).is_ok_and(|s| s == stamp)

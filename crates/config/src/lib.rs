@@ -54,7 +54,8 @@ pub enum DatasetFormat {
 #[serde(deny_unknown_fields)]
 pub struct DatasetConfig {
     pub format: DatasetFormat,
-    /// Folder of the dataset (overridden by `--dataset`).
+    /// Folder of the dataset (overridden by `--dataset`), relative to the config file's folder
+    /// ([`PipelineConfig::resolve`]).
     pub path: String,
     /// Built-in preset `rp-synth` generates (a table of `[synth]`; overridden by `--preset`).
     pub preset: String,
@@ -109,6 +110,9 @@ pub struct EvalConfig {
     pub curve_max_distance_m: f64,
     /// Method written to the benchmark submission file.
     pub submission_method: String,
+    /// Method written instead (with a warning) when `submission_method` has no pose for any
+    /// query (an input it needs is missing); empty: fail instead. Never an empty file.
+    pub submission_fallback: String,
 }
 
 /// The whole `pipeline.toml`.
@@ -128,6 +132,18 @@ pub struct PipelineConfig {
     pub score: ScoreConfig,
     pub trainpv: TrainPvConfig,
     pub eval: EvalConfig,
+    /// Folder of the config file the relative paths of its fields are resolved against
+    /// ([`PipelineConfig::resolve`]); not a field of the file, never fingerprinted.
+    #[serde(skip)]
+    pub config_dir: PathBuf,
+}
+
+/// A path written in a config file, as the program opens it: a relative path is relative to
+/// `config_dir` (the folder of the config file), an absolute one is kept. Paths given on a
+/// command line stay relative to the working directory and do not go through this.
+pub fn resolve_path(config_dir: &Path, written: impl AsRef<Path>) -> PathBuf {
+    let p = written.as_ref();
+    if p.is_absolute() { p.to_path_buf() } else { config_dir.join(p) }
 }
 
 /// A config file that cannot be used.
@@ -142,6 +158,13 @@ pub enum ConfigError {
 }
 
 impl PipelineConfig {
+    /// A path field of this config as the program opens it ([`resolve_path`] against the
+    /// config file's folder). The field keeps the text as written, which is what fingerprints
+    /// hash, so moving a checkout with its config changes no fingerprint.
+    pub fn resolve(&self, written: impl AsRef<Path>) -> PathBuf {
+        resolve_path(&self.config_dir, written)
+    }
+
     /// Reads and checks a `pipeline.toml`.
     pub fn load(path: &Path) -> Result<PipelineConfig, ConfigError> {
         let text =
@@ -150,8 +173,10 @@ impl PipelineConfig {
     }
 
     /// Parses config text; `path` is used in messages.
+    /// Relative path fields are resolved against `path`'s folder.
     pub fn parse(text: &str, path: &Path) -> Result<PipelineConfig, ConfigError> {
-        let cfg: PipelineConfig = toml::from_str(text).map_err(|e| parse_error(text, path, &e))?;
+        let mut cfg: PipelineConfig = toml::from_str(text).map_err(|e| parse_error(text, path, &e))?;
+        cfg.config_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
         // Parsed once more with spans, to place the errors below at their line and column.
         let doc = toml::de::DeTable::parse(text).map_err(|e| parse_error(text, path, &e))?;
         check_finite(text, path, doc.get_ref(), &mut Vec::new())?;
@@ -225,6 +250,17 @@ impl PipelineConfig {
                 format!(
                     "\"{}\" is not a method of the table (methods: {})",
                     self.eval.submission_method,
+                    methods.join(", ")
+                ),
+            ));
+        }
+        if !self.eval.submission_fallback.is_empty() && !methods.contains(&self.eval.submission_fallback) {
+            return Err(bad(
+                "eval",
+                "submission_fallback",
+                format!(
+                    "\"{}\" is not a method of the table (methods: {}; or \"\" for none)",
+                    self.eval.submission_fallback,
                     methods.join(", ")
                 ),
             ));

@@ -15,6 +15,11 @@ pub struct RowSpec {
     pub section: String,
     /// Oracle rows are shown but never marked best: they use the ground truth.
     pub is_oracle: bool,
+    /// Why the method has no score for any candidate (an input is missing): the row shows
+    /// "n/a" and the reason is noted under the table.
+    pub missing: Option<String>,
+    /// Queries whose top-1 was one of several candidates with exactly the same score.
+    pub tied_top1: Option<usize>,
 }
 
 impl RowSpec {
@@ -25,6 +30,8 @@ impl RowSpec {
             label: method.to_string(),
             section: section.to_string(),
             is_oracle: section.eq_ignore_ascii_case("oracle"),
+            missing: None,
+            tied_top1: None,
         }
     }
 
@@ -39,7 +46,23 @@ impl RowSpec {
         self.is_oracle = is_oracle;
         self
     }
+
+    /// Shows the row as "n/a" (no score for any candidate), noting why under the table; rows
+    /// with the same reason share one note.
+    pub fn missing(mut self, why: &str) -> Self {
+        self.missing = Some(why.to_string());
+        self
+    }
+
+    /// The number of tied top-1 picks (the CSV's `tied_top1` column).
+    pub fn tied_top1(mut self, n: usize) -> Self {
+        self.tied_top1 = Some(n);
+        self
+    }
 }
+
+/// What a table cell shows for a method without any score.
+pub const NOT_AVAILABLE: &str = "n/a";
 
 /// One row: the percentages as shown (rounded to one decimal) and which are the column's best.
 #[derive(Debug, Clone, PartialEq)]
@@ -51,6 +74,9 @@ pub struct TableRow {
     pub percent: Vec<f64>,
     /// Whether the value is the best (after rounding to one decimal) among non-oracle rows.
     pub best: Vec<bool>,
+    /// Why the row is "n/a" (never marked best), if it is.
+    pub missing: Option<String>,
+    pub tied_top1: Option<usize>,
 }
 
 /// Rows under one section header, in the order given.
@@ -71,6 +97,9 @@ pub struct Table {
     pub sections: Vec<TableSection>,
     /// Number of ground-truth queries behind every percentage.
     pub num_queries: usize,
+    /// Lines printed under the table (terminal and Markdown): one `n/a: …` line per reason a
+    /// row is n/a, then whatever the caller adds (ties, the submission's method, …).
+    pub notes: Vec<String>,
 }
 
 /// The column header of a threshold pair as the paper writes it: metres with two decimals, degrees
@@ -105,6 +134,8 @@ pub fn build_table(evaluation: &Evaluation, rows: &[RowSpec]) -> Result<Table, E
             is_oracle: spec.is_oracle,
             percent: m.localised_percent.clone(),
             best: vec![false; m.localised_percent.len()],
+            missing: spec.missing.clone(),
+            tied_top1: spec.tied_top1,
         };
         match sections.iter_mut().find(|s| s.label == spec.section) {
             Some(s) => s.rows.push(row),
@@ -116,13 +147,20 @@ pub fn build_table(evaluation: &Evaluation, rows: &[RowSpec]) -> Result<Table, E
         let best = sections
             .iter()
             .flat_map(|s| &s.rows)
-            .filter(|r| !r.is_oracle)
+            .filter(|r| !r.is_oracle && r.missing.is_none())
             .map(|r| shown(r.percent[col]))
             .max_by(|a, b| a.parse::<f64>().unwrap_or(0.0).total_cmp(&b.parse::<f64>().unwrap_or(0.0)));
         if let Some(best) = best {
-            for row in sections.iter_mut().flat_map(|s| &mut s.rows).filter(|r| !r.is_oracle) {
+            for row in sections.iter_mut().flat_map(|s| &mut s.rows).filter(|r| !r.is_oracle && r.missing.is_none()) {
                 row.best[col] = shown(row.percent[col]) == best;
             }
+        }
+    }
+    let mut notes: Vec<String> = Vec::new();
+    for why in rows.iter().filter_map(|r| r.missing.as_deref()) {
+        let line = format!("{NOT_AVAILABLE}: {why}");
+        if !notes.contains(&line) {
+            notes.push(line);
         }
     }
     Ok(Table {
@@ -130,7 +168,15 @@ pub fn build_table(evaluation: &Evaluation, rows: &[RowSpec]) -> Result<Table, E
         thresholds: evaluation.thresholds.clone(),
         sections,
         num_queries: evaluation.num_queries,
+        notes,
     })
+}
+
+impl TableRow {
+    /// The cell text of a column: the percentage with one decimal, or "n/a".
+    fn cell(&self, col: usize) -> String {
+        if self.missing.is_some() { NOT_AVAILABLE.to_string() } else { shown(self.percent[col]) }
+    }
 }
 
 const METHOD_HEADER: &str = "Method";
@@ -162,8 +208,8 @@ impl Table {
             out.push_str(&format!("-- {} --\n", section.label));
             for row in &section.rows {
                 let mut line = pad_right(&row.label, label_w);
-                for ((v, best), w) in row.percent.iter().zip(&row.best).zip(&col_w) {
-                    line.push_str(&format!("  {:>w$}{}", shown(*v), if *best { "*" } else { " " }));
+                for (col, (best, w)) in row.best.iter().zip(&col_w).enumerate() {
+                    line.push_str(&format!("  {:>w$}{}", row.cell(col), if *best { "*" } else { " " }));
                 }
                 out.push_str(line.trim_end());
                 out.push('\n');
@@ -175,6 +221,10 @@ impl Table {
             "% of {} queries localised within [m, deg]; * best per column (oracle rows excluded)\n",
             self.num_queries
         ));
+        for note in &self.notes {
+            out.push_str(note);
+            out.push('\n');
+        }
         out
     }
 
@@ -193,11 +243,11 @@ impl Table {
             out.push('\n');
             for row in &section.rows {
                 out.push_str(&format!("| {} |", md_escape(&row.label)));
-                for (v, best) in row.percent.iter().zip(&row.best) {
+                for (col, best) in row.best.iter().enumerate() {
                     if *best {
-                        out.push_str(&format!(" **{}** |", shown(*v)));
+                        out.push_str(&format!(" **{}** |", row.cell(col)));
                     } else {
-                        out.push_str(&format!(" {} |", shown(*v)));
+                        out.push_str(&format!(" {} |", row.cell(col)));
                     }
                 }
                 out.push('\n');
@@ -207,27 +257,34 @@ impl Table {
             "\nPercentage of {} queries localised within [metres, degrees]; best non-oracle value per column in bold.\n",
             self.num_queries
         ));
+        for note in &self.notes {
+            out.push_str(&format!("\n{}\n", md_escape(note)));
+        }
         out
     }
 
-    /// CSV: `section,method,<one column per threshold>,queries`; threshold columns are named
-    /// `within_<m>m_<deg>deg` and hold percentages with one decimal, like the other renderings.
+    /// CSV: `section,method,<one column per threshold>,queries,tied_top1,note`; threshold
+    /// columns are named `within_<m>m_<deg>deg` and hold percentages with one decimal, like the
+    /// other renderings, or "n/a" for a method without any score, whose `note` says why;
+    /// `tied_top1` is the number of tied top-1 picks where the caller gave it.
     pub fn to_csv(&self) -> String {
         let mut out = String::from("section,method");
         for &(m, d) in &self.thresholds {
             out.push_str(&format!(",within_{m:.2}m_{}deg", trim_number(d)));
         }
-        out.push_str(",queries\n");
+        out.push_str(",queries,tied_top1,note\n");
         for section in &self.sections {
             for row in &section.rows {
                 out.push_str(&csv_field(&section.label));
                 out.push(',');
                 out.push_str(&csv_field(&row.label));
-                for v in &row.percent {
+                for col in 0..row.percent.len() {
                     out.push(',');
-                    out.push_str(&shown(*v));
+                    out.push_str(&row.cell(col));
                 }
-                out.push_str(&format!(",{}\n", self.num_queries));
+                let tied = row.tied_top1.map(|n| n.to_string()).unwrap_or_default();
+                let note = row.missing.as_deref().map(csv_field).unwrap_or_default();
+                out.push_str(&format!(",{},{tied},{note}\n", self.num_queries));
             }
         }
         out

@@ -226,17 +226,54 @@ Oracle (Upper-bound)      100.0       100.0        100.0        100.0
     assert!(md.contains("| Oracle (Upper-bound) | 100.0 | 100.0 | 100.0 | 100.0 |\n"), "oracle never bold");
 
     let expected_csv = "\
-section,method,within_0.25m_5deg,within_0.50m_5deg,within_1.00m_10deg,within_2.00m_10deg,queries
-w/o scan-graph,DensePE,25.0,50.0,75.0,75.0,4
-w/o scan-graph,DensePV,50.0,75.0,75.0,75.0,4
-w/ scan-graph,DensePV,25.0,50.0,75.0,100.0,4
-oracle,Oracle (Upper-bound),100.0,100.0,100.0,100.0,4
+section,method,within_0.25m_5deg,within_0.50m_5deg,within_1.00m_10deg,within_2.00m_10deg,queries,tied_top1,note
+w/o scan-graph,DensePE,25.0,50.0,75.0,75.0,4,,
+w/o scan-graph,DensePV,50.0,75.0,75.0,75.0,4,,
+w/ scan-graph,DensePV,25.0,50.0,75.0,100.0,4,,
+oracle,Oracle (Upper-bound),100.0,100.0,100.0,100.0,4,,
 ";
     assert_eq!(t.to_csv(), expected_csv);
     // The [1.00, 10] column is a three-way tie: every non-oracle row is marked.
     assert!(t.sections.iter().flat_map(|s| &s.rows).filter(|r| !r.is_oracle).all(|r| r.best[2]));
     // Deterministic.
     assert_eq!(build_table(&e, &rows).unwrap().to_terminal(), expected_terminal);
+}
+
+/// Issue 13, item 2: a method without any score shows "n/a" in every rendering (never 0.0, never
+/// best), with one note per reason; tie counts reach the CSV.
+#[test]
+fn methods_without_scores_show_na_with_a_note() {
+    let (e, mut rows) = table_fixture();
+    let why = "no query has predicted normals (DenseNV, DensePNV need them)";
+    // DensePV has the best [0.25, 5] value; as n/a it is neither shown nor marked.
+    rows[1] = rows[1].clone().missing(why);
+    rows[2] = rows[2].clone().missing(why).tied_top1(2);
+    rows[0] = rows[0].clone().tied_top1(0);
+    let t = build_table(&e, &rows).unwrap();
+    assert_eq!(t.notes, vec![format!("n/a: {why}")]);
+    let term = t.to_terminal();
+    let line = term.lines().find(|l| l.starts_with("DensePV ")).unwrap();
+    assert_eq!(line.split_whitespace().collect::<Vec<_>>(), ["DensePV", "n/a", "n/a", "n/a", "n/a"], "{term}");
+    assert!(!term.contains("75.0*       100.0*"), "the n/a row's numbers are hidden:\n{term}");
+    let pe = term.lines().find(|l| l.starts_with("DensePE ")).unwrap();
+    assert_eq!(pe.matches('*').count(), 4, "DensePE is now best everywhere: {term}");
+    assert!(term.ends_with(&format!("(oracle rows excluded)\nn/a: {why}\n")), "{term}");
+    let md = t.to_markdown();
+    assert!(md.contains("| DensePV | n/a | n/a | n/a | n/a |\n"), "{md}");
+    assert!(md.ends_with(&format!("\nn/a: {why}\n")), "{md}");
+    let csv = t.to_csv();
+    assert!(csv.contains("\nw/o scan-graph,DensePE,25.0,50.0,75.0,75.0,4,0,\n"), "{csv}");
+    assert!(
+        csv.contains(&format!(
+            "\nw/ scan-graph,DensePV,n/a,n/a,n/a,n/a,4,2,{}\n",
+            "\"no query has predicted normals (DenseNV, DensePNV need them)\""
+        )),
+        "{csv}"
+    );
+    // Extra notes the caller adds come after the n/a lines.
+    let mut t = t;
+    t.notes.push("tied top-1: none".into());
+    assert!(t.to_terminal().ends_with(&format!("n/a: {why}\ntied top-1: none\n")));
 }
 
 #[test]

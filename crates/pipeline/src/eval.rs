@@ -12,14 +12,18 @@ use rp_store::records::{ChoiceRow, ScoreRow, SummaryRow};
 use crate::catalog::Catalog;
 use crate::geometry::{MODE_GRAPH, MODE_SINGLE};
 use crate::import::{candidates_key, query_key};
-use crate::score::DENSE_PE;
+use crate::score::{DENSE_PE, TIE_BREAK_SUFFIX};
 use crate::{Ctx, check_upstream, stage, stage_spec};
 
-pub const CODE_VERSION: u32 = 1;
+/// 2: n/a rows and notes (missing inputs, tied top-1 picks, the submission's method), the
+/// tie-break rows of `[score] tie_break`, the submission fallback.
+pub const CODE_VERSION: u32 = 2;
 /// Item key of the evaluation.
 pub const ITEM: &str = "table";
 /// Files the evaluation writes (artifact name = file name).
 pub const FILES: [&str; 6] = ["table.txt", "table.md", "table.csv", "curves.png", "errors.csv", "submission.txt"];
+/// Artifact of the eval item with the warnings rp-eval prints (one a line; empty when none).
+pub const WARNINGS: &str = "warnings.txt";
 /// Steps of the accuracy curves.
 const CURVE_STEPS: usize = 200;
 
@@ -41,25 +45,115 @@ pub fn method_id(method: &str, mode: &str) -> String {
     if method == DENSE_PE { DENSE_PE.to_string() } else { format!("{method}@{mode}") }
 }
 
-/// Picks the top-1 candidate of each (method, mode) from score rows: highest value, ties to the
-/// better localiser rank; a candidate without a value never wins.
-pub fn top1(scores: &[ScoreRow]) -> BTreeMap<(String, String), (i64, String)> {
-    let mut best: BTreeMap<(String, String), (f64, i64, String)> = BTreeMap::new();
+/// The candidate a method ranks first for a query.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Top1 {
+    pub rank: i64,
+    pub db_image: String,
+    /// Another candidate has exactly the same score.
+    pub tied: bool,
+    /// Tied, and the tie-break statistic (`[score] tie_break`) rather than the localiser's rank
+    /// decided.
+    pub by_tie_break: bool,
+}
+
+/// One candidate's sort key: score, tie-break statistic, localiser rank.
+type Key = (f64, Option<f64>, i64);
+
+/// Whether candidate `a` ranks before `b`: the higher score; among exactly equal scores the
+/// higher tie-break statistic (`[score] tie_break`; a candidate without one after those with
+/// one); then the lower (better) localiser rank. Deterministic whatever the row order.
+fn ranks_before(a: &Key, b: &Key) -> bool {
+    use std::cmp::Ordering::*;
+    let tb = match (a.1, b.1) {
+        (Some(x), Some(y)) => x.total_cmp(&y),
+        (Some(_), None) => Greater,
+        (None, Some(_)) => Less,
+        (None, None) => Equal,
+    };
+    a.0.total_cmp(&b.0).then(tb).then(b.2.cmp(&a.2)) == Greater
+}
+
+/// Picks the top-1 candidate of each (method, mode) from score rows: the highest value; exactly
+/// equal values go to the higher tie-break statistic where `[score] tie_break` wrote one (rows
+/// named `<method> (tie-break)`), then to the better (lower) localiser rank. A candidate without
+/// a value never wins. Keys are `(Method@mode, query)`.
+pub fn top1(scores: &[ScoreRow]) -> BTreeMap<(String, String), Top1> {
+    let mut tie: BTreeMap<(String, String, i64), f64> = BTreeMap::new();
     for s in scores {
-        let Some(v) = s.value else { continue };
-        if !v.is_finite() {
-            continue;
-        }
-        let key = (method_id(&s.method, &s.mode), s.query.clone());
-        let better = match best.get(&key) {
-            None => true,
-            Some((bv, br, _)) => v > *bv || (v == *bv && s.rank < *br),
-        };
-        if better {
-            best.insert(key, (v, s.rank, s.db_image.clone()));
+        if let (Some(base), Some(v)) = (s.method.strip_suffix(TIE_BREAK_SUFFIX), s.value)
+            && v.is_finite()
+        {
+            tie.insert((method_id(base, &s.mode), s.query.clone(), s.rank), v);
         }
     }
-    best.into_iter().map(|(k, (_, r, d))| (k, (r, d))).collect()
+    let mut by_key: BTreeMap<(String, String), Vec<(Key, &str)>> = BTreeMap::new();
+    for s in scores {
+        let Some(v) = s.value else { continue };
+        if !v.is_finite() || s.method.ends_with(TIE_BREAK_SUFFIX) {
+            continue;
+        }
+        let id = method_id(&s.method, &s.mode);
+        let t = tie.get(&(id.clone(), s.query.clone(), s.rank)).copied();
+        by_key.entry((id, s.query.clone())).or_default().push(((v, t, s.rank), &s.db_image));
+    }
+    by_key
+        .into_iter()
+        .map(|(k, cands)| {
+            let mut best = &cands[0];
+            for c in &cands[1..] {
+                if ranks_before(&c.0, &best.0) {
+                    best = c;
+                }
+            }
+            let equal: Vec<&(Key, &str)> = cands.iter().filter(|c| c.0.0 == best.0.0).collect();
+            let tied = equal.len() > 1;
+            let by_tie_break = tied
+                && best.0.1.is_some()
+                && equal.iter().filter(|c| c.0.2 != best.0.2).all(|c| c.0.1.is_none_or(|t| t < best.0.1.unwrap()));
+            (k, Top1 { rank: best.0.2, db_image: best.1.to_string(), tied, by_tie_break })
+        })
+        .collect()
+}
+
+/// Methods that need predicted query normals.
+const NEED_NORMALS: [&str; 4] = ["DenseNV", "DenseNV+S", "DensePNV", "DensePNV+S"];
+/// Methods that need query labels (the semantic mask or the labels themselves).
+const NEED_LABELS: [&str; 4] = ["PSC", "DensePV+S", "DenseNV+S", "DensePNV+S"];
+
+/// Why a method of the table has no score for any candidate: the input the test queries lack,
+/// else a generic reason.
+fn missing_reason(method: &str, any_normals: bool, any_labels: bool) -> String {
+    if NEED_NORMALS.contains(&method) && !any_normals {
+        "no test query has predicted normals: DenseNV, DensePNV and their +S variants have no score".into()
+    } else if NEED_LABELS.contains(&method) && !any_labels {
+        "no test query has semantic labels: PSC and the +S variants have no score".into()
+    } else if method.starts_with("TrainPV") {
+        "TrainPV has no score for any candidate (no model trained: rp-train needs 2 training queries with candidates)"
+            .into()
+    } else {
+        format!("{method} has no score for any candidate")
+    }
+}
+
+/// The line under the table that counts tied top-1 picks per method (methods without ties left
+/// out).
+fn ties_note(ties: &[(String, usize, usize)], tie_break: bool) -> String {
+    let rule = if tie_break {
+        "the higher [score] tie_break statistic wins, then the lower localiser rank"
+    } else {
+        "the lower localiser rank wins"
+    };
+    let parts: Vec<String> = ties
+        .iter()
+        .filter(|(_, n, _)| *n > 0)
+        .map(|(m, n, by)| if tie_break { format!("{m} {n} ({by} by the statistic)") } else { format!("{m} {n}") })
+        .collect();
+    if parts.is_empty() {
+        format!("tied top-1 picks (equal scores; {rule}): none")
+    } else {
+        format!("tied top-1 picks (equal scores; {rule}): {}", parts.join(", "))
+    }
 }
 
 /// Runs the evaluation stage.
@@ -115,27 +209,70 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
         let gt: GroundTruth =
             test.iter().map(|q| ((*q).clone(), cat.queries[*q].gt_camera_from_world.unwrap())).collect();
         let mut choices = Vec::new();
+        // Per method: (id, tied top-1 picks, of which decided by the tie-break statistic).
+        let mut ties: Vec<(String, usize, usize)> = Vec::new();
         for (m, mode, _) in &rows_spec {
             let id = method_id(m, mode);
+            let (mut tied, mut by_stat) = (0, 0);
             for q in &test {
-                let chosen = best.get(&(id.clone(), (*q).clone())).and_then(|(rank, db)| {
-                    let c = cat.candidates.get(*q)?.iter().find(|c| c.row.rank == *rank)?;
-                    Some(Chosen { rank: *rank as usize, db_image: db.clone(), camera_from_world: c.camera_from_world? })
+                let top = best.get(&(id.clone(), (*q).clone()));
+                if let Some(t) = top {
+                    tied += usize::from(t.tied);
+                    by_stat += usize::from(t.by_tie_break);
+                }
+                let chosen = top.and_then(|t| {
+                    let c = cat.candidates.get(*q)?.iter().find(|c| c.row.rank == t.rank)?;
+                    Some(Chosen {
+                        rank: t.rank as usize,
+                        db_image: t.db_image.clone(),
+                        camera_from_world: c.camera_from_world?,
+                    })
                 });
                 choices.push(MethodChoice { method: id.clone(), query: (*q).clone(), chosen });
             }
+            ties.push((id, tied, by_stat));
         }
+        // A method that scored no candidate of any query lacks an input: "n/a", not 0 %.
+        let has = |f: fn(&rp_store::records::QueryRow) -> bool| scored.iter().any(|q| f(&cat.queries[*q].row));
+        let (any_normals, any_labels) = (has(|r| r.has_normals == 1), has(|r| r.has_labels == 1));
+        let missing: BTreeMap<String, String> = rows_spec
+            .iter()
+            .filter(|(m, mode, _)| {
+                let id = method_id(m, mode);
+                !test.iter().any(|q| best.contains_key(&(id.clone(), (*q).clone())))
+            })
+            .map(|(m, mode, _)| (method_id(m, mode), missing_reason(m, any_normals, any_labels)))
+            .collect();
         let members: Vec<&str> = ecfg.oracle.iter().map(String::as_str).collect();
         let oracle = rp_eval::oracle(&choices, &gt, &members, "Oracle")?;
         choices.extend(oracle);
         let evaluation = rp_eval::evaluate(&choices, &gt, &ecfg.thresholds)?;
 
-        let mut rows: Vec<RowSpec> =
-            rows_spec.iter().map(|(m, mode, section)| RowSpec::new(&method_id(m, mode), section).label(m)).collect();
+        let mut rows: Vec<RowSpec> = rows_spec
+            .iter()
+            .zip(&ties)
+            .map(|((m, mode, section), (_, tied, _))| {
+                let id = method_id(m, mode);
+                let row = RowSpec::new(&id, section).label(m).tied_top1(*tied);
+                match missing.get(&id) {
+                    Some(why) => row.missing(why),
+                    None => row,
+                }
+            })
+            .collect();
         rows.push(RowSpec::new("Oracle", "oracle").label("Oracle (upper bound)").oracle(true));
-        let table = rp_eval::build_table(&evaluation, &rows)?;
-        let names: Vec<String> =
-            rows_spec.iter().map(|(m, mode, _)| method_id(m, mode)).chain(["Oracle".to_string()]).collect();
+        let mut table = rp_eval::build_table(&evaluation, &rows)?;
+        let tie_break = ctx.cfg.score.tie_break != rp_score::TieBreak::None;
+        let shown_ties: Vec<(String, usize, usize)> =
+            ties.iter().filter(|(id, _, _)| !missing.contains_key(id)).cloned().collect();
+        table.notes.push(ties_note(&shown_ties, tie_break));
+        // Curves of the methods with scores (an n/a method would be a line at 0 %).
+        let names: Vec<String> = rows_spec
+            .iter()
+            .map(|(m, mode, _)| method_id(m, mode))
+            .filter(|id| !missing.contains_key(id))
+            .chain(["Oracle".to_string()])
+            .collect();
         let name_refs: Vec<&str> = names.iter().map(String::as_str).collect();
         let curves = rp_eval::accuracy_curves(
             &evaluation,
@@ -145,16 +282,46 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
             CURVE_STEPS,
         )?;
         let png = rp_eval::accuracy_plot(&curves, ecfg.curve_max_rotation_deg)?;
-        let sub_choices: Vec<MethodChoice> =
-            choices.iter().filter(|c| c.method == ecfg.submission_method).cloned().collect();
+        // The submission: `submission_method`, or, where it has no pose for any query (an input
+        // is missing), `submission_fallback` with a warning; never an empty file.
+        let of = |m: &str| -> Vec<MethodChoice> { choices.iter().filter(|c| c.method == m).cloned().collect() };
+        let sub_choices = of(&ecfg.submission_method);
         anyhow::ensure!(
             !sub_choices.is_empty(),
             "[eval] submission_method '{}' is not a method of the table",
             ecfg.submission_method
         );
+        let any_pose = |cs: &[MethodChoice]| cs.iter().any(|c| c.chosen.is_some());
+        let mut warnings = Vec::new();
+        let (sub_method, sub_choices) = if any_pose(&sub_choices) {
+            (ecfg.submission_method.clone(), sub_choices)
+        } else {
+            let why = missing.get(&ecfg.submission_method).cloned().unwrap_or_else(|| "no pose for any query".into());
+            let fallback = &ecfg.submission_fallback;
+            let fb = if fallback.is_empty() { Vec::new() } else { of(fallback) };
+            anyhow::ensure!(
+                any_pose(&fb),
+                "[eval] submission_method '{}' has no pose for any query ({why}) and {}: no submission.txt written",
+                ecfg.submission_method,
+                if fallback.is_empty() {
+                    "[eval] submission_fallback is empty".to_string()
+                } else {
+                    format!("[eval] submission_fallback '{fallback}' has none either")
+                }
+            );
+            warnings.push(format!(
+                "submission.txt holds {fallback} ([eval] submission_fallback): [eval] submission_method {} has no pose for any query ({why})",
+                ecfg.submission_method
+            ));
+            (fallback.clone(), fb)
+        };
+        table.notes.push(format!("submission.txt: {sub_method}"));
+        table.notes.extend(warnings.iter().map(|w| format!("warning: {w}")));
         let submission = rp_eval::submission(&sub_choices)?;
 
         let mut out = Output::new();
+        let warn_text: String = warnings.iter().map(|w| format!("{w}\n")).collect();
+        out = out.array(WARNINGS, &Array::new(vec![warn_text.len()], warn_text.into_bytes()).expect("1-d"));
         let files: [(&str, Vec<u8>); 6] = [
             ("table.txt", table.to_terminal().into_bytes()),
             ("table.md", table.to_markdown().into_bytes()),
@@ -167,7 +334,8 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
             out = out.array(name, &Array::new(vec![bytes.len()], bytes).expect("1-d"));
         }
         for me in &evaluation.methods {
-            for (i, (m, d)) in evaluation.thresholds.iter().enumerate() {
+            // An n/a method has no percentages to record (its choices are rows without a pose).
+            for (i, (m, d)) in evaluation.thresholds.iter().enumerate().filter(|_| !missing.contains_key(&me.method)) {
                 out = out.record(SummaryRow {
                     method: me.method.clone(),
                     max_position_m: *m,
@@ -209,7 +377,14 @@ pub fn write_outputs(ctx: &Ctx<'_>, dir: &std::path::Path) -> anyhow::Result<Str
     Ok(table)
 }
 
-/// Every query's candidates re-ranked by one method (`Method@mode`, or `DensePE`): best first,
+/// The warnings of the evaluation in force (for instance the submission's fallback method).
+pub fn warnings(store: &rp_store::Store) -> anyhow::Result<Vec<String>> {
+    let a = store.load_head::<u8>(stage::EVAL, ITEM, WARNINGS)?;
+    Ok(String::from_utf8_lossy(&a.data).lines().map(String::from).collect())
+}
+
+/// Every query's candidates re-ranked by one method (`Method@mode`, or `DensePE`): best first
+/// (equal scores ordered as [`top1`] orders them: tie-break statistic, then localiser rank),
 /// candidates without a score last (in localiser order), each with the method's score and its pose — what an InLoc `ImgList` holds. Unscored candidates (no pose, or too few
 /// valid pixels) get score 0 and keep their localiser order after the scored ones.
 #[allow(clippy::type_complexity)]
@@ -222,6 +397,15 @@ pub fn reranked(
     let mut by_query: BTreeMap<String, BTreeMap<i64, Option<f64>>> = BTreeMap::new();
     for s in scores.iter().filter(|s| method_id(&s.method, &s.mode) == method) {
         by_query.entry(s.query.clone()).or_default().insert(s.rank, s.value.filter(|v| v.is_finite()));
+    }
+    let mut tie: BTreeMap<(String, i64), f64> = BTreeMap::new();
+    for s in &scores {
+        if let (Some(base), Some(v)) = (s.method.strip_suffix(TIE_BREAK_SUFFIX), s.value)
+            && v.is_finite()
+            && method_id(base, &s.mode) == method
+        {
+            tie.insert((s.query.clone(), s.rank), v);
+        }
     }
     anyhow::ensure!(
         !by_query.is_empty(),
@@ -236,8 +420,17 @@ pub fn reranked(
                 (vals.get(&c.row.rank).copied().flatten(), c.row.rank, c.row.db_image.clone(), c.camera_from_world)
             })
             .collect();
+        let key = |v: f64, rank: i64| (v, tie.get(&(q.clone(), rank)).copied(), rank);
         list.sort_by(|a, b| match (a.0, b.0) {
-            (Some(x), Some(y)) => y.total_cmp(&x).then(a.1.cmp(&b.1)),
+            (Some(x), Some(y)) => {
+                if ranks_before(&key(x, a.1), &key(y, b.1)) {
+                    std::cmp::Ordering::Less
+                } else if ranks_before(&key(y, b.1), &key(x, a.1)) {
+                    std::cmp::Ordering::Greater
+                } else {
+                    std::cmp::Ordering::Equal
+                }
+            }
             (Some(_), None) => std::cmp::Ordering::Less,
             (None, Some(_)) => std::cmp::Ordering::Greater,
             (None, None) => a.1.cmp(&b.1),

@@ -151,7 +151,7 @@ impl Source for rp_inloc::InlocDataset {
 
 /// Opens the dataset named by the config (or `path_override`).
 pub fn open_source(ctx: &Ctx<'_>, path_override: Option<&Path>) -> anyhow::Result<Box<dyn Source>> {
-    let path = path_override.map(Path::to_path_buf).unwrap_or_else(|| ctx.cfg.dataset.path.clone().into());
+    let path = path_override.map(Path::to_path_buf).unwrap_or_else(|| ctx.cfg.resolve(&ctx.cfg.dataset.path));
     match ctx.cfg.dataset.format {
         rp_config::DatasetFormat::Native => Ok(Box::new(rp_dataset::NativeDataset::open(&path)?)),
         rp_config::DatasetFormat::Inloc => Ok(Box::new(rp_inloc::InlocDataset::open(&path, &ctx.cfg.dataset.inloc)?)),

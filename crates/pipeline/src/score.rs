@@ -16,8 +16,13 @@ use crate::semantics::mask_name;
 use crate::{Ctx, check_upstream, stage, stage_spec};
 
 /// 2: InLoc's normalisation (photo and render with the render's mask, outside pixels 0, N − 1
-/// std), MATLAB's rgb2gray constants, no minimum frame count.
-pub const CODE_VERSION: u32 = 2;
+/// std), MATLAB's rgb2gray constants, no minimum frame count. 3: DensePNV has no score without
+/// query normals; `[score] tie_break` rows.
+pub const CODE_VERSION: u32 = 3;
+
+/// Suffix of the method name of the rows holding a method's tie-break statistic
+/// (`[score] tie_break`): `DensePV (tie-break)` orders candidates whose `DensePV` is equal.
+pub const TIE_BREAK_SUFFIX: &str = " (tie-break)";
 
 /// One candidate's score rows and its kept maps (named by artifact prefix).
 type CandidateScores = (Vec<ScoreRow>, Vec<(String, rp_score::SimilarityMaps)>);
@@ -112,8 +117,14 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
                     let valid: Vec<bool> = depth.data.iter().map(|&d| d > 0).collect();
                     let rv = RenderView { gray: &rgray, valid: &valid, normals: &rn, labels: &rl };
                     let (scores, m) = rp_score::score_candidate(&qv, &rv, once.as_ref(), dsift, scfg, &table, level)?;
-                    for s in scores {
+                    for s in &scores {
                         rows.push(base(s.method.name(), mode, s.value, s.valid_fraction));
+                    }
+                    if scfg.tie_break != rp_score::TieBreak::None {
+                        for s in scores.iter().filter(|s| s.method != rp_score::Method::PSC) {
+                            let name = format!("{}{TIE_BREAK_SUFFIX}", s.method.name());
+                            rows.push(base(&name, mode, s.tie_break, s.valid_fraction));
+                        }
                     }
                     if let Some(m) = m {
                         maps.push((format!("{:02}.{mode}", c.row.rank), m));

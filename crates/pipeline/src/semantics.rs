@@ -35,7 +35,9 @@ enum Item {
 
 /// Loads the superclass table named by the config.
 pub fn table(ctx: &Ctx<'_>) -> anyhow::Result<(SuperclassTable, Vec<u8>)> {
-    let path = std::path::Path::new(&ctx.cfg.semantics.superclass_csv);
+    // Relative to the config file's folder; the fingerprints hash the file's content (and the
+    // field as written), not where the checkout is.
+    let path = &ctx.cfg.resolve(&ctx.cfg.semantics.superclass_csv);
     let bytes =
         std::fs::read(path).with_context(|| format!("{}: cannot read the superclass mapping", path.display()))?;
     // Parse the bytes already read (their hash enters the fingerprints) rather than reading again.

@@ -193,7 +193,10 @@ fn maps_output(out: Output, variant: &str, maps: &[SimilarityMap], r: &[f64]) ->
 
 /// Runs the training-set stage.
 pub fn trainset(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
-    check_upstream(ctx, stage::TRAINSET)?;
+    // Disabled, the stage runs with no items and reads nothing upstream.
+    if ctx.cfg.trainpv.enabled {
+        check_upstream(ctx, stage::TRAINSET)?;
+    }
     let spec = stage_spec(ctx.cfg, stage::TRAINSET)?;
     let cat = Catalog::load(ctx.store)?;
     let tcfg = &ctx.cfg.trainpv;
@@ -337,7 +340,10 @@ fn curve_png(variant: &str, history: &[rp_trainpv::EpochReport]) -> anyhow::Resu
 
 /// Runs the training stage (items `random` and `dpe`).
 pub fn train(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
-    check_upstream(ctx, stage::TRAIN)?;
+    // Disabled, the stage runs with no items and reads nothing upstream.
+    if ctx.cfg.trainpv.enabled {
+        check_upstream(ctx, stage::TRAIN)?;
+    }
     let spec = stage_spec(ctx.cfg, stage::TRAIN)?;
     let mut items = Vec::new();
     if ctx.cfg.trainpv.enabled {
@@ -412,7 +418,10 @@ pub fn train(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
 
 /// Runs the scoring stage of the trained models on every test query's single-scan renders.
 pub fn trainscore(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
-    check_upstream(ctx, stage::TRAINSCORE)?;
+    // Disabled, the stage runs with no items and reads nothing upstream.
+    if ctx.cfg.trainpv.enabled {
+        check_upstream(ctx, stage::TRAINSCORE)?;
+    }
     let spec = stage_spec(ctx.cfg, stage::TRAINSCORE)?;
     let cat = Catalog::load(ctx.store)?;
     let mut items = Vec::new();

@@ -206,15 +206,28 @@ impl RunReport {
 }
 
 /// Fails unless every head of `upstream` was made with its current config and code version —
-/// an upstream stage whose config changed must rerun before anything reads it.
+/// an upstream stage whose config changed must rerun before anything reads it. A stage without
+/// heads counts as run when its last successful run (the `runs` table) had the current config
+/// and code version: it ran and had no items (no training queries, TrainPV disabled, …).
 pub fn check_upstream(store: &Store, upstream: &StageSpec, downstream: &str) -> Result<(), RunError> {
     let heads = store.heads(&upstream.name)?;
     if heads.is_empty() {
-        return Err(RunError::StaleUpstream {
+        let stale = |why: String| RunError::StaleUpstream {
             stage: upstream.name.clone(),
             downstream: downstream.to_string(),
-            why: "it has never run".into(),
-        });
+            why,
+        };
+        return match store.last_ok_run(&upstream.name)? {
+            None => Err(stale("it has never run".into())),
+            Some(r) if r.code_version != upstream.code_version => {
+                Err(stale(format!("its code version changed {} → {}", r.code_version, upstream.code_version)))
+            }
+            Some(r) if r.config_hash != upstream.config_hash => {
+                let diff = rp_store::config_diff(&r.config_json, &upstream.config_json);
+                Err(stale(format!("its config changed: {}", diff.join(", "))))
+            }
+            Some(_) => Ok(()),
+        };
     }
     if let Some(h) =
         heads.iter().find(|h| h.config_hash != upstream.config_hash || h.code_version != upstream.code_version)

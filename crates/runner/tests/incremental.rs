@@ -108,6 +108,32 @@ fn plan_and_upstream_check_say_why() {
     assert!(plan(&store, &same_b, &items).unwrap().iter().all(|e| e.status == PlanStatus::Fresh));
 }
 
+/// Issue 13, item 4: a stage that ran with no items has run (the runs table says so); one that
+/// never ran, or ran with no items under another config, is out of date.
+#[test]
+fn a_stage_that_ran_with_no_items_counts_as_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path(), &StoreOptions::default()).unwrap();
+    let spec = StageSpec::new("empty", 1, &Cfg { gain: 1.0 }).unwrap();
+    let err = check_upstream(&store, &spec, "down").unwrap_err();
+    assert!(err.to_string().contains("it has never run"), "{err}");
+    let none: Vec<WorkItem<()>> = Vec::new();
+    let r = run(&store, &spec, &none, &opts(), |_, _| unreachable!("no items")).unwrap();
+    assert_eq!(r.counts.total, 0);
+    assert!(store.heads("empty").unwrap().is_empty());
+    check_upstream(&store, &spec, "down").unwrap();
+    let other = StageSpec::new("empty", 1, &Cfg { gain: 2.0 }).unwrap();
+    let err = check_upstream(&store, &other, "down").unwrap_err();
+    assert!(err.to_string().contains("config changed: gain: 1.0 → 2.0"), "{err}");
+    let newer = StageSpec::new("empty", 2, &Cfg { gain: 1.0 }).unwrap();
+    let err = check_upstream(&store, &newer, "down").unwrap_err();
+    assert!(err.to_string().contains("code version changed 1 → 2"), "{err}");
+    // A failed run does not count: the last successful one decides.
+    let failing = vec![WorkItem::new("x", ())];
+    assert!(run(&store, &other, &failing, &opts(), |_, _| anyhow::bail!("boom")).is_err());
+    check_upstream(&store, &spec, "down").unwrap();
+}
+
 #[test]
 fn missing_input_is_a_clear_error() {
     let dir = tempfile::tempdir().unwrap();

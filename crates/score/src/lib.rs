@@ -10,7 +10,7 @@ use rp_dsift::{BlockedDescriptors, DsiftConfig, block_distances_and_dots};
 use rp_semantics::{PscLevel, SuperclassTable, labels_agree};
 use serde::{Deserialize, Serialize};
 
-pub use median::{median, median_f32};
+pub use median::{better_half_mean, median, median_f32};
 
 /// A named verification method.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -71,6 +71,21 @@ pub enum QueryDescriptors {
     PerQuery,
 }
 
+/// A secondary statistic that orders candidates whose score is exactly equal (DensePV saturates
+/// at 1.0 when the median distance lands on frames where one descriptor is zero, below the
+/// contrast threshold, and the other a unit vector).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TieBreak {
+    /// None (InLoc): equal scores are ordered by the localiser's rank alone.
+    None,
+    /// Each median score (DensePV, DenseNV, DensePNV and their +S variants) also gets the mean
+    /// of the better half of the values its median is taken over ([`better_half_mean`]; for
+    /// DensePV 1 / the mean of the smaller half of the distances), which orders equal scores
+    /// before the localiser's rank does. The score itself is unchanged.
+    BetterHalfMean,
+}
+
 /// The `[score]` section of `pipeline.toml`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -87,6 +102,8 @@ pub struct ScoreConfig {
     pub pnv_weight_without_normals: f64,
     /// Keep the per-pixel similarity maps (for inspection).
     pub keep_maps: bool,
+    /// Secondary statistic for exactly equal scores (off by default: InLoc has none).
+    pub tie_break: TieBreak,
 }
 
 impl Default for ScoreConfig {
@@ -97,6 +114,7 @@ impl Default for ScoreConfig {
             min_descriptor_distance: 1e-6,
             pnv_weight_without_normals: 0.5,
             keep_maps: false,
+            tie_break: TieBreak::None,
         }
     }
 }
@@ -164,6 +182,8 @@ pub struct Score {
     /// a missing input): such a candidate ranks last.
     pub value: Option<f64>,
     pub valid_fraction: f64,
+    /// The [`TieBreak`] statistic (higher is better) where it is on and `value` is defined.
+    pub tie_break: Option<f64>,
 }
 
 /// Per-pixel maps behind the scores, for inspection and TrainPV.
@@ -454,31 +474,56 @@ fn aggregate(
     let nv_s_value = if nv_s.len() == nv.len() { nv_value } else { med32(&mut nv_s) };
     let pnv_value = med(&mut pnv);
     let pnv_s_value = if pnv_s.len() == pnv.len() { pnv_value } else { med(&mut pnv_s) };
-    let mut scores = vec![
-        Score { method: Method::DensePV, valid_fraction: pv.len() as f64 / total_desc, value: pv_value },
-        Score { method: Method::DensePVS, valid_fraction: pv_s.len() as f64 / total_desc, value: pv_s_value },
-        Score { method: Method::DenseNV, valid_fraction: frac_px(nv.len()), value: nv_value },
-        Score { method: Method::DenseNVS, valid_fraction: frac_px(nv_s.len()), value: nv_s_value },
-        Score { method: Method::DensePNV, valid_fraction: pnv.len() as f64 / total_desc, value: pnv_value },
-        Score { method: Method::DensePNVS, valid_fraction: pnv_s.len() as f64 / total_desc, value: pnv_s_value },
+    // The tie-break statistic of each median (the lists were only reordered by the medians).
+    let tb = cfg.tie_break == TieBreak::BetterHalfMean;
+    let tb_dist =
+        |v: &mut Vec<f64>| if tb && v.len() >= min { better_half_mean(v, false).map(|m| 1.0 / m) } else { None };
+    let tb_sim = |v: &mut Vec<f64>| if tb && v.len() >= min { better_half_mean(v, true) } else { None };
+    let mut nv64: Vec<f64> = if tb { nv.iter().map(|&x| x as f64).collect() } else { Vec::new() };
+    let mut nv_s64: Vec<f64> = if tb { nv_s.iter().map(|&x| x as f64).collect() } else { Vec::new() };
+    let tie = [
+        tb_dist(&mut pv),
+        tb_dist(&mut pv_s),
+        tb_sim(&mut nv64),
+        tb_sim(&mut nv_s64),
+        tb_sim(&mut pnv),
+        tb_sim(&mut pnv_s),
     ];
-    if q.normals.is_none() {
-        // Without predicted normals the normal methods have nothing to compare.
-        for s in scores.iter_mut().filter(|s| matches!(s.method, Method::DenseNV | Method::DenseNVS)) {
-            s.value = None;
-        }
-    }
-    if q.keep.is_none() {
-        for s in scores.iter_mut().filter(|s| s.method.semantic()) {
-            s.value = None;
-        }
-    }
+    let mut scores = vec![
+        Score {
+            method: Method::DensePV,
+            valid_fraction: pv.len() as f64 / total_desc,
+            value: pv_value,
+            tie_break: tie[0],
+        },
+        Score {
+            method: Method::DensePVS,
+            valid_fraction: pv_s.len() as f64 / total_desc,
+            value: pv_s_value,
+            tie_break: tie[1],
+        },
+        Score { method: Method::DenseNV, valid_fraction: frac_px(nv.len()), value: nv_value, tie_break: tie[2] },
+        Score { method: Method::DenseNVS, valid_fraction: frac_px(nv_s.len()), value: nv_s_value, tie_break: tie[3] },
+        Score {
+            method: Method::DensePNV,
+            valid_fraction: pnv.len() as f64 / total_desc,
+            value: pnv_value,
+            tie_break: tie[4],
+        },
+        Score {
+            method: Method::DensePNVS,
+            valid_fraction: pnv_s.len() as f64 / total_desc,
+            value: pnv_s_value,
+            tie_break: tie[5],
+        },
+    ];
+    no_score_without_inputs(q, &mut scores);
     let (psc_value, psc_frac) = match psc {
         Some((agree, labelled)) if labelled >= min => (Some(agree as f64 / labelled as f64), frac_px(labelled)),
         Some((_, labelled)) => (None, frac_px(labelled)),
         None => (None, 0.0),
     };
-    scores.push(Score { method: Method::PSC, value: psc_value, valid_fraction: psc_frac });
+    scores.push(Score { method: Method::PSC, value: psc_value, valid_fraction: psc_frac, tie_break: None });
 
     let maps = cfg.keep_maps.then(|| SimilarityMaps {
         descriptor: Grid { width: gx, height: gy, channels: 1, data: sd },
@@ -491,6 +536,20 @@ fn aggregate(
         },
     });
     (scores, maps)
+}
+
+/// The methods an input the query lacks leaves without a score: without predicted normals
+/// DenseNV and DensePNV (and their +S variants) — DensePNV would otherwise weigh every frame
+/// with `pnv_weight_without_normals` and be DensePV's similarities scaled, shown as a geometric
+/// method; without a semantic mask the +S variants.
+fn no_score_without_inputs(q: &QueryView<'_>, scores: &mut [Score]) {
+    for s in scores.iter_mut() {
+        let normal = matches!(s.method, Method::DenseNV | Method::DenseNVS | Method::DensePNV | Method::DensePNVS);
+        if (normal && q.normals.is_none()) || (s.method.semantic() && q.keep.is_none()) {
+            s.value = None;
+            s.tie_break = None;
+        }
+    }
 }
 
 /// PSC's counts: labelled points projected into the query whose label agrees with the

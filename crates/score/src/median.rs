@@ -42,9 +42,48 @@ pub fn median_f32(values: &mut [f32]) -> Option<f64> {
     Some((below + upper) / 2.0)
 }
 
+/// Mean of the better half of `values` (reordered in place): the `⌈n/2⌉` largest when
+/// `larger_is_better`, else the `⌈n/2⌉` smallest — the values on the good side of the median,
+/// the median included for an odd count. `None` when empty or when any value is NaN. Used to
+/// order candidates whose medians are exactly equal.
+pub fn better_half_mean(values: &mut [f64], larger_is_better: bool) -> Option<f64> {
+    let n = values.len();
+    if n == 0 || values.iter().any(|v| v.is_nan()) {
+        return None;
+    }
+    let k = n.div_ceil(2);
+    let half = if larger_is_better {
+        values.select_nth_unstable_by(n - k, |a, b| a.total_cmp(b));
+        &values[n - k..]
+    } else {
+        values.select_nth_unstable_by(k - 1, |a, b| a.total_cmp(b));
+        &values[..k]
+    };
+    // Summed in sorted order, so the result does not depend on the order of `values`.
+    let mut sorted = half.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    Some(sorted.iter().sum::<f64>() / k as f64)
+}
+
 #[cfg(test)]
 mod tests {
-    use super::{median, median_f32};
+    use super::{better_half_mean, median, median_f32};
+
+    #[test]
+    fn better_half_mean_takes_the_good_side_of_the_median() {
+        // Five distances, median 3: the smaller half is {1, 2, 3}, the larger {3, 4, 5}.
+        assert_eq!(better_half_mean(&mut [5.0, 3.0, 1.0, 4.0, 2.0], false), Some(2.0));
+        assert_eq!(better_half_mean(&mut [5.0, 3.0, 1.0, 4.0, 2.0], true), Some(4.0));
+        // Even count: the two smallest of four.
+        assert_eq!(better_half_mean(&mut [4.0, 1.0, 3.0, 2.0], false), Some(1.5));
+        assert_eq!(better_half_mean(&mut [7.0], true), Some(7.0));
+        assert_eq!(better_half_mean(&mut [], false), None);
+        assert_eq!(better_half_mean(&mut [1.0, f64::NAN], false), None);
+        // Two lists with the same median 1.0 (a saturated DensePV) are told apart.
+        let (mut a, mut b) = ([0.2, 1.0, 1.0, 1.0, 1.3], [0.6, 0.9, 1.0, 1.0, 1.0]);
+        assert_eq!((median(&mut a.clone()), median(&mut b.clone())), (Some(1.0), Some(1.0)));
+        assert!(better_half_mean(&mut a, false).unwrap() < better_half_mean(&mut b, false).unwrap());
+    }
 
     #[test]
     fn odd_even_empty() {

@@ -163,27 +163,66 @@ pub fn score_candidate_reference(
     let inv_median = |v: &mut Vec<f64>| if v.len() >= min { sorted_median(v).map(|m| 1.0 / m) } else { None };
     let med = |v: &mut Vec<f64>| if v.len() >= min { sorted_median(v) } else { None };
     let frac_px = |c: usize| c as f64 / n.max(1) as f64;
+    // The tie-break: the mean of the sorted better half, summed from the smallest value up.
+    let tb = cfg.tie_break == TieBreak::BetterHalfMean;
+    let half_mean = |v: &[f64], larger: bool| -> Option<f64> {
+        if !tb || v.len() < min || v.iter().any(|x| x.is_nan()) {
+            return None;
+        }
+        let mut s = v.to_vec();
+        s.sort_by(f64::total_cmp);
+        let k = s.len().div_ceil(2);
+        let half = if larger { &s[s.len() - k..] } else { &s[..k] };
+        Some(half.iter().sum::<f64>() / k as f64)
+    };
+    let tie = [
+        half_mean(&pv, false).map(|m| 1.0 / m),
+        half_mean(&pv_s, false).map(|m| 1.0 / m),
+        half_mean(&nv, true),
+        half_mean(&nv_s, true),
+        half_mean(&pnv, true),
+        half_mean(&pnv_s, true),
+    ];
     let mut scores = vec![
-        Score { method: Method::DensePV, valid_fraction: pv.len() as f64 / total_desc, value: inv_median(&mut pv) },
+        Score {
+            method: Method::DensePV,
+            valid_fraction: pv.len() as f64 / total_desc,
+            value: inv_median(&mut pv),
+            tie_break: tie[0],
+        },
         Score {
             method: Method::DensePVS,
             valid_fraction: pv_s.len() as f64 / total_desc,
             value: inv_median(&mut pv_s),
+            tie_break: tie[1],
         },
-        Score { method: Method::DenseNV, valid_fraction: frac_px(nv.len()), value: med(&mut nv) },
-        Score { method: Method::DenseNVS, valid_fraction: frac_px(nv_s.len()), value: med(&mut nv_s) },
-        Score { method: Method::DensePNV, valid_fraction: pnv.len() as f64 / total_desc, value: med(&mut pnv) },
-        Score { method: Method::DensePNVS, valid_fraction: pnv_s.len() as f64 / total_desc, value: med(&mut pnv_s) },
+        Score { method: Method::DenseNV, valid_fraction: frac_px(nv.len()), value: med(&mut nv), tie_break: tie[2] },
+        Score {
+            method: Method::DenseNVS,
+            valid_fraction: frac_px(nv_s.len()),
+            value: med(&mut nv_s),
+            tie_break: tie[3],
+        },
+        Score {
+            method: Method::DensePNV,
+            valid_fraction: pnv.len() as f64 / total_desc,
+            value: med(&mut pnv),
+            tie_break: tie[4],
+        },
+        Score {
+            method: Method::DensePNVS,
+            valid_fraction: pnv_s.len() as f64 / total_desc,
+            value: med(&mut pnv_s),
+            tie_break: tie[5],
+        },
     ];
-    if q.normals.is_none() {
-        // Without predicted normals the normal methods have nothing to compare.
-        for s in scores.iter_mut().filter(|s| matches!(s.method, Method::DenseNV | Method::DenseNVS)) {
+    // Without predicted normals the normal methods (DensePNV too) have nothing to compare;
+    // without a semantic mask the +S variants.
+    for s in scores.iter_mut() {
+        let normal = matches!(s.method, Method::DenseNV | Method::DenseNVS | Method::DensePNV | Method::DensePNVS);
+        if (normal && q.normals.is_none()) || (s.method.semantic() && q.keep.is_none()) {
             s.value = None;
-        }
-    }
-    if q.keep.is_none() {
-        for s in scores.iter_mut().filter(|s| s.method.semantic()) {
-            s.value = None;
+            s.tie_break = None;
         }
     }
     let (psc_value, psc_frac) = match psc {
@@ -191,7 +230,7 @@ pub fn score_candidate_reference(
         Some((_, labelled)) => (None, frac_px(labelled)),
         None => (None, 0.0),
     };
-    scores.push(Score { method: Method::PSC, value: psc_value, valid_fraction: psc_frac });
+    scores.push(Score { method: Method::PSC, value: psc_value, valid_fraction: psc_frac, tie_break: None });
 
     let maps = cfg.keep_maps.then_some(SimilarityMaps {
         descriptor: Grid { width: gx, height: gy, channels: 1, data: sd },

@@ -172,6 +172,62 @@ fn holes_and_missing_inputs() {
     assert!(e.to_string().contains("render grey image has 10 values"), "{e}");
 }
 
+/// Issue 13, item 2: without predicted normals DenseNV and DensePNV (and +S) give no score —
+/// DensePNV is not DensePV's similarities scaled by the weight for missing normals.
+#[test]
+fn without_query_normals_the_normal_methods_have_no_score() {
+    let photo = textured(7, 0);
+    let labels = Grid::filled(W, H, 1, WALL);
+    let keep = vec![true; W * H];
+    let q = QueryView { width: W, height: H, gray: &photo, normals: None, labels: Some(&labels), keep: Some(&keep) };
+    let f = fixture(textured(7, 2));
+    let s = run(&q, &view(&f));
+    for m in [Method::DenseNV, Method::DenseNVS, Method::DensePNV, Method::DensePNVS] {
+        assert_eq!(score_of(&s, m).value, None, "{m:?}: {s:?}");
+    }
+    for m in [Method::DensePV, Method::DensePVS, Method::PSC] {
+        assert!(score_of(&s, m).value.is_some(), "{m:?}: {s:?}");
+    }
+    // With normals DensePNV is defined again.
+    let qn = flat_normals([0.0, 0.0, -1.0]);
+    let s = run(&QueryView { normals: Some(&qn), ..q }, &view(&f));
+    assert!(score_of(&s, Method::DensePNV).value.is_some(), "{s:?}");
+}
+
+/// Issue 13, item 3: the tie-break statistic is off by default, on request every median method
+/// gets one (never PSC), and it does not change the scores.
+#[test]
+fn tie_break_statistic_only_when_asked_for() {
+    let photo = textured(8, 0);
+    let qn = flat_normals([0.0, 0.0, -1.0]);
+    let labels = Grid::filled(W, H, 1, WALL);
+    let keep = vec![true; W * H];
+    let q =
+        QueryView { width: W, height: H, gray: &photo, normals: Some(&qn), labels: Some(&labels), keep: Some(&keep) };
+    let f = fixture(textured(8, 3));
+    let off = run(&q, &view(&f));
+    assert!(off.iter().all(|s| s.tie_break.is_none()), "{off:?}");
+    let cfg = ScoreConfig { tie_break: TieBreak::BetterHalfMean, ..ScoreConfig::default() };
+    let on = score_candidate(
+        &q,
+        &view(&f),
+        None,
+        &DsiftConfig::default(),
+        &cfg,
+        &SuperclassTable::builtin(),
+        PscLevel::Superclass,
+    )
+    .unwrap()
+    .0;
+    for (a, b) in off.iter().zip(&on) {
+        assert_eq!(a.value.map(f64::to_bits), b.value.map(f64::to_bits), "{a:?} vs {b:?}");
+        assert_eq!(b.tie_break.is_some(), b.method != Method::PSC, "{b:?}");
+    }
+    // DensePV: 1 / the mean of the smaller half of the distances is at least 1 / their median.
+    let pv = score_of(&on, Method::DensePV);
+    assert!(pv.tie_break.unwrap() >= pv.value.unwrap(), "{pv:?}");
+}
+
 #[test]
 fn gray_matches_matlab_rgb2gray() {
     let rgb = Grid::from_vec(3, 1, 3, vec![255, 255, 255, 10, 200, 30, 1, 2, 3]).unwrap();
@@ -291,6 +347,7 @@ fn assert_same_bits(a: &(Vec<Score>, Option<SimilarityMaps>), b: &(Vec<Score>, O
         assert_eq!(x.method, y.method, "{what}");
         assert_eq!(x.value.map(f64::to_bits), y.value.map(f64::to_bits), "{what}: {x:?} vs {y:?}");
         assert_eq!(x.valid_fraction.to_bits(), y.valid_fraction.to_bits(), "{what}: {x:?} vs {y:?}");
+        assert_eq!(x.tie_break.map(f64::to_bits), y.tie_break.map(f64::to_bits), "{what}: {x:?} vs {y:?}");
     }
     match (&a.1, &b.1) {
         (None, None) => {}
@@ -390,7 +447,7 @@ fn optimised_scores_are_bit_identical_to_the_reference_implementation() {
             sc.keep.fill(true);
         }
         let rv = RenderView { gray: &sc.render, valid: &sc.valid, normals: &sc.rn, labels: &sc.rl };
-        for variant in 0..6 {
+        for variant in 0..8 {
             let mut q = QueryView {
                 width: sc.w,
                 height: sc.h,
@@ -419,6 +476,12 @@ fn optimised_scores_are_bit_identical_to_the_reference_implementation() {
                 5 => {
                     cfg.min_descriptor_distance = 0.3;
                     cfg.pnv_weight_without_normals = 0.25;
+                }
+                6 => cfg.tie_break = TieBreak::BetterHalfMean,
+                7 => {
+                    cfg.tie_break = TieBreak::BetterHalfMean;
+                    cfg.query_descriptors = QueryDescriptors::PerQuery;
+                    q.normals = None;
                 }
                 _ => {}
             }

@@ -216,7 +216,7 @@ pub enum PscLevel {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SemanticsConfig {
-    /// Mapping file, relative to the working directory.
+    /// Mapping file; a relative path is relative to the folder of the config file naming it.
     pub superclass_csv: String,
     /// Which pixels the +S methods keep (appendix C; the paper uses C).
     pub mask_variant: MaskVariant,

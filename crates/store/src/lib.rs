@@ -514,6 +514,19 @@ impl Store {
         })
     }
 
+    /// The most recent run of `stage` that finished successfully (status `ok`), whatever number
+    /// of items it had: a stage that ran with no items has run.
+    pub fn last_ok_run(&self, stage: &str) -> Result<Option<RunInfo>> {
+        self.with_conn(|c| {
+            c.query_row(
+                &format!("{RUN_SELECT} WHERE stage = ?1 AND status = 'ok' ORDER BY id DESC LIMIT 1"),
+                [stage],
+                run_from_row,
+            )
+            .optional()
+        })
+    }
+
     /// Item events of a run: `(item, action, reason)`.
     pub fn run_events(&self, run_id: i64) -> Result<Vec<(String, String, String)>> {
         self.with_conn(|c| {
