@@ -8,7 +8,7 @@ CACHE    ?= cache/$(PRESET)
 DATASET  ?= out/$(PRESET)/dataset
 OUT      ?= out/$(PRESET)
 BIN      := target/release
-STAGES   := normals semantics scangraph render score train
+STAGES   := predict normals semantics scangraph render score train
 RP_FLAGS := --config $(CONFIG) --cache $(CACHE)
 
 .PHONY: demo tiny build dataset import stages eval test lint fmt bench clean why

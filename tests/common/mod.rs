@@ -18,6 +18,7 @@ pub fn exe(name: &str) -> &'static str {
     match name {
         "rp-synth" => env!("CARGO_BIN_EXE_rp-synth"),
         "rp-import" => env!("CARGO_BIN_EXE_rp-import"),
+        "rp-predict" => env!("CARGO_BIN_EXE_rp-predict"),
         "rp-normals" => env!("CARGO_BIN_EXE_rp-normals"),
         "rp-semantics" => env!("CARGO_BIN_EXE_rp-semantics"),
         "rp-scangraph" => env!("CARGO_BIN_EXE_rp-scangraph"),

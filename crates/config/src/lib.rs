@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 
 pub use rp_dsift::DsiftConfig;
 pub use rp_geom::{NormalsConfig, RenderConfig, ScanGraphConfig};
+pub use rp_predict::PredictConfig;
 pub use rp_score::ScoreConfig;
 pub use rp_semantics::SemanticsConfig;
 pub use rp_store::StoreOptions;
@@ -136,6 +137,8 @@ pub struct PipelineConfig {
     /// ([`PipelineConfig::resolve`]); not a field of the file, never fingerprinted.
     #[serde(skip)]
     pub config_dir: PathBuf,
+    /// `[predict]`: labels and normals predicted for photos by ONNX models (`rp-predict`).
+    pub predict: PredictConfig,
 }
 
 /// A path written in a config file, as the program opens it: a relative path is relative to
@@ -302,6 +305,7 @@ impl PipelineConfig {
         self.render.renderer.validate().map_err(|e| from_lib("render.renderer", e.to_string()))?;
         self.scangraph.validate().map_err(|e| from_lib("scangraph", e.to_string()))?;
         self.trainpv.train.validate().map_err(|e| from_lib("trainpv.train", e.to_string()))?;
+        self.predict.validate().map_err(|(section, e)| from_lib(section, e))?;
         Ok(())
     }
 

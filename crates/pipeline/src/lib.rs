@@ -10,6 +10,7 @@ pub mod geometry;
 pub mod import;
 pub mod import_kapture;
 pub mod inspect;
+pub mod predict;
 pub mod score;
 pub mod semantics;
 pub mod trainpv;
@@ -23,6 +24,7 @@ use rp_store::Store;
 /// Stage names as they appear in the store.
 pub mod stage {
     pub const IMPORT: &str = "import";
+    pub const PREDICT: &str = "predict";
     pub const NORMALS: &str = "normals";
     pub const SEMANTICS: &str = "semantics";
     pub const SCANGRAPH: &str = "scangraph";
@@ -33,8 +35,8 @@ pub mod stage {
     pub const TRAINSCORE: &str = "trainscore";
     pub const EVAL: &str = "eval";
     /// Every stage, in pipeline order.
-    pub const ALL: [&str; 10] =
-        [IMPORT, NORMALS, SEMANTICS, SCANGRAPH, RENDER, SCORE, TRAINSET, TRAIN, TRAINSCORE, EVAL];
+    pub const ALL: [&str; 11] =
+        [IMPORT, PREDICT, NORMALS, SEMANTICS, SCANGRAPH, RENDER, SCORE, TRAINSET, TRAIN, TRAINSCORE, EVAL];
 }
 
 /// Everything a stage needs: the open store, the parsed config and how to run.
@@ -110,6 +112,7 @@ pub fn stage_spec(cfg: &PipelineConfig, name: &str) -> anyhow::Result<StageSpec>
             &json!({ "features": cfg.features, "score": cfg.score, "enabled": cfg.trainpv.enabled }),
         ),
         stage::EVAL => StageSpec::new(name, eval::CODE_VERSION, &cfg.eval),
+        stage::PREDICT => StageSpec::new(name, predict::CODE_VERSION, &predict::spec_config(cfg)),
         other => anyhow::bail!("unknown stage '{other}' (stages: {})", stage::ALL.join(", ")),
     }?;
     Ok(spec)
@@ -119,6 +122,7 @@ pub fn stage_spec(cfg: &PipelineConfig, name: &str) -> anyhow::Result<StageSpec>
 pub fn upstream_of(name: &str) -> &'static [&'static str] {
     match name {
         stage::NORMALS => &[stage::IMPORT],
+        stage::PREDICT => &[stage::IMPORT],
         stage::SEMANTICS => &[stage::IMPORT],
         stage::SCANGRAPH => &[stage::IMPORT, stage::NORMALS],
         stage::RENDER => &[stage::IMPORT, stage::NORMALS, stage::SEMANTICS, stage::SCANGRAPH],
@@ -148,6 +152,10 @@ pub fn check_upstream(ctx: &Ctx<'_>, name: &str) -> anyhow::Result<()> {
         let spec = stage_spec(ctx.cfg, up)?;
         rp_runner::check_upstream(ctx.store, &spec, name)?;
         todo.extend(upstream_of(up));
+    }
+    // Semantics (and so everything after it) reads the predict stage when it is in use.
+    if name == stage::SEMANTICS || seen.contains(stage::SEMANTICS) {
+        predict::check_fresh(ctx, name)?;
     }
     Ok(())
 }
@@ -198,6 +206,7 @@ pub fn run_stage(ctx: &Ctx<'_>, name: &str) -> anyhow::Result<RunReport> {
         stage::TRAIN => trainpv::train(ctx),
         stage::TRAINSCORE => trainpv::trainscore(ctx),
         stage::EVAL => eval::run(ctx),
+        stage::PREDICT => predict::run(ctx),
         other => anyhow::bail!("unknown stage '{other}' (stages: {})", stage::ALL.join(", ")),
     }
 }

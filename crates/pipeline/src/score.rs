@@ -12,6 +12,7 @@ use crate::catalog::Catalog;
 use crate::codec::{decode_normals_u8, load_grid, mask_bools};
 use crate::geometry::{MODE_GRAPH, MODE_SINGLE, render_key};
 use crate::import::{candidates_key, query_key};
+use crate::predict::{query_labels_stage, query_normals_stage};
 use crate::semantics::mask_name;
 use crate::{Ctx, check_upstream, stage, stage_spec};
 
@@ -42,8 +43,13 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
         let mut w = WorkItem::new(q.clone(), q.clone())
             .input(stage::IMPORT, query_key(q))
             .input(stage::IMPORT, candidates_key(q));
-        if info.row.has_labels == 1 {
+        let labels_from = query_labels_stage(ctx.cfg, &info.row);
+        if labels_from.is_some() {
             w = w.input(stage::SEMANTICS, query_key(q));
+        }
+        // Predicted maps (the import item is declared above already).
+        if labels_from == Some(stage::PREDICT) || query_normals_stage(ctx.cfg, &info.row) == Some(stage::PREDICT) {
+            w = w.input(stage::PREDICT, query_key(q));
         }
         for c in cands {
             w = w.input(stage::RENDER, render_key(q, c.row.rank));
@@ -63,11 +69,13 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
         let qk = query_key(q);
         let rgb: Grid<u8> = load_grid(ictx, stage::IMPORT, &qk, "rgb")?;
         let gray = rp_score::rgb_to_gray(&rgb);
-        let labels: Option<Grid<u16>> =
-            (info.row.has_labels == 1).then(|| load_grid(ictx, stage::IMPORT, &qk, "labels")).transpose()?;
-        let normals: Option<Grid<f32>> =
-            (info.row.has_normals == 1).then(|| load_grid(ictx, stage::IMPORT, &qk, "normals")).transpose()?;
-        let keep: Option<Vec<bool>> = (info.row.has_labels == 1)
+        let labels_from = query_labels_stage(ctx.cfg, &info.row);
+        let labels: Option<Grid<u16>> = labels_from.map(|from| load_grid(ictx, from, &qk, "labels")).transpose()?;
+        let normals: Option<Grid<f32>> = query_normals_stage(ctx.cfg, &info.row)
+            .map(|from| load_grid(ictx, from, &qk, "normals"))
+            .transpose()?;
+        let keep: Option<Vec<bool>> = labels_from
+            .is_some()
             .then(|| load_grid::<u8>(ictx, stage::SEMANTICS, &qk, mask_name(variant)).map(|m| mask_bools(&m)))
             .transpose()?;
         let qv = QueryView {

@@ -10,6 +10,7 @@ use rp_semantics::{LabelledView, MaskVariant, SuperclassTable};
 use crate::catalog::Catalog;
 use crate::codec::load_grid;
 use crate::import::{db_key, query_key, scan_key};
+use crate::predict::{db_labels_stage, query_labels_stage};
 use crate::{Ctx, stage, stage_spec};
 
 pub const CODE_VERSION: u32 = 1;
@@ -27,10 +28,12 @@ pub fn mask_name(v: MaskVariant) -> &'static str {
     }
 }
 
+/// Each item names the stage its labels come from (import, or predict: see
+/// `predict::query_labels_stage`); a scan item, each of its database images with theirs.
 enum Item {
-    Query,
-    Db,
-    Scan(Vec<String>),
+    Query(&'static str),
+    Db(&'static str),
+    Scan(Vec<(String, &'static str)>),
 }
 
 /// Loads the superclass table named by the config.
@@ -48,31 +51,38 @@ pub fn table(ctx: &Ctx<'_>) -> anyhow::Result<(SuperclassTable, Vec<u8>)> {
 /// Runs the semantics stage.
 pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
     let spec = stage_spec(ctx.cfg, stage::SEMANTICS)?;
+    crate::predict::check_fresh(ctx, stage::SEMANTICS)?;
     let cat = Catalog::load(ctx.store)?;
     let (table, csv) = table(ctx)?;
     let mut items = Vec::new();
     for (q, info) in &cat.queries {
-        if info.row.has_labels == 1 {
+        if let Some(from) = query_labels_stage(ctx.cfg, &info.row) {
             items.push(
-                WorkItem::new(query_key(q), Item::Query)
-                    .input(stage::IMPORT, query_key(q))
+                WorkItem::new(query_key(q), Item::Query(from))
+                    .input(from, query_key(q))
                     .extra("superclasses", csv.clone()),
             );
         }
     }
     for (d, info) in &cat.dbs {
-        if info.row.has_labels == 1 {
+        if let Some(from) = db_labels_stage(ctx.cfg, &info.row) {
             items.push(
-                WorkItem::new(db_key(d), Item::Db).input(stage::IMPORT, db_key(d)).extra("superclasses", csv.clone()),
+                WorkItem::new(db_key(d), Item::Db(from)).input(from, db_key(d)).extra("superclasses", csv.clone()),
             );
         }
     }
     for s in cat.scans.keys() {
-        let dbs: Vec<String> =
-            cat.dbs_of_scan(s).into_iter().filter(|d| d.row.has_labels == 1).map(|d| d.row.name.clone()).collect();
+        let dbs: Vec<(String, &'static str)> = cat
+            .dbs_of_scan(s)
+            .into_iter()
+            .filter_map(|d| db_labels_stage(ctx.cfg, &d.row).map(|from| (d.row.name.clone(), from)))
+            .collect();
         let mut w = WorkItem::new(scan_key(s), Item::Scan(dbs.clone())).input(stage::IMPORT, scan_key(s));
-        for d in &dbs {
+        for (d, from) in &dbs {
             w = w.input(stage::IMPORT, db_key(d));
+            if *from != stage::IMPORT {
+                w = w.input(from, db_key(d));
+            }
         }
         items.push(w);
     }
@@ -83,8 +93,8 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
             if skip { Ok(Outcome::Skip(e.to_string())) } else { Err(anyhow::anyhow!("{key}: {e}")) }
         };
         match item {
-            Item::Query => {
-                let labels: Grid<u16> = load_grid(ictx, stage::IMPORT, key, "labels")?;
+            Item::Query(from) => {
+                let labels: Grid<u16> = load_grid(ictx, from, key, "labels")?;
                 let sc = match rp_semantics::superclass_map(&labels, &table) {
                     Ok(s) => s,
                     Err(e) => return bad(e),
@@ -95,8 +105,8 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
                 }
                 Ok(Outcome::Done(out))
             }
-            Item::Db => {
-                let labels: Grid<u16> = load_grid(ictx, stage::IMPORT, key, "labels")?;
+            Item::Db(from) => {
+                let labels: Grid<u16> = load_grid(ictx, from, key, "labels")?;
                 match rp_semantics::superclass_map(&labels, &table) {
                     Ok(s) => Ok(Outcome::Done(Output::new().grid("superclass", &s))),
                     Err(e) => bad(e),
@@ -107,8 +117,8 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
                 let scan = &cat.scans[name];
                 let xyz: Grid<f32> = load_grid(ictx, stage::IMPORT, key, "xyz")?;
                 let mut grids = Vec::with_capacity(dbs.len());
-                for d in dbs {
-                    let labels: Grid<u16> = load_grid(ictx, stage::IMPORT, &db_key(d), "labels")?;
+                for (d, from) in dbs {
+                    let labels: Grid<u16> = load_grid(ictx, from, &db_key(d), "labels")?;
                     if let Err(e) = rp_semantics::validate_labels(&labels) {
                         return bad(e);
                     }
