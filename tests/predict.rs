@@ -313,6 +313,8 @@ fn bad_models_and_photos_fail_with_one_line_naming_the_file_and_write_nothing() 
         (
             "small photo",
             vec![
+                // The tiny queries come with labels: only replacing them makes items to check.
+                ("predict", "replace_dataset", "true".into()),
                 ("predict.segmentation", "input_width", "256".into()),
                 ("predict.segmentation", "input_height", "192".into()),
                 ("predict.segmentation", "allow_upscale", "false".into()),
