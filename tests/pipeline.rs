@@ -114,7 +114,8 @@ fn every_stage_runs_and_eval_writes_its_files() {
     }
     let items = |name: &str| summary(&b.runs.iter().find(|(n, _)| *n == name).unwrap().1.stderr, name).items;
     assert_eq!(items("import"), scans + dbs + queries + queries, "one item per scan, db image, query, candidate list");
-    assert_eq!(items("normals"), scans + dbs);
+    assert_eq!(items("normals"), scans, "database normal maps are off by default ([normals] db_normal_maps)");
+    let _ = dbs;
     assert_eq!(items("render"), candidate_lines());
     assert_eq!(items("score"), queries);
     assert_eq!(items("eval"), 1);

@@ -40,7 +40,9 @@ fn main() -> ExitCode {
         let source: Box<dyn Source> = match cfg.dataset.format {
             rp_config::DatasetFormat::Native => Box::new(rp_dataset::NativeDataset::open(&path)?),
             rp_config::DatasetFormat::Inloc => Box::new(rp_inloc::InlocDataset::open(&path, &cfg.dataset.inloc)?),
-            rp_config::DatasetFormat::Kapture => Box::new(rp_kapture::KaptureDataset::open(&path, &cfg.dataset.kapture)?),
+            rp_config::DatasetFormat::Kapture => {
+                Box::new(rp_kapture::KaptureDataset::open(&path, &cfg.dataset.kapture)?)
+            }
         };
         source.validate()?;
         warn_about_missing_candidates(source.as_ref(), &path)?;

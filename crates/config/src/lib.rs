@@ -34,8 +34,11 @@ pub struct RunConfig {
     /// Worker threads; 0 = all cores (or `RAYON_NUM_THREADS`).
     pub threads: usize,
     pub on_bad_item: OnBadItem,
-    /// Progress bars on a terminal.
+    /// Progress bars on a terminal, a progress line a minute in a log.
     pub progress: bool,
+    /// Memory for prepared scans shared by a stage's items (scan graph, render, TrainPV), in MiB;
+    /// 0 = unbounded. Least recently used scans are dropped first.
+    pub scan_cache_mb: usize,
 }
 
 /// Where the dataset comes from.
@@ -60,6 +63,10 @@ pub struct DatasetConfig {
     pub path: String,
     /// Built-in preset `rp-synth` generates (a table of `[synth]`; overridden by `--preset`).
     pub preset: String,
+    /// Copy the points, colours and labels of scans and database images into the cache (true),
+    /// or keep one copy: the cache records each entity's dataset folder and content hash, and the
+    /// stages read the dataset's files, refusing any whose content changed since the import.
+    pub copy_into_cache: bool,
     /// How the InLoc layout is read (`[dataset.inloc]`; used when `format = "inloc"`).
     pub inloc: rp_inloc::InlocOptions,
     /// How a kapture dataset is read (`[dataset.kapture]`; used when `format = "kapture"`).

@@ -158,7 +158,10 @@ mod tests {
         let text = serde_json::to_string(&p).unwrap();
         assert!(text.starts_with(r#"{"kind":"perspective","intrinsics":{"width":64"#), "{text}");
         assert_eq!(serde_json::from_str::<ScanProjection>(&text).unwrap(), p);
-        assert_eq!(serde_json::from_str::<ScanProjection>(r#"{"kind":"panoramic"}"#).unwrap(), ScanProjection::Panoramic);
+        assert_eq!(
+            serde_json::from_str::<ScanProjection>(r#"{"kind":"panoramic"}"#).unwrap(),
+            ScanProjection::Panoramic
+        );
         assert!(serde_json::from_str::<ScanProjection>(r#"{"kind":"fisheye"}"#).is_err());
         assert!(p.check_grid(48, 64).is_ok());
         assert!(p.check_grid(64, 48).unwrap_err().contains("64x48"));

@@ -18,7 +18,7 @@ pub fn generate_to_dir(
     cfg: &rp_synth::SynthConfig,
     dir: &std::path::Path,
 ) -> std::result::Result<rp_synth::Summary, GenerateError> {
-    let mut w = NativeWriter::create(dir)?;
+    let mut w = NativeWriter::create(dir)?.with_storage(cfg.scans.storage, cfg.cutouts.xyz_storage);
     Ok(rp_synth::generate(cfg, &mut w)?)
 }
 

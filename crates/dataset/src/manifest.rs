@@ -5,11 +5,15 @@ use rp_core::{Intrinsics, Iso3};
 use serde::{Deserialize, Serialize};
 
 pub const FORMAT_NAME: &str = "rightplace-native";
-/// Version 2 added `rgb_scale` (a query's `rgb` may be its full-resolution photo); version-1
-/// manifests are still read.
+/// Version 2 added `rgb_scale` (a query's `rgb` may be its full-resolution photo); version 3 the
+/// compact forms (a scan's `range` image instead of `xyz`; a cut-out without `xyz`, resampled from
+/// its scan). A writer writes version 3 only when it uses a compact form, else version 2, so
+/// datasets without them are byte-identical to before; versions 1 and 2 are still read.
 pub const FORMAT_VERSION: u32 = 2;
+/// The version a manifest using the compact forms declares.
+pub const COMPACT_FORMAT_VERSION: u32 = 3;
 /// Versions [`crate::NativeDataset::open`] reads.
-pub const READABLE_VERSIONS: [u32; 2] = [1, 2];
+pub const READABLE_VERSIONS: [u32; 3] = [1, 2, 3];
 pub const MANIFEST_FILE: &str = "dataset.json";
 pub const CANDIDATES_FILE: &str = "candidates.txt";
 
@@ -40,7 +44,13 @@ pub struct ScanEntry {
     pub rows: usize,
     pub cols: usize,
     pub world_from_scan: PoseJson,
-    pub xyz: String,
+    /// `f32` rows × cols × 3 points (`.npy`); exactly one of `xyz` and `range`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub xyz: Option<String>,
+    /// 16-bit range image in millimetres on the equirectangular grid (`.png`, 0 = no return;
+    /// version 3, panoramic scans only): points = `rp_synth::storage::range_mm_to_xyz`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub range: Option<String>,
     pub rgb: String,
     /// `{"kind": "perspective", "intrinsics": {...}}` for a depth frame; absent = panoramic
     /// (and not written for panoramas, so older manifests and outputs stay as they were).
@@ -56,8 +66,18 @@ pub struct DbImageEntry {
     pub intrinsics: Intrinsics,
     pub camera_from_world: PoseJson,
     pub rgb: String,
-    pub xyz: String,
+    /// The cut-out's points (`.npy`); absent or null (version 3) = resampled from its panoramic
+    /// scan, pixel by pixel the cell nearest its viewing ray (`rp_synth::storage`).
+    #[serde(default)]
+    pub xyz: Option<String>,
     pub labels: Option<String>,
+}
+
+impl ScanEntry {
+    /// The file holding the scan's points (its `xyz` or its `range`).
+    pub fn points_file(&self) -> &str {
+        self.xyz.as_deref().or(self.range.as_deref()).unwrap_or_default()
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -9,6 +9,7 @@ use rp_core::{Grid, Intrinsics, Iso3, ade20k};
 use rp_synth::Dataset;
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Component, Path, PathBuf};
+use std::sync::{Arc, Mutex};
 
 /// Number of fields on a line of `candidates.txt`.
 const CANDIDATE_FIELDS: usize = 10;
@@ -20,7 +21,16 @@ pub struct NativeDataset {
     root: PathBuf,
     manifest: Manifest,
     candidates: Vec<Candidate>,
+    /// The points of the scans read last, for cut-outs resampled from them (their cut-outs are
+    /// read one after another: two slots serve two threads).
+    recent_scans: Arc<Mutex<Vec<RecentScan>>>,
 }
+
+/// A scan's index and decoded points.
+type RecentScan = (usize, Arc<Grid<f32>>);
+
+/// Scans whose points [`NativeDataset`] keeps for resampling cut-outs.
+const RECENT_SCANS: usize = 2;
 
 /// What `validate_all` checked.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
@@ -70,7 +80,14 @@ impl NativeDataset {
             }
             pose(&s.name, &s.world_from_scan)?;
             s.projection.check_grid(s.rows, s.cols).map_err(|m| fmt(format!("scan {}: {m}", s.name)))?;
-            relative(&path, &s.xyz)?;
+            match (&s.xyz, &s.range) {
+                (Some(p), None) => relative(&path, p)?,
+                (None, Some(p)) if s.projection.is_panoramic() => relative(&path, p)?,
+                (None, Some(_)) => {
+                    return Err(fmt(format!("scan {}: a range image needs a panoramic scan; give xyz", s.name)));
+                }
+                _ => return Err(fmt(format!("scan {} needs exactly one of xyz and range", s.name))),
+            }
             relative(&path, &s.rgb)?;
         }
         for d in &manifest.db_images {
@@ -79,7 +96,13 @@ impl NativeDataset {
             }
             pose(&d.name, &d.camera_from_world)?;
             intr(&d.name, &d.intrinsics)?;
-            for p in [Some(&d.rgb), Some(&d.xyz), d.labels.as_ref()].into_iter().flatten() {
+            if d.xyz.is_none() && manifest.scans.iter().any(|s| s.name == d.scan && !s.projection.is_panoramic()) {
+                return Err(fmt(format!(
+                    "database image {} has no xyz, but its scan {} is not a panorama to resample them from",
+                    d.name, d.scan
+                )));
+            }
+            for p in [Some(&d.rgb), d.xyz.as_ref(), d.labels.as_ref()].into_iter().flatten() {
                 relative(&path, p)?;
             }
         }
@@ -106,7 +129,7 @@ impl NativeDataset {
         let queries: BTreeSet<&str> = manifest.queries.iter().map(|q| q.name.as_str()).collect();
         let dbs: BTreeSet<&str> = manifest.db_images.iter().map(|d| d.name.as_str()).collect();
         let candidates = parse_candidates(&cpath, &ctext, &queries, &dbs)?;
-        Ok(NativeDataset { root: dir.to_path_buf(), manifest, candidates })
+        Ok(NativeDataset { root: dir.to_path_buf(), manifest, candidates, recent_scans: Default::default() })
     }
 
     pub fn root(&self) -> &Path {
@@ -139,9 +162,8 @@ impl NativeDataset {
     /// Loads scan `i` (manifest order).
     pub fn load_scan(&self, i: usize) -> Result<Scan> {
         let e = self.manifest.scans.get(i).ok_or_else(|| self.entry_err("scan", i))?;
-        let xyz_path = self.root.join(&e.xyz);
-        let xyz = read_grid3(&xyz_path)?;
-        check_size(&xyz_path, &e.name, e.cols, e.rows, xyz.width, xyz.height)?;
+        let xyz = self.scan_points(i)?;
+        let xyz = Arc::try_unwrap(xyz).unwrap_or_else(|a| (*a).clone());
         let rgb_path = self.root.join(&e.rgb);
         let rgb = read_rgb(&rgb_path)?;
         check_size(&rgb_path, &e.name, e.cols, e.rows, rgb.width, rgb.height)?;
@@ -162,9 +184,27 @@ impl NativeDataset {
         let rgb_path = self.root.join(&e.rgb);
         let rgb = read_rgb(&rgb_path)?;
         check_size(&rgb_path, &e.name, w, h, rgb.width, rgb.height)?;
-        let xyz_path = self.root.join(&e.xyz);
-        let xyz = read_grid3(&xyz_path)?;
-        check_size(&xyz_path, &e.name, w, h, xyz.width, xyz.height)?;
+        let xyz = match &e.xyz {
+            Some(p) => {
+                let xyz_path = self.root.join(p);
+                let xyz = read_grid3(&xyz_path)?;
+                check_size(&xyz_path, &e.name, w, h, xyz.width, xyz.height)?;
+                xyz
+            }
+            None => {
+                let si = self
+                    .manifest
+                    .scans
+                    .iter()
+                    .position(|s| s.name == e.scan)
+                    .ok_or_else(|| self.entry_err("scan of", i))?;
+                let scan = &self.manifest.scans[si];
+                let points = self.recent_scan_points(si)?;
+                let camera_from_scan =
+                    self.pose(&e.name, &e.camera_from_world)? * self.pose(&scan.name, &scan.world_from_scan)?;
+                rp_synth::storage::resample_cutout_xyz(&points, &camera_from_scan, &e.intrinsics)
+            }
+        };
         let labels = match &e.labels {
             Some(p) => {
                 let path = self.root.join(p);
@@ -245,6 +285,38 @@ impl NativeDataset {
         })
     }
 
+    /// The points of scan `i` from its `xyz` file or its `range` image, size-checked.
+    fn scan_points(&self, i: usize) -> Result<Arc<Grid<f32>>> {
+        let e = self.manifest.scans.get(i).ok_or_else(|| self.entry_err("scan", i))?;
+        let path = self.root.join(e.points_file());
+        let xyz = if e.range.is_some() {
+            let range = read_gray16(&path)?;
+            check_size(&path, &e.name, e.cols, e.rows, range.width, range.height)?;
+            rp_synth::storage::range_mm_to_xyz(&range)
+        } else {
+            let xyz = read_grid3(&path)?;
+            check_size(&path, &e.name, e.cols, e.rows, xyz.width, xyz.height)?;
+            xyz
+        };
+        Ok(Arc::new(xyz))
+    }
+
+    /// [`Self::scan_points`] through the small cache of recently read scans.
+    fn recent_scan_points(&self, i: usize) -> Result<Arc<Grid<f32>>> {
+        if let Some((_, p)) = self.recent_scans.lock().unwrap().iter().find(|(j, _)| *j == i) {
+            return Ok(p.clone());
+        }
+        let p = self.scan_points(i)?;
+        let mut recent = self.recent_scans.lock().unwrap();
+        if !recent.iter().any(|(j, _)| *j == i) {
+            if recent.len() >= RECENT_SCANS {
+                recent.remove(0);
+            }
+            recent.push((i, p.clone()));
+        }
+        Ok(p)
+    }
+
     fn pose(&self, entity: &str, p: &PoseJson) -> Result<Iso3> {
         p.to_iso().map_err(|source| DatasetError::Pose {
             path: self.root.join(MANIFEST_FILE),
@@ -255,22 +327,27 @@ impl NativeDataset {
 
     /// Loads and checks every file (existence, decodability, sizes, label range), one at a time.
     pub fn validate_all(&self) -> Result<ValidationReport> {
+        use rayon::prelude::*;
+        // In parallel, entity by entity (memory: one entity per thread); the error reported is
+        // the first in manifest order, whatever the threads' timing.
+        fn first<T: Send>(n: usize, f: impl Fn(usize) -> Result<T> + Sync + Send) -> Result<Vec<T>> {
+            (0..n).into_par_iter().map(f).collect::<Vec<_>>().into_iter().collect()
+        }
         let mut r = ValidationReport { candidates: self.candidates.len(), files: 2, ..Default::default() };
-        for i in 0..self.num_scans() {
-            self.load_scan(i)?;
-            r.scans += 1;
-            r.files += 2;
-        }
-        for i in 0..self.num_db_images() {
+        r.scans = first(self.num_scans(), |i| self.load_scan(i).map(|_| ()))?.len();
+        r.files += 2 * r.scans;
+        let db_files = first(self.num_db_images(), |i| {
             let d = self.load_db_image(i)?;
-            r.db_images += 1;
-            r.files += 2 + d.labels.is_some() as usize;
-        }
-        for i in 0..self.num_queries() {
+            Ok(1 + self.manifest.db_images[i].xyz.is_some() as usize + d.labels.is_some() as usize)
+        })?;
+        r.db_images = db_files.len();
+        r.files += db_files.iter().sum::<usize>();
+        let q_files = first(self.num_queries(), |i| {
             let q = self.load_query(i)?;
-            r.queries += 1;
-            r.files += 1 + q.labels.is_some() as usize + q.normals.is_some() as usize;
-        }
+            Ok(1 + q.labels.is_some() as usize + q.normals.is_some() as usize)
+        })?;
+        r.queries = q_files.len();
+        r.files += q_files.iter().sum::<usize>();
         Ok(r)
     }
 
@@ -350,6 +427,21 @@ fn read_rgb(path: &Path) -> Result<Grid<u8>> {
         other => Err(DatasetError::ImageKind {
             path: path.to_path_buf(),
             expected: "8-bit RGB",
+            found: format!("{:?}", other.color()),
+        }),
+    }
+}
+
+/// A 16-bit grayscale PNG as it is (a millimetre range image).
+fn read_gray16(path: &Path) -> Result<Grid<u16>> {
+    match decode(path)? {
+        DynamicImage::ImageLuma16(img) => {
+            let (w, h) = img.dimensions();
+            Ok(Grid { width: w as usize, height: h as usize, channels: 1, data: img.into_raw() })
+        }
+        other => Err(DatasetError::ImageKind {
+            path: path.to_path_buf(),
+            expected: "16-bit grayscale",
             found: format!("{:?}", other.color()),
         }),
     }

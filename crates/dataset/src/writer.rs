@@ -6,8 +6,9 @@ use crate::manifest::*;
 use crate::npy;
 use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use image::{ImageBuffer, Luma, Rgb};
-use rp_core::Grid;
 use rp_core::dataset::{Candidate, DbImage, Query, Scan};
+use rp_core::{Grid, Iso3};
+use rp_synth::config::{CutoutXyzStorage, ScanStorage};
 use rp_synth::{Dataset, DatasetSink, QueryPhoto, SinkError};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -21,9 +22,21 @@ pub struct NativeWriter {
     db_images: Vec<DbImageEntry>,
     queries: Vec<QueryEntry>,
     candidates: Vec<Candidate>,
+    scan_storage: ScanStorage,
+    cutout_xyz: CutoutXyzStorage,
+    /// The last scan written (name, points, grid shape), which `from_scan` cut-outs are checked
+    /// against: the generator writes each scan's cut-outs right after it.
+    last_scan: Option<(String, Grid<f32>, Iso3)>,
 }
 
 impl NativeWriter {
+    /// How scans and cut-out points are stored (default: `xyz` and `stored`, version 2).
+    pub fn with_storage(mut self, scans: ScanStorage, cutout_xyz: CutoutXyzStorage) -> Self {
+        self.scan_storage = scans;
+        self.cutout_xyz = cutout_xyz;
+        self
+    }
+
     /// Prepares `dir` (created if needed) with its `scans/`, `db/` and `queries/` folders.
     pub fn create(dir: &Path) -> Result<Self> {
         for sub in ["", "scans", "db", "queries"] {
@@ -37,17 +50,30 @@ impl NativeWriter {
             db_images: vec![],
             queries: vec![],
             candidates: vec![],
+            scan_storage: ScanStorage::Xyz,
+            cutout_xyz: CutoutXyzStorage::Stored,
+            last_scan: None,
         })
     }
 
     fn write_scan(&mut self, scan: &Scan) -> Result<()> {
-        let xyz = format!("scans/{}.xyz.npy", scan.name);
+        let compact = self.scan_storage == ScanStorage::RangeMm && scan.projection.is_panoramic();
+        let points =
+            if compact { format!("scans/{}.range.png", scan.name) } else { format!("scans/{}.xyz.npy", scan.name) };
         let rgb = format!("scans/{}.rgb.png", scan.name);
         scan.projection.check_grid(scan.xyz.height, scan.xyz.width).map_err(|message| DatasetError::Format {
-            path: self.root.join(&xyz),
+            path: self.root.join(&points),
             message: format!("scan {}: {message}", scan.name),
         })?;
-        npy::write_f32(&self.root.join(&xyz), &scan.xyz.shape(), &scan.xyz.data)?;
+        if compact {
+            let range = rp_synth::storage::xyz_to_range_mm(&scan.xyz).map_err(|e| DatasetError::Format {
+                path: self.root.join(&points),
+                message: format!("scan {} cannot be stored as a range image: {e}", scan.name),
+            })?;
+            write_gray16(&self.root.join(&points), &range)?;
+        } else {
+            npy::write_f32(&self.root.join(&points), &scan.xyz.shape(), &scan.xyz.data)?;
+        }
         write_rgb(&self.root.join(&rgb), &scan.rgb)?;
         self.scans.push(ScanEntry {
             name: scan.name.clone(),
@@ -55,22 +81,59 @@ impl NativeWriter {
             rows: scan.xyz.height,
             cols: scan.xyz.width,
             world_from_scan: PoseJson::from_iso(&scan.world_from_scan),
-            xyz,
+            xyz: (!compact).then(|| points.clone()),
+            range: compact.then_some(points),
             rgb,
             projection: scan.projection,
         });
+        if self.cutout_xyz == CutoutXyzStorage::FromScan {
+            self.last_scan = Some((scan.name.clone(), scan.xyz.clone(), scan.world_from_scan));
+        }
+        Ok(())
+    }
+
+    /// Whether a cut-out's points are exactly its scan's resampled ones (so need not be stored).
+    fn check_from_scan(&self, img: &DbImage) -> Result<()> {
+        let path = self.root.join(format!("db/{}.png", img.name));
+        let fail = |message: String| Err(DatasetError::Format { path: path.clone(), message });
+        let Some((name, xyz, world_from_scan)) = self.last_scan.as_ref().filter(|(n, _, _)| *n == img.scan) else {
+            return fail(format!(
+                "cut-out {} of scan {}: xyz_storage = \"from_scan\" needs each scan's cut-outs written right after the scan",
+                img.name, img.scan
+            ));
+        };
+        let camera_from_scan =
+            rp_synth::storage::as_read_back(&img.camera_from_world) * rp_synth::storage::as_read_back(world_from_scan);
+        let derived = rp_synth::storage::resample_cutout_xyz(xyz, &camera_from_scan, &img.intrinsics);
+        let same = derived.data.len() == img.xyz.data.len()
+            && derived.data.iter().zip(&img.xyz.data).all(|(a, b)| a.to_bits() == b.to_bits());
+        if !same {
+            return fail(format!(
+                "cut-out {}'s points are not scan {name}'s points resampled along its pixels' rays; store them (xyz_storage = \"stored\")",
+                img.name
+            ));
+        }
         Ok(())
     }
 
     fn write_db(&mut self, img: &DbImage) -> Result<()> {
         let rgb = format!("db/{}.png", img.name);
-        let xyz = format!("db/{}.xyz.npy", img.name);
+        let xyz = match self.cutout_xyz {
+            CutoutXyzStorage::FromScan => {
+                self.check_from_scan(img)?;
+                None
+            }
+            CutoutXyzStorage::Stored => {
+                let xyz = format!("db/{}.xyz.npy", img.name);
+                npy::write_f32(&self.root.join(&xyz), &img.xyz.shape(), &img.xyz.data)?;
+                Some(xyz)
+            }
+        };
         write_rgb(&self.root.join(&rgb), &img.rgb)?;
-        npy::write_f32(&self.root.join(&xyz), &img.xyz.shape(), &img.xyz.data)?;
         let labels = match &img.labels {
             Some(l) => {
                 let p = format!("db/{}.labels.png", img.name);
-                write_labels(&self.root.join(&p), l)?;
+                write_gray16(&self.root.join(&p), l)?;
                 Some(p)
             }
             None => None,
@@ -119,7 +182,7 @@ impl NativeWriter {
         let labels = match &q.labels {
             Some(l) => {
                 let p = format!("queries/{}.labels.png", q.name);
-                write_labels(&self.root.join(&p), l)?;
+                write_gray16(&self.root.join(&p), l)?;
                 Some(p)
             }
             None => None,
@@ -152,9 +215,10 @@ impl NativeWriter {
         self.queries.sort_by(|a, b| a.name.cmp(&b.name));
         // candidates grouped by query name, rank order kept within a query
         self.candidates.sort_by(|a, b| a.query.cmp(&b.query).then(a.rank.cmp(&b.rank)));
+        let compact = self.scans.iter().any(|s| s.range.is_some()) || self.db_images.iter().any(|d| d.xyz.is_none());
         let manifest = Manifest {
             format: FORMAT_NAME.to_string(),
-            version: FORMAT_VERSION,
+            version: if compact { COMPACT_FORMAT_VERSION } else { FORMAT_VERSION },
             floors: self.floors.clone(),
             scans: self.scans.clone(),
             db_images: self.db_images.clone(),
@@ -205,8 +269,9 @@ fn write_rgb(path: &Path, g: &Grid<u8>) -> Result<()> {
     img.write_with_encoder(encoder(file)).map_err(|source| DatasetError::Image { path: path.to_path_buf(), source })
 }
 
-fn write_labels(path: &Path, g: &Grid<u16>) -> Result<()> {
-    let bad = || DatasetError::Format { path: path.to_path_buf(), message: "label grid must have 1 channel".into() };
+/// A 16-bit grayscale PNG (labels, millimetre ranges).
+fn write_gray16(path: &Path, g: &Grid<u16>) -> Result<()> {
+    let bad = || DatasetError::Format { path: path.to_path_buf(), message: "16-bit grid must have 1 channel".into() };
     if g.channels != 1 {
         return Err(bad());
     }

@@ -34,6 +34,10 @@ pub struct NormalsConfig {
     /// The grid is an equirectangular panorama whose first and last columns are neighbours. Only
     /// [`bake_scan_normals`] uses it; perspective images never wrap.
     pub wrap_columns: bool,
+    /// Whether the normals stage also bakes a normal map per database image (for inspection:
+    /// nothing downstream reads them, and at InLoc size they cost as much as the scans'). The
+    /// functions here ignore it.
+    pub db_normal_maps: bool,
 }
 
 impl Default for NormalsConfig {
@@ -46,6 +50,7 @@ impl Default for NormalsConfig {
             max_neighbor_distance_m: 0.1,
             max_neighbor_distance_rel: 0.05,
             wrap_columns: true,
+            db_normal_maps: false,
         }
     }
 }

@@ -227,6 +227,17 @@ impl PreparedScan {
         &self.spacing
     }
 
+    /// Bytes the prepared scan holds on the heap (what a cache of prepared scans counts).
+    pub fn heap_bytes(&self) -> usize {
+        let f = std::mem::size_of::<f32>();
+        let coords = self.xyz_world.iter().map(|c| c.capacity() * f).sum::<usize>()
+            + self.xyz_scan.as_ref().map_or(0, |s| s.iter().map(|c| c.capacity() * f).sum());
+        coords
+            + self.attrs.capacity() * std::mem::size_of::<PointAttrs>()
+            + self.spacing.capacity() * f
+            + self.blocks.capacity() * std::mem::size_of::<Block>()
+    }
+
     /// Bytes of point coordinates a full projection pass streams (the same for either projection).
     pub fn point_bytes(&self) -> usize {
         self.len() * std::mem::size_of::<[f32; 3]>()

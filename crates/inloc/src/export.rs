@@ -70,7 +70,10 @@ fn plan(m: &Manifest) -> Result<(BTreeMap<String, ScanPlan>, BTreeMap<String, Db
     for s in &m.scans {
         plain(&format!("scan {}", s.name), &s.floor)?;
         if !s.projection.is_panoramic() {
-            return Err(unrep(&format!("scan {}", s.name), "a perspective depth frame has no InLoc form (InLoc scans are panoramas)"));
+            return Err(unrep(
+                &format!("scan {}", s.name),
+                "a perspective depth frame has no InLoc form (InLoc scans are panoramas)",
+            ));
         }
         let id = s.name.strip_prefix(&format!("{}_", s.floor)).ok_or_else(|| {
             unrep(&format!("scan {}", s.name), format!("its name must be <floor>_<id> (floor {})", s.floor))

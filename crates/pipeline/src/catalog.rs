@@ -56,9 +56,9 @@ pub struct Catalog {
 fn scan_projection(row: &ScanRow) -> anyhow::Result<ScanProjection> {
     match (row.projection.as_str(), row.fx, row.fy, row.cx, row.cy) {
         ("panoramic", ..) => Ok(ScanProjection::Panoramic),
-        ("perspective", Some(fx), Some(fy), Some(cx), Some(cy)) => Ok(ScanProjection::Perspective {
-            intrinsics: intrinsics(row.cols, row.rows, fx, fy, cx, cy),
-        }),
+        ("perspective", Some(fx), Some(fy), Some(cx), Some(cy)) => {
+            Ok(ScanProjection::Perspective { intrinsics: intrinsics(row.cols, row.rows, fx, fy, cx, cy) })
+        }
         (p, ..) => anyhow::bail!("scan {}: stored projection {p:?} without a usable camera", row.name),
     }
 }

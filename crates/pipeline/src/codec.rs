@@ -102,6 +102,74 @@ pub fn decode_normals_u8(n: &Grid<u8>) -> Grid<f32> {
     Grid { width: n.width, height: n.height, channels: 3, data }
 }
 
+/// Unit normals in octahedral form, two `u16` per normal (how the normals stage stores per-point
+/// scan normals and database normal maps: 4 bytes instead of 12). The normal is projected onto
+/// the octahedron `|x| + |y| + |z| = 1`, the lower half folded over the upper, and each of the two
+/// coordinates in [−1, 1] quantised to `1 + round((c + 1) · 32767)`; `[0, 0]` = no normal (NaN or
+/// zero input). Decoding is within 5e-5 rad of the input.
+pub fn encode_normals_oct(n: &Grid<f32>) -> Grid<u16> {
+    let q = |c: f32| 1 + ((c.clamp(-1.0, 1.0) + 1.0) * 32767.0).round() as u16;
+    let data = n
+        .data
+        .chunks_exact(3)
+        .flat_map(|v| {
+            let l1 = v[0].abs() + v[1].abs() + v[2].abs();
+            if !v.iter().all(|c| c.is_finite()) || l1 <= 0.0 {
+                return [0, 0];
+            }
+            let (mut x, mut y) = (v[0] / l1, v[1] / l1);
+            if v[2] < 0.0 {
+                (x, y) = ((1.0 - y.abs()) * sign(x), (1.0 - x.abs()) * sign(y));
+            }
+            [q(x), q(y)]
+        })
+        .collect();
+    Grid { width: n.width, height: n.height, channels: 2, data }
+}
+
+/// Normals back from [`encode_normals_oct`] (NaN where none).
+pub fn decode_normals_oct(n: &Grid<u16>) -> Grid<f32> {
+    let data = n.data.chunks_exact(2).flat_map(|v| decode_oct([v[0], v[1]])).collect();
+    Grid { width: n.width, height: n.height, channels: 3, data }
+}
+
+fn decode_oct(v: [u16; 2]) -> [f32; 3] {
+    if v == [0, 0] {
+        return [f32::NAN; 3];
+    }
+    let c = |q: u16| (q.max(1) - 1) as f32 / 32767.0 - 1.0;
+    let (mut x, mut y) = (c(v[0]), c(v[1]));
+    let z = 1.0 - x.abs() - y.abs();
+    if z < 0.0 {
+        (x, y) = ((1.0 - y.abs()) * sign(x), (1.0 - x.abs()) * sign(y));
+    }
+    let norm = (x * x + y * y + z * z).sqrt();
+    [x / norm, y / norm, z / norm]
+}
+
+/// ±1 (+1 for zero), as the octahedral fold needs.
+fn sign(v: f32) -> f32 {
+    if v < 0.0 { -1.0 } else { 1.0 }
+}
+
+/// Loads a normals artifact stored either way (octahedral `u16 × 2`, or `f32 × 3` as before).
+pub fn load_normals(ctx: &rp_runner::ItemCtx<'_>, stage: &str, item: &str) -> anyhow::Result<Grid<f32>> {
+    let raw = ctx.load_raw(stage, item, "normals")?;
+    normals_from_raw(raw).with_context(|| format!("artifact 'normals' of {stage}/{item}"))
+}
+
+/// A normals array (octahedral `u16 × 2` or `f32 × 3`) as `f32 × 3` normals.
+pub fn normals_from_raw(raw: rp_store::RawArray) -> anyhow::Result<Grid<f32>> {
+    match raw.dtype {
+        rp_store::DType::U16 => {
+            let g: Grid<u16> = grid_from_array(raw.into_array::<u16>().map_err(anyhow::Error::msg)?)?;
+            anyhow::ensure!(g.channels == 2, "octahedral normals need 2 channels, not {}", g.channels);
+            Ok(decode_normals_oct(&g))
+        }
+        _ => grid_from_array(raw.into_array::<f32>().map_err(anyhow::Error::msg)?),
+    }
+}
+
 /// A mask grid (1 = true) as booleans.
 pub fn mask_bools(m: &Grid<u8>) -> Vec<bool> {
     m.data.iter().map(|&v| v != 0).collect()
@@ -128,6 +196,32 @@ mod tests {
         let dot = nb.data[1] * 0.6 - nb.data[2] * 0.8;
         assert!(dot > 0.9999, "{dot}");
         assert!(nb.data[3].is_nan());
+    }
+
+    #[test]
+    fn octahedral_normals_round_trip_within_5e_5_rad() {
+        let mut v =
+            vec![0.0f32, 0.0, 1.0, 0.0, 0.0, -1.0, 1.0, 0.0, 0.0, 0.0, -1.0, 0.0, f32::NAN, 0.0, 0.0, 0.0, 0.0, 0.0];
+        // a spiral over the whole sphere
+        for i in 0..2000 {
+            let z = 1.0 - 2.0 * (i as f64 + 0.5) / 2000.0;
+            let r = (1.0 - z * z).sqrt();
+            let a = i as f64 * 2.399963;
+            v.extend([(r * a.cos()) as f32, (r * a.sin()) as f32, z as f32]);
+        }
+        let n = Grid::from_vec(v.len() / 3, 1, 3, v).unwrap();
+        let enc = encode_normals_oct(&n);
+        let back = decode_normals_oct(&enc);
+        for (a, b) in n.data.chunks_exact(3).zip(back.data.chunks_exact(3)).skip(6) {
+            let dot: f32 = (0..3).map(|k| a[k] * b[k]).sum();
+            assert!(dot.min(1.0).acos() < 5e-5, "{a:?} -> {b:?}");
+        }
+        for k in 0..4 {
+            let (a, b) = (&n.data[3 * k..3 * k + 3], &back.data[3 * k..3 * k + 3]);
+            assert!((0..3).all(|c| (a[c] - b[c]).abs() < 1e-6), "{a:?} -> {b:?}");
+        }
+        assert_eq!(&enc.data[8..12], &[0, 0, 0, 0]);
+        assert!(back.data[12..18].iter().all(|c| c.is_nan()));
     }
 
     #[test]

@@ -1,21 +1,21 @@
 //! The geometry stages: `normals` (per-point scan normals, database normal maps), `scangraph`
 //! (image-scan graph edges) and `render` (every candidate, single-scan and scan-graph modes).
 
-use std::collections::{BTreeMap, HashMap};
-use std::sync::{Arc, Mutex, OnceLock};
+use std::collections::BTreeMap;
+use std::sync::Arc;
 
 use anyhow::Context;
-use rp_core::Grid;
 use rp_geom::{DbView, PreparedScan, RenderConfig};
-use rp_runner::{ItemCtx, Outcome, Output, WorkItem};
+use rp_runner::{Outcome, Output, WorkItem};
 use rp_store::records::{EdgeRow, RenderRow};
 
 use crate::catalog::{CandInfo, Catalog};
-use crate::codec::{encode_depth_mm, encode_normals_u8, load_grid};
+use crate::codec::{encode_depth_mm, encode_normals_oct, encode_normals_u8};
 use crate::import::{candidates_key, db_key, query_key, scan_key};
 use crate::{Ctx, check_upstream, stage, stage_spec};
 
-pub const NORMALS_CODE_VERSION: u32 = 1;
+/// 2: normals stored octahedral (`u16 × 2`, [`crate::codec::encode_normals_oct`]).
+pub const NORMALS_CODE_VERSION: u32 = 2;
 pub const SCANGRAPH_CODE_VERSION: u32 = 1;
 pub const RENDER_CODE_VERSION: u32 = 3;
 
@@ -25,8 +25,12 @@ pub const MODE_GRAPH: &str = "graph";
 
 enum NormalsItem {
     /// `wrap`: the scan is a panorama whose first and last columns are neighbours.
-    Scan { wrap: bool },
-    Db { camera_from_scan: rp_core::Iso3 },
+    Scan {
+        wrap: bool,
+    },
+    Db {
+        camera_from_scan: rp_core::Iso3,
+    },
 }
 
 /// Runs the normal-baking stage.
@@ -38,7 +42,7 @@ pub fn normals(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
         let wrap = s.projection.wraps_columns();
         items.push(WorkItem::new(scan_key(name), NormalsItem::Scan { wrap }).input(stage::IMPORT, scan_key(name)));
     }
-    for (name, d) in &cat.dbs {
+    for (name, d) in cat.dbs.iter().filter(|_| ctx.cfg.normals.db_normal_maps) {
         let scan = cat
             .scans
             .get(&d.row.scan)
@@ -53,7 +57,7 @@ pub fn normals(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
         let key = ictx.key;
         match item {
             NormalsItem::Scan { wrap } => {
-                let xyz: Grid<f32> = load_grid(ictx, stage::IMPORT, key, "xyz")?;
+                let xyz = crate::bulk::scan_points(&ctx.cfg.dataset, ictx, key.strip_prefix("scan/").unwrap_or(key))?;
                 if !xyz.data.iter().any(|v| v.is_finite()) {
                     let why = "scan has no valid point".to_string();
                     return if skip { Ok(Outcome::Skip(why)) } else { anyhow::bail!(why) };
@@ -64,60 +68,20 @@ pub fn normals(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
                 } else {
                     rp_geom::bake_scan_normals(&xyz, &rp_geom::NormalsConfig { wrap_columns: false, ..cfg.clone() })?
                 };
-                Ok(Outcome::Done(Output::new().grid("normals", &n)))
+                Ok(Outcome::Done(Output::new().grid("normals", &encode_normals_oct(&n))))
             }
             NormalsItem::Db { camera_from_scan } => {
-                let xyz: Grid<f32> = load_grid(ictx, stage::IMPORT, key, "xyz")?;
+                let xyz =
+                    crate::bulk::db_arrays(&ctx.cfg.dataset, ictx, key.strip_prefix("db/").unwrap_or(key), false)?.xyz;
                 let n = rp_geom::bake_image_normals(&xyz, camera_from_scan, cfg)?;
-                Ok(Outcome::Done(Output::new().grid("normals", &n)))
+                Ok(Outcome::Done(Output::new().grid("normals", &encode_normals_oct(&n))))
             }
         }
     })?;
     Ok(r)
 }
 
-/// Prepared scans shared by the items of one stage run, each loaded once.
-#[derive(Default)]
-pub struct ScanCache {
-    slots: Mutex<HashMap<String, Arc<OnceLock<Arc<PreparedScan>>>>>,
-}
-
-impl ScanCache {
-    /// The prepared scan `name`, loading its points, normals and (optionally) labels through the
-    /// item's declared inputs on first use.
-    pub fn get(
-        &self,
-        ctx: &ItemCtx<'_>,
-        cat: &Catalog,
-        name: &str,
-        with_labels: bool,
-        cfg: &RenderConfig,
-    ) -> anyhow::Result<Arc<PreparedScan>> {
-        let slot = self.slots.lock().unwrap().entry(name.to_string()).or_default().clone();
-        if let Some(s) = slot.get() {
-            return Ok(s.clone());
-        }
-        let info = cat.scans.get(name).with_context(|| format!("unknown scan {name}"))?;
-        let key = scan_key(name);
-        let xyz: Grid<f32> = load_grid(ctx, stage::IMPORT, &key, "xyz")?;
-        let rgb: Grid<u8> = load_grid(ctx, stage::IMPORT, &key, "rgb")?;
-        let normals: Grid<f32> = load_grid(ctx, stage::NORMALS, &key, "normals")?;
-        let labels: Option<Grid<u16>> =
-            if with_labels { Some(load_grid(ctx, stage::SEMANTICS, &key, "labels")?) } else { None };
-        let prepared = PreparedScan::new(
-            &xyz,
-            &rgb,
-            &normals,
-            labels.as_ref().map(|l| l.data.as_slice()),
-            &info.world_from_scan,
-            cfg,
-        )
-        .with_context(|| format!("scan {name}"))?;
-        let arc = Arc::new(prepared);
-        let _ = slot.set(arc.clone());
-        Ok(slot.get().cloned().unwrap_or(arc))
-    }
-}
+pub use crate::scancache::ScanCache;
 
 /// The scans considered for a database image: its k nearest by centre.
 fn nearest_for(cat: &Catalog, db: &str, k: usize) -> anyhow::Result<Vec<String>> {
@@ -148,13 +112,14 @@ pub fn scangraph(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
         let _ = d;
         items.push(w);
     }
-    let cache = ScanCache::default();
-    let prep_cfg = RenderConfig::default();
+    let cache = ScanCache::for_stage(ctx);
+    // The overlap test projects in f32: the scan-frame copy an f64 preparation keeps is not needed.
+    let prep_cfg = RenderConfig { projection: rp_geom::Projection::F32, ..RenderConfig::default() };
     let r = crate::exec(ctx, &spec, &items, |near, ictx| {
         let name = ictx.key.strip_prefix("db/").unwrap_or(ictx.key);
         let d = &cat.dbs[name];
         let own = &cat.scans[&d.row.scan];
-        let xyz: Grid<f32> = load_grid(ictx, stage::IMPORT, ictx.key, "xyz")?;
+        let xyz = crate::bulk::db_arrays(&ctx.cfg.dataset, ictx, name, false)?.xyz;
         let depth = rp_geom::db_depth_map(&xyz, &(d.camera_from_world * own.world_from_scan))?;
         let view = DbView { intrinsics: d.intrinsics, camera_from_world: d.camera_from_world, depth: &depth };
         let mut rows = Vec::with_capacity(near.len());
@@ -170,6 +135,8 @@ pub fn scangraph(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
         }
         Ok(Outcome::Done(Output::new().records(rows)))
     })?;
+    let mut r = r;
+    r.notes.push(cache.summary());
     Ok(r)
 }
 
@@ -279,8 +246,15 @@ pub fn render(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
             items.push(w);
         }
     }
-    let cache = ScanCache::default();
+    // A scan's candidates one after another, so each scan is prepared once while the bounded
+    // cache holds it (item order never changes a result).
+    items.sort_by(|a, b| a.payload.own_scan.cmp(&b.payload.own_scan).then_with(|| a.key.cmp(&b.key)));
+    let cache = ScanCache::for_stage(ctx);
     let skip = ctx.skip_bad_items();
+    // Time inside the render kernel, to report the stage's overhead (loading, preparing, encoding,
+    // committing) against it.
+    let kernel_ns = std::sync::atomic::AtomicU64::new(0);
+    let started = std::time::Instant::now();
     let r = crate::exec(ctx, &spec, &items, |it, ictx| {
         let Some(pose) = it.cand.camera_from_world else {
             let why = "the localiser gave no pose (NaN)".to_string();
@@ -311,7 +285,9 @@ pub fn render(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
             let prepared: Vec<Arc<PreparedScan>> =
                 scans.iter().map(|s| cache.get(ictx, &cat, s, true, &rcfg.renderer)).collect::<anyhow::Result<_>>()?;
             let refs: Vec<&PreparedScan> = prepared.iter().map(|p| p.as_ref()).collect();
+            let t0 = std::time::Instant::now();
             let r = rp_geom::render(&refs, &pose, &k, &rcfg.renderer)?;
+            kernel_ns.fetch_add(t0.elapsed().as_nanos() as u64, std::sync::atomic::Ordering::Relaxed);
             let valid = r.valid_pixels();
             out = out
                 .grid(&format!("{mode}.rgb"), &r.rgb)
@@ -329,5 +305,17 @@ pub fn render(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
         }
         Ok(Outcome::Done(out))
     })?;
+    let mut r = r;
+    r.notes.push(cache.summary());
+    if r.counts.computed > 0 {
+        let threads = ctx.run.threads.unwrap_or_else(rayon::current_num_threads) as f64;
+        let kernel = kernel_ns.into_inner() as f64 / 1e6 / r.counts.computed as f64;
+        let whole = started.elapsed().as_secs_f64() * 1e3 * threads / r.counts.computed as f64;
+        r.notes.push(format!(
+            "per candidate: render kernel {kernel:.1} ms, end to end {whole:.1} ms of thread time \
+             ({:.2}x the kernel: loading and preparing scans, encoding, committing)",
+            whole / kernel.max(1e-9)
+        ));
+    }
     Ok(r)
 }

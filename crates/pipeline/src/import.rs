@@ -12,10 +12,11 @@ use rp_store::records::{CandidateRow, DbImageRow, QueryRow, ScanRow};
 use crate::codec::pose_cols;
 use crate::{Ctx, stage, stage_spec};
 
-pub const CODE_VERSION: u32 = 1;
+/// 2: one copy by default (scans and database images referenced, `bulk::SourceRef`).
+pub const CODE_VERSION: u32 = 2;
 
 /// A dataset the import stage can read, entity by entity.
-pub trait Source: Sync {
+pub trait Source: Send + Sync {
     /// Checks every file without keeping it; the first problem names the file.
     fn validate(&self) -> anyhow::Result<()>;
     /// Names of scans, database images and queries, each with bytes that change whenever the
@@ -28,6 +29,21 @@ pub trait Source: Sync {
     fn load_query(&self, i: usize) -> anyhow::Result<Query>;
     /// All candidates, grouped by query, in rank order within a query.
     fn candidates(&self) -> Vec<Candidate>;
+    /// The dataset folder, if the source can be opened again from it (then the import keeps one
+    /// copy of the bulk: see [`crate::bulk`]); `None` = the import copies it into the cache.
+    fn root(&self) -> Option<&Path> {
+        None
+    }
+    /// Index of a scan by name and its content bytes (as [`Source::scans`] gives them), for a
+    /// stage reading a scan the import referenced. The default hashes every scan; sources
+    /// override it with a lookup of one.
+    fn scan_content(&self, name: &str) -> anyhow::Result<Option<(usize, Vec<u8>)>> {
+        Ok(self.scans()?.into_iter().enumerate().find(|(_, (n, _))| n == name).map(|(i, (_, b))| (i, b)))
+    }
+    /// [`Source::scan_content`] for a database image.
+    fn db_content(&self, name: &str) -> anyhow::Result<Option<(usize, Vec<u8>)>> {
+        Ok(self.db_images()?.into_iter().enumerate().find(|(_, (n, _))| n == name).map(|(i, (_, b))| (i, b)))
+    }
 }
 
 fn hash_file(path: &Path) -> anyhow::Result<[u8; 32]> {
@@ -44,28 +60,42 @@ fn entity_bytes(meta: &impl serde::Serialize, root: &Path, files: &[&str]) -> an
     hash_files(meta, &refs)
 }
 
+fn native_scan_bytes(ds: &rp_dataset::NativeDataset, e: &rp_dataset::manifest::ScanEntry) -> anyhow::Result<Vec<u8>> {
+    entity_bytes(e, ds.root(), &[e.points_file(), &e.rgb])
+}
+
+fn native_db_bytes(ds: &rp_dataset::NativeDataset, e: &rp_dataset::manifest::DbImageEntry) -> anyhow::Result<Vec<u8>> {
+    let mut files = vec![e.rgb.as_str()];
+    match &e.xyz {
+        Some(x) => files.push(x),
+        // resampled from its scan: the scan's points are its content too
+        None => files.extend(ds.manifest().scans.iter().filter(|s| s.name == e.scan).map(|s| s.points_file())),
+    }
+    files.extend(e.labels.as_deref());
+    entity_bytes(e, ds.root(), &files)
+}
+
 impl Source for rp_dataset::NativeDataset {
     fn validate(&self) -> anyhow::Result<()> {
         self.validate_all()?;
         Ok(())
     }
+    fn root(&self) -> Option<&Path> {
+        Some(rp_dataset::NativeDataset::root(self))
+    }
     fn scans(&self) -> anyhow::Result<Vec<(String, Vec<u8>)>> {
-        self.manifest()
-            .scans
-            .iter()
-            .map(|e| Ok((e.name.clone(), entity_bytes(e, self.root(), &[&e.xyz, &e.rgb])?)))
-            .collect()
+        self.manifest().scans.iter().map(|e| Ok((e.name.clone(), native_scan_bytes(self, e)?))).collect()
     }
     fn db_images(&self) -> anyhow::Result<Vec<(String, Vec<u8>)>> {
-        self.manifest()
-            .db_images
-            .iter()
-            .map(|e| {
-                let mut files = vec![e.rgb.as_str(), e.xyz.as_str()];
-                files.extend(e.labels.as_deref());
-                Ok((e.name.clone(), entity_bytes(e, self.root(), &files)?))
-            })
-            .collect()
+        self.manifest().db_images.iter().map(|e| Ok((e.name.clone(), native_db_bytes(self, e)?))).collect()
+    }
+    fn scan_content(&self, name: &str) -> anyhow::Result<Option<(usize, Vec<u8>)>> {
+        let Some(i) = self.manifest().scans.iter().position(|e| e.name == name) else { return Ok(None) };
+        Ok(Some((i, native_scan_bytes(self, &self.manifest().scans[i])?)))
+    }
+    fn db_content(&self, name: &str) -> anyhow::Result<Option<(usize, Vec<u8>)>> {
+        let Some(i) = self.manifest().db_images.iter().position(|e| e.name == name) else { return Ok(None) };
+        Ok(Some((i, native_db_bytes(self, &self.manifest().db_images[i])?)))
     }
     fn queries(&self) -> anyhow::Result<Vec<(String, Vec<u8>)>> {
         self.manifest()
@@ -101,28 +131,38 @@ fn hash_files(meta: &impl serde::Serialize, files: &[Option<&Path>]) -> anyhow::
     Ok(out)
 }
 
+fn inloc_scan_bytes(e: &rp_inloc::ScanEntry) -> anyhow::Result<Vec<u8>> {
+    let grid = e.grid.map(|g| format!("{g:?}"));
+    hash_files(&(&e.name, grid), &[Some(&e.ptx), Some(&e.alignment)])
+}
+
+fn inloc_db_bytes(e: &rp_inloc::CutoutEntry) -> anyhow::Result<Vec<u8>> {
+    let meta = (&e.name, e.scan, e.yaw_deg.to_bits());
+    hash_files(&meta, &[Some(&e.jpg), Some(&e.mat), e.labels.as_deref()])
+}
+
 impl Source for rp_inloc::InlocDataset {
     fn validate(&self) -> anyhow::Result<()> {
         self.validate_all()?;
         Ok(())
     }
+    fn root(&self) -> Option<&Path> {
+        Some(rp_inloc::InlocDataset::root(self))
+    }
     fn scans(&self) -> anyhow::Result<Vec<(String, Vec<u8>)>> {
-        rp_inloc::InlocDataset::scans(self)
-            .iter()
-            .map(|e| {
-                let grid = e.grid.map(|g| format!("{g:?}"));
-                Ok((e.name.clone(), hash_files(&(&e.name, grid), &[Some(&e.ptx), Some(&e.alignment)])?))
-            })
-            .collect()
+        rp_inloc::InlocDataset::scans(self).iter().map(|e| Ok((e.name.clone(), inloc_scan_bytes(e)?))).collect()
     }
     fn db_images(&self) -> anyhow::Result<Vec<(String, Vec<u8>)>> {
-        self.cutouts()
-            .iter()
-            .map(|e| {
-                let meta = (&e.name, e.scan, e.yaw_deg.to_bits());
-                Ok((e.name.clone(), hash_files(&meta, &[Some(&e.jpg), Some(&e.mat), e.labels.as_deref()])?))
-            })
-            .collect()
+        self.cutouts().iter().map(|e| Ok((e.name.clone(), inloc_db_bytes(e)?))).collect()
+    }
+    fn scan_content(&self, name: &str) -> anyhow::Result<Option<(usize, Vec<u8>)>> {
+        let scans = rp_inloc::InlocDataset::scans(self);
+        let Some(i) = scans.iter().position(|e| e.name == name) else { return Ok(None) };
+        Ok(Some((i, inloc_scan_bytes(&scans[i])?)))
+    }
+    fn db_content(&self, name: &str) -> anyhow::Result<Option<(usize, Vec<u8>)>> {
+        let Some(i) = self.cutouts().iter().position(|e| e.name == name) else { return Ok(None) };
+        Ok(Some((i, inloc_db_bytes(&self.cutouts()[i])?)))
     }
     fn queries(&self) -> anyhow::Result<Vec<(String, Vec<u8>)>> {
         rp_inloc::InlocDataset::queries(self)
@@ -152,18 +192,22 @@ impl Source for rp_inloc::InlocDataset {
 /// Opens the dataset named by the config (or `path_override`).
 pub fn open_source(ctx: &Ctx<'_>, path_override: Option<&Path>) -> anyhow::Result<Box<dyn Source>> {
     let path = path_override.map(Path::to_path_buf).unwrap_or_else(|| ctx.cfg.resolve(&ctx.cfg.dataset.path));
-    match ctx.cfg.dataset.format {
-        rp_config::DatasetFormat::Native => Ok(Box::new(rp_dataset::NativeDataset::open(&path)?)),
-        rp_config::DatasetFormat::Inloc => Ok(Box::new(rp_inloc::InlocDataset::open(&path, &ctx.cfg.dataset.inloc)?)),
-        rp_config::DatasetFormat::Kapture => {
-            Ok(Box::new(rp_kapture::KaptureDataset::open(&path, &ctx.cfg.dataset.kapture)?))
-        }
+    open_source_at(&ctx.cfg.dataset, &path)
+}
+
+/// Opens the dataset in `path` as `[dataset]` says (its format and reader options).
+pub fn open_source_at(cfg: &rp_config::DatasetConfig, path: &Path) -> anyhow::Result<Box<dyn Source>> {
+    match cfg.format {
+        rp_config::DatasetFormat::Native => Ok(Box::new(rp_dataset::NativeDataset::open(path)?)),
+        rp_config::DatasetFormat::Inloc => Ok(Box::new(rp_inloc::InlocDataset::open(path, &cfg.inloc)?)),
+        rp_config::DatasetFormat::Kapture => Ok(Box::new(rp_kapture::KaptureDataset::open(path, &cfg.kapture)?)),
     }
 }
 
 enum Entity {
-    Scan(usize),
-    Db(usize),
+    /// With the reference kept instead of the bulk (one copy), if so.
+    Scan(usize, Option<crate::bulk::SourceRef>),
+    Db(usize, Option<crate::bulk::SourceRef>),
     Query(usize),
     Candidates(Vec<Candidate>),
 }
@@ -192,12 +236,35 @@ pub fn run(ctx: &Ctx<'_>, source: &dyn Source) -> anyhow::Result<rp_runner::RunR
 /// so that it is not read twice (rp-import validates before it creates the cache folder).
 pub fn run_validated(ctx: &Ctx<'_>, source: &dyn Source) -> anyhow::Result<rp_runner::RunReport> {
     let spec = stage_spec(ctx.cfg, stage::IMPORT)?;
+    // One copy (the default): scans and database images are referenced, not copied.
+    let refer = if ctx.cfg.dataset.copy_into_cache { None } else { source.root().map(crate::bulk::absolute) };
+    let format = serde_json::to_value(ctx.cfg.dataset.format)?.as_str().unwrap_or_default().to_string();
+    let options = crate::bulk::options_hash(&ctx.cfg.dataset);
+    let reference = |name: &str, bytes: &[u8]| {
+        refer.as_ref().map(|root| crate::bulk::SourceRef {
+            format: format.clone(),
+            dataset: root.display().to_string(),
+            entity: name.to_string(),
+            content: crate::bulk::content_hash(bytes),
+            options: options.clone(),
+        })
+    };
     let mut items = Vec::new();
     for (i, (name, bytes)) in source.scans()?.into_iter().enumerate() {
-        items.push(WorkItem::new(scan_key(&name), Entity::Scan(i)).extra("content", bytes));
+        let r = reference(&name, &bytes);
+        let mut w = WorkItem::new(scan_key(&name), Entity::Scan(i, r.clone())).extra("content", bytes);
+        if let Some(r) = &r {
+            w = w.extra("source", r.dataset.clone());
+        }
+        items.push(w);
     }
     for (i, (name, bytes)) in source.db_images()?.into_iter().enumerate() {
-        items.push(WorkItem::new(db_key(&name), Entity::Db(i)).extra("content", bytes));
+        let r = reference(&name, &bytes);
+        let mut w = WorkItem::new(db_key(&name), Entity::Db(i, r.clone())).extra("content", bytes);
+        if let Some(r) = &r {
+            w = w.extra("source", r.dataset.clone());
+        }
+        items.push(w);
     }
     let queries = source.queries()?;
     for (i, (name, bytes)) in queries.iter().enumerate() {
@@ -224,13 +291,19 @@ pub fn run_validated(ctx: &Ctx<'_>, source: &dyn Source) -> anyhow::Result<rp_ru
     }
     let r = crate::exec(ctx, &spec, &items, |entity, _| {
         Ok(Outcome::Done(match entity {
-            Entity::Scan(i) => {
+            Entity::Scan(i, reference) => {
                 let s = source.load_scan(*i)?;
                 let p = pose_cols(&s.world_from_scan);
-                s.projection.check_grid(s.xyz.height, s.xyz.width).map_err(|m| anyhow::anyhow!("scan {}: {m}", s.name))?;
+                s.projection
+                    .check_grid(s.xyz.height, s.xyz.width)
+                    .map_err(|m| anyhow::anyhow!("scan {}: {m}", s.name))?;
                 let k = s.projection.intrinsics();
                 let projection = if k.is_some() { "perspective" } else { "panoramic" }.to_string();
-                Output::new().grid("xyz", &s.xyz).grid("rgb", &s.rgb).record(ScanRow {
+                let out = match reference {
+                    Some(r) => Output::new().grid(crate::bulk::SOURCE_ARTIFACT, &r.to_grid()),
+                    None => Output::new().grid("xyz", &s.xyz).grid("rgb", &s.rgb),
+                };
+                out.record(ScanRow {
                     valid_points: s.valid_points() as i64,
                     name: s.name,
                     floor: s.floor,
@@ -250,14 +323,20 @@ pub fn run_validated(ctx: &Ctx<'_>, source: &dyn Source) -> anyhow::Result<rp_ru
                     cy: k.map(|k| k.cy),
                 })
             }
-            Entity::Db(i) => {
+            Entity::Db(i, reference) => {
                 let d = source.load_db_image(*i)?;
                 let p = pose_cols(&d.camera_from_world);
                 let k = d.intrinsics;
-                let mut out = Output::new().grid("rgb", &d.rgb).grid("xyz", &d.xyz);
-                if let Some(l) = &d.labels {
-                    out = out.grid("labels", l);
-                }
+                let out = match reference {
+                    Some(r) => Output::new().grid(crate::bulk::SOURCE_ARTIFACT, &r.to_grid()),
+                    None => {
+                        let mut out = Output::new().grid("rgb", &d.rgb).grid("xyz", &d.xyz);
+                        if let Some(l) = &d.labels {
+                            out = out.grid("labels", l);
+                        }
+                        out
+                    }
+                };
                 out.record(DbImageRow {
                     name: d.name,
                     scan: d.scan,

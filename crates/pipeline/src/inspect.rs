@@ -233,6 +233,7 @@ fn kind_of(name: &str, raw: &RawArray) -> &'static str {
     match (base, raw.dtype, channels) {
         ("rgb", DType::U8, 3) => "rgb",
         ("normals", _, 3) => "normals",
+        ("normals", DType::U16, 2) => "normals",
         ("labels", DType::U16, _) => "labels",
         ("superclass", DType::U8, _) => "labels",
         (b, DType::U8, 1) if b.starts_with("mask") => "mask",
@@ -258,6 +259,16 @@ pub fn to_rgb(name: &str, raw: RawArray) -> anyhow::Result<Grid<u8>> {
     match kind {
         "rgb" => out.data = raw.bytes,
         "normals" => {
+            let raw = if raw.dtype == DType::U16 {
+                let n = crate::codec::normals_from_raw(raw)?;
+                RawArray {
+                    dtype: DType::F32,
+                    shape: vec![h, w, 3],
+                    bytes: n.data.iter().flat_map(|v| v.to_ne_bytes()).collect(),
+                }
+            } else {
+                raw
+            };
             if raw.dtype == DType::U8 {
                 out.data = raw.bytes;
             } else {

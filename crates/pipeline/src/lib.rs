@@ -3,6 +3,7 @@
 //! rp-score, …) per item through the runner, and commits typed records and arrays. The stage
 //! binaries are thin fronts of these functions.
 
+pub mod bulk;
 pub mod catalog;
 pub mod codec;
 pub mod eval;
@@ -11,6 +12,7 @@ pub mod import;
 pub mod import_kapture;
 pub mod inspect;
 pub mod predict;
+pub mod scancache;
 pub mod score;
 pub mod semantics;
 pub mod trainpv;
@@ -66,7 +68,11 @@ impl<'a> Ctx<'a> {
 pub fn stage_spec(cfg: &PipelineConfig, name: &str) -> anyhow::Result<StageSpec> {
     use serde_json::json;
     let spec = match name {
-        stage::IMPORT => StageSpec::new(name, import::CODE_VERSION, &json!({ "format": cfg.dataset.format })),
+        stage::IMPORT => StageSpec::new(
+            name,
+            import::CODE_VERSION,
+            &json!({ "format": cfg.dataset.format, "copy_into_cache": cfg.dataset.copy_into_cache }),
+        ),
         stage::NORMALS => StageSpec::new(name, geometry::NORMALS_CODE_VERSION, &cfg.normals),
         stage::SEMANTICS => StageSpec::new(name, semantics::CODE_VERSION, &cfg.semantics),
         stage::SCANGRAPH => StageSpec::new(name, geometry::SCANGRAPH_CODE_VERSION, &cfg.scangraph),

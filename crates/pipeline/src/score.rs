@@ -71,9 +71,8 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
         let gray = rp_score::rgb_to_gray(&rgb);
         let labels_from = query_labels_stage(ctx.cfg, &info.row);
         let labels: Option<Grid<u16>> = labels_from.map(|from| load_grid(ictx, from, &qk, "labels")).transpose()?;
-        let normals: Option<Grid<f32>> = query_normals_stage(ctx.cfg, &info.row)
-            .map(|from| load_grid(ictx, from, &qk, "normals"))
-            .transpose()?;
+        let normals: Option<Grid<f32>> =
+            query_normals_stage(ctx.cfg, &info.row).map(|from| load_grid(ictx, from, &qk, "normals")).transpose()?;
         let keep: Option<Vec<bool>> = labels_from
             .is_some()
             .then(|| load_grid::<u8>(ictx, stage::SEMANTICS, &qk, mask_name(variant)).map(|m| mask_bools(&m)))

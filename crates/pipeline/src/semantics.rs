@@ -106,7 +106,8 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
                 Ok(Outcome::Done(out))
             }
             Item::Db(from) => {
-                let labels: Grid<u16> = load_grid(ictx, from, key, "labels")?;
+                let name = key.strip_prefix("db/").unwrap_or(key);
+                let labels = db_labels(ctx, ictx, from, name)?;
                 match rp_semantics::superclass_map(&labels, &table) {
                     Ok(s) => Ok(Outcome::Done(Output::new().grid("superclass", &s))),
                     Err(e) => bad(e),
@@ -115,14 +116,19 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
             Item::Scan(dbs) => {
                 let name = key.strip_prefix("scan/").unwrap_or(key);
                 let scan = &cat.scans[name];
-                let xyz: Grid<f32> = load_grid(ictx, stage::IMPORT, key, "xyz")?;
+                let xyz = crate::bulk::scan_points(&ctx.cfg.dataset, ictx, name)?;
                 let mut grids = Vec::with_capacity(dbs.len());
                 for (d, from) in dbs {
-                    let labels: Grid<u16> = load_grid(ictx, from, &db_key(d), "labels")?;
+                    let (labels, dxyz) = if *from == stage::IMPORT {
+                        let a = crate::bulk::db_arrays(&ctx.cfg.dataset, ictx, d, true)?;
+                        (a.labels.with_context(|| format!("database image {d} has no labels"))?, a.xyz)
+                    } else {
+                        let labels: Grid<u16> = load_grid(ictx, from, &db_key(d), "labels")?;
+                        (labels, crate::bulk::db_arrays(&ctx.cfg.dataset, ictx, d, false)?.xyz)
+                    };
                     if let Err(e) = rp_semantics::validate_labels(&labels) {
                         return bad(e);
                     }
-                    let dxyz: Grid<f32> = load_grid(ictx, stage::IMPORT, &db_key(d), "xyz")?;
                     let info = &cat.dbs[d];
                     grids.push((info.intrinsics, info.camera_from_world * scan.world_from_scan, labels, dxyz));
                 }
@@ -137,4 +143,14 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
         }
     })?;
     Ok(r)
+}
+
+/// A database image's labels from the stage that provides them (the import's through
+/// [`crate::bulk`], which may read them from the dataset).
+fn db_labels(ctx: &Ctx<'_>, ictx: &rp_runner::ItemCtx<'_>, from: &str, name: &str) -> anyhow::Result<Grid<u16>> {
+    if from == stage::IMPORT {
+        let a = crate::bulk::db_arrays(&ctx.cfg.dataset, ictx, name, true)?;
+        return a.labels.with_context(|| format!("database image {name} has no labels"));
+    }
+    load_grid(ictx, from, &db_key(name), "labels")
 }

@@ -246,7 +246,7 @@ pub fn trainset(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
         }
     }
     let (table, _) = crate::semantics::table(ctx)?;
-    let cache = ScanCache::default();
+    let cache = ScanCache::for_stage(ctx);
     let rcfg = &ctx.cfg.render.renderer;
     let pcfg = ctx.cfg;
     let r = crate::exec(ctx, &spec, &items, |it, ictx| {

@@ -10,7 +10,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::io::IsTerminal;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
 use rp_store::{FingerprintBuilder, ItemCommit, ItemStatus, RunCounts, Store, StoreError};
@@ -107,6 +107,12 @@ impl ItemCtx<'_> {
         Ok(self.store.load::<T>(fp, name)?)
     }
 
+    /// Loads an artifact of a declared input as stored (any element type).
+    pub fn load_raw(&self, stage: &str, item: &str, name: &str) -> anyhow::Result<rp_store::RawArray> {
+        let fp = self.input_fingerprint(stage, item)?;
+        Ok(self.store.load_raw(fp, name)?)
+    }
+
     /// Typed records of a declared input.
     pub fn records<R: rp_store::Record>(&self, stage: &str, item: &str) -> anyhow::Result<Vec<R>> {
         let fp = self.input_fingerprint(stage, item)?;
@@ -182,6 +188,11 @@ pub struct RunReport {
     pub wall_ms: u64,
     /// Items skipped as bad input, with the reason.
     pub skipped: Vec<(String, String)>,
+    /// Peak resident memory of the process during the run (Linux `VmHWM`, reset when the run
+    /// starts), if the platform reports it.
+    pub peak_rss_bytes: Option<u64>,
+    /// Lines a stage adds to its summary (e.g. how its scan cache did).
+    pub notes: Vec<String>,
 }
 
 impl RunReport {
@@ -197,11 +208,117 @@ impl RunReport {
             c.skipped,
             self.wall_ms as f64 / 1000.0
         );
+        if let Some(b) = self.peak_rss_bytes {
+            s.push_str(&format!(", peak RSS {}", human_bytes(b)));
+        }
         if !self.reasons.is_empty() {
             let parts: Vec<String> = self.reasons.iter().map(|(r, n)| format!("{n}× {r}")).collect();
             s.push_str(&format!(" [{}]", parts.join("; ")));
         }
+        for n in &self.notes {
+            s.push_str(&format!("\n  {n}"));
+        }
         s
+    }
+}
+
+/// `1.23 GB`-style size (decimal units).
+pub fn human_bytes(b: u64) -> String {
+    match b {
+        b if b >= 1_000_000_000 => format!("{:.2} GB", b as f64 / 1e9),
+        b if b >= 1_000_000 => format!("{:.1} MB", b as f64 / 1e6),
+        b if b >= 1_000 => format!("{:.1} kB", b as f64 / 1e3),
+        b => format!("{b} B"),
+    }
+}
+
+/// Resets the process's peak resident memory counter (Linux; elsewhere nothing), so the peak
+/// read at the end of a run is that run's.
+fn reset_peak_rss() {
+    let _ = std::fs::write("/proc/self/clear_refs", "5");
+}
+
+/// The process's peak resident memory since the last reset (Linux `VmHWM`), if known.
+pub fn peak_rss_bytes() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// Off a terminal, one progress line at most this often (and none for runs shorter than it).
+const LOG_PROGRESS_EVERY: Duration = Duration::from_secs(60);
+
+/// Progress of a run: a bar on a terminal, else a line on stderr every [`LOG_PROGRESS_EVERY`]
+/// with the items done, elapsed time and an estimate of the time left.
+struct Progress {
+    bar: indicatif::ProgressBar,
+    log: Option<Mutex<LogProgress>>,
+}
+
+struct LogProgress {
+    stage: String,
+    total: usize,
+    done: usize,
+    started: Instant,
+    last: Instant,
+}
+
+impl Progress {
+    fn new(stage: &str, total: usize, enabled: bool) -> Progress {
+        if !enabled || total == 0 {
+            return Progress { bar: indicatif::ProgressBar::hidden(), log: None };
+        }
+        if std::io::stderr().is_terminal() {
+            let b = indicatif::ProgressBar::new(total as u64);
+            b.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{prefix:>12} [{bar:30}] {pos}/{len} {elapsed_precise} eta {eta}",
+                )
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+                .progress_chars("=> "),
+            );
+            b.set_prefix(stage.to_string());
+            return Progress { bar: b, log: None };
+        }
+        let now = Instant::now();
+        let log = LogProgress { stage: stage.to_string(), total, done: 0, started: now, last: now };
+        Progress { bar: indicatif::ProgressBar::hidden(), log: Some(Mutex::new(log)) }
+    }
+
+    fn inc(&self) {
+        self.bar.inc(1);
+        let Some(log) = &self.log else { return };
+        let mut l = log.lock().unwrap();
+        l.done += 1;
+        let now = Instant::now();
+        if now.duration_since(l.last) >= LOG_PROGRESS_EVERY && l.done < l.total {
+            l.last = now;
+            let elapsed = now.duration_since(l.started).as_secs_f64();
+            let eta = elapsed / l.done as f64 * (l.total - l.done) as f64;
+            eprintln!(
+                "{}: {}/{} items computed, {} elapsed, about {} left",
+                l.stage,
+                l.done,
+                l.total,
+                clock(elapsed),
+                clock(eta)
+            );
+        }
+    }
+
+    fn finish(&self) {
+        self.bar.finish_and_clear();
+    }
+}
+
+/// `1h02m03s` / `2m03s` / `3s`.
+fn clock(secs: f64) -> String {
+    let s = secs.round() as u64;
+    match (s / 3600, s / 60 % 60, s % 60) {
+        (0, 0, s) => format!("{s}s"),
+        (0, m, s) => format!("{m}m{s:02}s"),
+        (h, m, s) => format!("{h}h{m:02}m{s:02}s"),
     }
 }
 
@@ -365,6 +482,7 @@ where
     F: Fn(&T, &ItemCtx<'_>) -> anyhow::Result<Outcome> + Sync,
 {
     let started = Instant::now();
+    reset_peak_rss();
     let resolved = resolve(store, spec, items)?;
     let threads = opts.threads.unwrap_or_else(rayon::current_num_threads);
     let run_id = store.begin_run(&spec.name, spec.code_version, &spec.config_hash, &spec.config_json, threads)?;
@@ -411,20 +529,7 @@ where
             }
         }
 
-        let bar = if opts.progress && std::io::stderr().is_terminal() && !to_compute.is_empty() {
-            let b = indicatif::ProgressBar::new(to_compute.len() as u64);
-            b.set_style(
-                indicatif::ProgressStyle::with_template(
-                    "{prefix:>12} [{bar:30}] {pos}/{len} {elapsed_precise} eta {eta}",
-                )
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-                .progress_chars("=> "),
-            );
-            b.set_prefix(spec.name.clone());
-            b
-        } else {
-            indicatif::ProgressBar::hidden()
-        };
+        let bar = Progress::new(&spec.name, to_compute.len(), opts.progress);
 
         let failed = AtomicBool::new(false);
         let first_error: Mutex<Option<RunError>> = Mutex::new(None);
@@ -500,7 +605,7 @@ where
                         }
                     }
                 }
-                bar.inc(1);
+                bar.inc();
             })
         };
         match opts.threads {
@@ -511,7 +616,7 @@ where
                 .install(work),
             None => work(),
         }
-        bar.finish_and_clear();
+        bar.finish();
         let mut done = done.into_inner().unwrap();
         done.sort();
         for (key, skipped, why) in done {
@@ -535,6 +640,7 @@ where
     })();
 
     report.wall_ms = started.elapsed().as_millis() as u64;
+    report.peak_rss_bytes = peak_rss_bytes();
     let err_text = result.as_ref().err().map(|e| e.to_string());
     store.finish_run(run_id, report.counts, report.wall_ms, err_text.as_deref())?;
     result.map(|_| report)

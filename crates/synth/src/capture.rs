@@ -133,14 +133,7 @@ impl Panorama {
     /// The cell whose direction is nearest to `d` (scan frame, unit): the inverse of
     /// [`panorama_direction`].
     pub fn cell(&self, d: &Vector3<f64>) -> usize {
-        let (rows, cols) = (self.xyz.height, self.xyz.width);
-        let el = d.z.clamp(-1.0, 1.0).asin();
-        let r = ((std::f64::consts::FRAC_PI_2 - el) / std::f64::consts::PI * rows as f64 - 0.5).round();
-        let az = d.y.atan2(d.x).rem_euclid(std::f64::consts::TAU);
-        let c = (az / std::f64::consts::TAU * cols as f64 - 0.5).round();
-        let r = (r.max(0.0) as usize).min(rows - 1);
-        let c = (c.rem_euclid(cols as f64) as usize) % cols;
-        r * cols + c
+        crate::storage::panorama_cell(d, self.xyz.height, self.xyz.width)
     }
 }
 

@@ -64,6 +64,29 @@ pub struct ScanConfig {
     pub misregistered_fraction: f64,
     pub misregistration_m: f64,
     pub misregistration_deg: f64,
+    /// How the dataset stores a scan's points: `xyz` (three `f32` per cell) or `range_mm` (a
+    /// 16-bit range image on the scanner grid, millimetres; see `storage`).
+    pub storage: ScanStorage,
+}
+
+/// How a scan's points are stored on disk.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ScanStorage {
+    /// `scans/<scan>.xyz.npy`: `f32` rows × cols × 3 (12 bytes per cell).
+    Xyz,
+    /// `scans/<scan>.range.png`: 16-bit range in millimetres on the equirectangular grid.
+    RangeMm,
+}
+
+/// How a cut-out's points are stored on disk.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CutoutXyzStorage {
+    /// `db/<image>.xyz.npy`: `f32` H × W × 3.
+    Stored,
+    /// Not stored: the reader resamples them from the scan (`storage::resample_cutout_xyz`).
+    FromScan,
 }
 
 /// Perspective database cut-outs (InLoc: 12 yaws × 3 pitches per scan).
@@ -75,6 +98,8 @@ pub struct CutoutConfig {
     pub hfov_deg: f64,
     pub yaws: usize,
     pub pitches_deg: Vec<f64>,
+    /// `stored` (an xyz file per cut-out) or `from_scan` (none: resampled from the scan).
+    pub xyz_storage: CutoutXyzStorage,
 }
 
 /// Query photos.

@@ -12,6 +12,7 @@ pub mod noise;
 pub mod scene;
 pub mod shade;
 pub mod sink;
+pub mod storage;
 
 pub use config::{ConfigError, SynthConfig};
 pub use sink::{
@@ -261,17 +262,18 @@ fn cutout(
     let pitch_deg = cfg.cutouts.pitches_deg[pi];
     let camera_from_scan = capture::cutout_camera_from_scan(yaw_deg.to_radians(), pitch_deg.to_radians());
     let stored_cfw = camera_from_scan * site.stored_world_from_scan.inverse();
-    let scan_from_camera = camera_from_scan.inverse().rotation;
     let name = db_image_name(&site.name, yaw_deg, pitch_deg);
     let key = hash(cfg.seed, &[stream::DB_LABELS, si as u64, (pi * 1000 + yi) as u64]);
+    // The cells a reader resamples the cut-out's points from (rp_synth::storage): the pose it
+    // composes from the manifest's camera_from_world and world_from_scan.
+    let read_camera_from_scan =
+        storage::as_read_back(&stored_cfw) * storage::as_read_back(&site.stored_world_from_scan);
+    let cells = storage::cutout_cells(&read_camera_from_scan, k, pano.xyz.height, pano.xyz.width);
     let mut xyz = Vec::with_capacity(k.width * k.height * 3);
     let mut samples = Vec::with_capacity(k.width * k.height);
-    for y in 0..k.height {
-        for x in 0..k.width {
-            let cell = pano.cell(&(scan_from_camera * k.ray(x as f64, y as f64).normalize()));
-            xyz.extend_from_slice(&pano.xyz.data[3 * cell..3 * cell + 3]);
-            samples.push(pano.samples[cell]);
-        }
+    for cell in cells {
+        xyz.extend_from_slice(&pano.xyz.data[3 * cell..3 * cell + 3]);
+        samples.push(pano.samples[cell]);
     }
     let labels = capture::predict_labels(&samples, k.width, k.height, &cfg.semantics, key);
     let img = DbImage {

@@ -1,0 +1,169 @@
+//! The bulk of scans and database images (points, colours, labels) as the stages read it.
+//!
+//! With `[dataset] copy_into_cache = true` the import item holds the arrays. By default it holds
+//! none: one copy of the bulk stays in the dataset folder, and the import item keeps a small
+//! `source` artifact ([`SourceRef`]: dataset folder, format, entity, the blake3 of the entity's
+//! content bytes — the same bytes that went into the import item's fingerprint). A stage reading
+//! the entity opens the dataset (once per process), recomputes those content bytes and refuses
+//! the files if they changed since the import (the error names the entity and says to rerun
+//! rp-import), then loads the entity through the same reader the import used. So a cached result
+//! never silently mixes old and new data; moving the dataset folder changes the import
+//! fingerprints, so everything is imported again.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, OnceLock};
+
+use anyhow::Context;
+use rp_core::Grid;
+use rp_core::dataset::{DbImage, Scan};
+use rp_runner::ItemCtx;
+use serde::{Deserialize, Serialize};
+
+use crate::codec::load_grid;
+use crate::import::{Source, db_key, scan_key};
+use crate::stage;
+
+/// Name of the reference artifact of a scan or database image imported without its bulk.
+pub const SOURCE_ARTIFACT: &str = "source";
+
+/// Where an imported entity's bulk is: what the import recorded instead of copying it.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SourceRef {
+    /// `[dataset] format` at import.
+    pub format: String,
+    /// The dataset folder, absolute.
+    pub dataset: String,
+    /// Scan or database image name.
+    pub entity: String,
+    /// blake3 (hex) of the entity's content bytes (its files' hashes and its metadata).
+    pub content: String,
+    /// blake3 (hex) of the `[dataset]` options the reader was opened with.
+    pub options: String,
+}
+
+impl SourceRef {
+    /// The artifact bytes (JSON) as a `1 × n` grid.
+    pub fn to_grid(&self) -> Grid<u8> {
+        let bytes = serde_json::to_vec(self).unwrap_or_default();
+        Grid { width: bytes.len(), height: 1, channels: 1, data: bytes }
+    }
+}
+
+/// blake3 (hex) of content bytes.
+pub fn content_hash(bytes: &[u8]) -> String {
+    blake3::hash(bytes).to_hex().to_string()
+}
+
+/// blake3 (hex) of the reader options of `[dataset]` (everything but `path` and `preset`).
+pub fn options_hash(cfg: &rp_config::DatasetConfig) -> String {
+    let v = serde_json::json!({ "format": cfg.format, "inloc": cfg.inloc });
+    content_hash(v.to_string().as_bytes())
+}
+
+type Sources = Mutex<BTreeMap<String, Arc<dyn Source>>>;
+
+/// Datasets opened by this process, by folder.
+fn sources() -> &'static Sources {
+    static OPEN: OnceLock<Sources> = OnceLock::new();
+    OPEN.get_or_init(Default::default)
+}
+
+fn open(cfg: &rp_config::DatasetConfig, r: &SourceRef) -> anyhow::Result<Arc<dyn Source>> {
+    if r.options != options_hash(cfg) {
+        anyhow::bail!("{} was imported with other [dataset] options than the config's; rerun rp-import", r.entity);
+    }
+    let mut open = sources().lock().unwrap();
+    if let Some(s) = open.get(&r.dataset) {
+        return Ok(s.clone());
+    }
+    let s: Arc<dyn Source> = Arc::from(
+        crate::import::open_source_at(cfg, Path::new(&r.dataset))
+            .with_context(|| format!("reopening the dataset {} that {} was imported from", r.dataset, r.entity))?,
+    );
+    open.insert(r.dataset.clone(), s.clone());
+    Ok(s)
+}
+
+/// The reference an import item holds instead of its bulk, if it does.
+fn source_ref(ictx: &ItemCtx<'_>, key: &str) -> anyhow::Result<Option<SourceRef>> {
+    let fp = ictx.input_fingerprint(stage::IMPORT, key)?;
+    if !ictx.store.artifacts(fp)?.iter().any(|a| a.name == SOURCE_ARTIFACT) {
+        return Ok(None);
+    }
+    let raw = ictx.load_raw(stage::IMPORT, key, SOURCE_ARTIFACT)?;
+    let r: SourceRef = serde_json::from_slice(&raw.bytes)
+        .with_context(|| format!("artifact '{SOURCE_ARTIFACT}' of {}/{key}", stage::IMPORT))?;
+    Ok(Some(r))
+}
+
+fn changed(r: &SourceRef, kind: &str) -> anyhow::Error {
+    anyhow::anyhow!("the files of {kind} {} in {} changed since it was imported; rerun rp-import", r.entity, r.dataset)
+}
+
+fn gone(r: &SourceRef, kind: &str) -> anyhow::Error {
+    anyhow::anyhow!("{kind} {} is no longer in the dataset {}; rerun rp-import", r.entity, r.dataset)
+}
+
+/// A scan's points and colours (`rows × cols × 3` each).
+pub fn scan_arrays(
+    cfg: &rp_config::DatasetConfig,
+    ictx: &ItemCtx<'_>,
+    name: &str,
+) -> anyhow::Result<(Grid<f32>, Grid<u8>)> {
+    let key = scan_key(name);
+    let Some(r) = source_ref(ictx, &key)? else {
+        let xyz: Grid<f32> = load_grid(ictx, stage::IMPORT, &key, "xyz")?;
+        let rgb: Grid<u8> = load_grid(ictx, stage::IMPORT, &key, "rgb")?;
+        return Ok((xyz, rgb));
+    };
+    let src = open(cfg, &r)?;
+    let (i, bytes) = src.scan_content(&r.entity)?.ok_or_else(|| gone(&r, "scan"))?;
+    if content_hash(&bytes) != r.content {
+        return Err(changed(&r, "scan"));
+    }
+    let Scan { xyz, rgb, .. } = src.load_scan(i)?;
+    Ok((xyz, rgb))
+}
+
+/// A scan's points.
+pub fn scan_points(cfg: &rp_config::DatasetConfig, ictx: &ItemCtx<'_>, name: &str) -> anyhow::Result<Grid<f32>> {
+    let key = scan_key(name);
+    if source_ref(ictx, &key)?.is_none() {
+        return load_grid(ictx, stage::IMPORT, &key, "xyz");
+    }
+    Ok(scan_arrays(cfg, ictx, name)?.0)
+}
+
+/// What the stages read of a database image.
+pub struct DbArrays {
+    pub xyz: Grid<f32>,
+    pub labels: Option<Grid<u16>>,
+}
+
+/// A database image's points (scan frame) and labels (if it has them).
+pub fn db_arrays(
+    cfg: &rp_config::DatasetConfig,
+    ictx: &ItemCtx<'_>,
+    name: &str,
+    has_labels: bool,
+) -> anyhow::Result<DbArrays> {
+    let key = db_key(name);
+    let Some(r) = source_ref(ictx, &key)? else {
+        let xyz = load_grid(ictx, stage::IMPORT, &key, "xyz")?;
+        let labels = has_labels.then(|| load_grid(ictx, stage::IMPORT, &key, "labels")).transpose()?;
+        return Ok(DbArrays { xyz, labels });
+    };
+    let src = open(cfg, &r)?;
+    let (i, bytes) = src.db_content(&r.entity)?.ok_or_else(|| gone(&r, "database image"))?;
+    if content_hash(&bytes) != r.content {
+        return Err(changed(&r, "database image"));
+    }
+    let DbImage { xyz, labels, .. } = src.load_db_image(i)?;
+    Ok(DbArrays { xyz, labels })
+}
+
+/// The absolute form of a dataset folder (what a [`SourceRef`] records).
+pub fn absolute(path: &Path) -> PathBuf {
+    std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf())
+}

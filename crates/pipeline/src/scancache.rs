@@ -1,0 +1,164 @@
+//! Prepared scans shared by the items of one stage run: each loaded and prepared once while it
+//! stays in a cache bounded by bytes (`[run] scan_cache_mb`), least recently used first out.
+//!
+//! A stage that reads scans orders its items by the scan they read most (render: the candidate's
+//! own scan), so a scan's items run one after another and the cache holds the neighbourhood the
+//! scan-graph renders merge in. An evicted scan stays alive for the items still holding it; the
+//! memory in use is the cache's bytes plus what in-flight items hold beyond it.
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+
+use anyhow::Context;
+use rp_core::Grid;
+use rp_geom::{PreparedScan, RenderConfig};
+use rp_runner::ItemCtx;
+
+use crate::catalog::Catalog;
+use crate::codec::{load_grid, load_normals};
+use crate::import::scan_key;
+use crate::stage;
+
+type Slot = Arc<Mutex<Option<Arc<PreparedScan>>>>;
+
+#[derive(Default)]
+struct State {
+    slots: HashMap<String, Slot>,
+    /// Bytes and last use of every prepared scan in the cache.
+    resident: HashMap<String, (usize, u64)>,
+    bytes: usize,
+    tick: u64,
+    stats: CacheStats,
+}
+
+/// What a cache did during a run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct CacheStats {
+    /// Scans loaded and prepared (a scan prepared again after eviction counts again).
+    pub prepared: usize,
+    /// Requests served from the cache.
+    pub hits: usize,
+    pub evictions: usize,
+    /// Largest number of bytes held at once.
+    pub peak_bytes: usize,
+}
+
+/// A byte-bounded cache of prepared scans.
+pub struct ScanCache {
+    budget: usize,
+    /// How the scans' bulk is read ([`crate::bulk`]).
+    dataset: rp_config::DatasetConfig,
+    state: Mutex<State>,
+}
+
+impl ScanCache {
+    /// A cache holding at most `budget_bytes` of prepared scans (it always keeps the one scan
+    /// last prepared, even if that alone is larger), reading scans as `dataset` says.
+    pub fn new(budget_bytes: usize, dataset: rp_config::DatasetConfig) -> Self {
+        ScanCache { budget: budget_bytes, dataset, state: Mutex::new(State::default()) }
+    }
+
+    /// The cache of a stage: `[run] scan_cache_mb` megabytes (0 = unbounded).
+    pub fn for_stage(ctx: &crate::Ctx<'_>) -> Self {
+        let mb = ctx.cfg.run.scan_cache_mb;
+        ScanCache::new(if mb == 0 { usize::MAX } else { mb.saturating_mul(1 << 20) }, ctx.cfg.dataset.clone())
+    }
+
+    /// What the cache did so far.
+    pub fn stats(&self) -> CacheStats {
+        self.state.lock().unwrap().stats
+    }
+
+    /// One line for a stage report.
+    pub fn summary(&self) -> String {
+        let s = self.stats();
+        let budget = if self.budget == usize::MAX {
+            "unbounded".to_string()
+        } else {
+            rp_runner::human_bytes(self.budget as u64)
+        };
+        format!(
+            "scan cache: {} scans prepared, {} hits, {} evictions, peak {} of {budget}",
+            s.prepared,
+            s.hits,
+            s.evictions,
+            rp_runner::human_bytes(s.peak_bytes as u64)
+        )
+    }
+
+    /// The prepared scan `name`, loading its points, normals and (optionally) labels through the
+    /// item's declared inputs when it is not in the cache. Two items asking for the same scan at
+    /// once wait for one preparation.
+    pub fn get(
+        &self,
+        ctx: &ItemCtx<'_>,
+        cat: &Catalog,
+        name: &str,
+        with_labels: bool,
+        cfg: &RenderConfig,
+    ) -> anyhow::Result<Arc<PreparedScan>> {
+        let slot = {
+            let mut st = self.state.lock().unwrap();
+            st.tick += 1;
+            let tick = st.tick;
+            if let Some(r) = st.resident.get_mut(name) {
+                r.1 = tick;
+            }
+            st.slots.entry(name.to_string()).or_default().clone()
+        };
+        let mut guard = slot.lock().unwrap();
+        if let Some(s) = guard.as_ref() {
+            self.state.lock().unwrap().stats.hits += 1;
+            return Ok(s.clone());
+        }
+        let prepared = Arc::new(prepare(&self.dataset, ctx, cat, name, with_labels, cfg)?);
+        *guard = Some(prepared.clone());
+        drop(guard);
+        self.admit(name, prepared.heap_bytes());
+        Ok(prepared)
+    }
+
+    /// Records a newly prepared scan and evicts the least recently used others while over budget.
+    fn admit(&self, name: &str, bytes: usize) {
+        let mut st = self.state.lock().unwrap();
+        st.tick += 1;
+        let tick = st.tick;
+        st.resident.insert(name.to_string(), (bytes, tick));
+        st.bytes += bytes;
+        st.stats.prepared += 1;
+        while st.bytes > self.budget && st.resident.len() > 1 {
+            let Some(victim) = st
+                .resident
+                .iter()
+                .filter(|(n, _)| n.as_str() != name)
+                .min_by_key(|(n, (_, t))| (*t, (*n).clone()))
+                .map(|(n, _)| n.clone())
+            else {
+                break;
+            };
+            let (b, _) = st.resident.remove(&victim).unwrap_or_default();
+            st.bytes -= b;
+            st.slots.remove(&victim);
+            st.stats.evictions += 1;
+        }
+        st.stats.peak_bytes = st.stats.peak_bytes.max(st.bytes);
+    }
+}
+
+fn prepare(
+    dataset: &rp_config::DatasetConfig,
+    ctx: &ItemCtx<'_>,
+    cat: &Catalog,
+    name: &str,
+    with_labels: bool,
+    cfg: &RenderConfig,
+) -> anyhow::Result<PreparedScan> {
+    let info = cat.scans.get(name).with_context(|| format!("unknown scan {name}"))?;
+    let key = scan_key(name);
+    let (xyz, rgb) = crate::bulk::scan_arrays(dataset, ctx, name)?;
+    let normals = load_normals(ctx, stage::NORMALS, &key)?;
+    let labels: Option<Grid<u16>> =
+        if with_labels { Some(load_grid(ctx, stage::SEMANTICS, &key, "labels")?) } else { None };
+    PreparedScan::new(&xyz, &rgb, &normals, labels.as_ref().map(|l| l.data.as_slice()), &info.world_from_scan, cfg)
+        .with_context(|| format!("scan {name}"))
+}

@@ -1,0 +1,160 @@
+//! The compact storage forms at InLoc size: a few InLoc-size scans (2048 × 4096) and cut-outs
+//! (1024 × 768), written once with full `xyz` files and once in the compact forms (millimetre
+//! range images, cut-out points resampled from their scans). The cut-out form is lossless; the
+//! range form moves points by at most half a millimetre; the whole pipeline on both, with the
+//! cache keeping one copy, gives the same Table 1. The one-copy import gives exactly the scores
+//! of an import that copies the bulk into the cache, and a dataset file changed after the
+//! import is refused with its name.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use rp_synth::config::{CutoutXyzStorage, ScanStorage};
+
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+
+fn run(bin: &str, args: &[&str]) -> (bool, String) {
+    let out = Command::new(bin).args(args).current_dir(ROOT).output().expect("binary runs");
+    let text = String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    (out.status.success(), text)
+}
+
+fn ok(bin: &str, args: &[&str]) -> String {
+    let (success, text) = run(bin, args);
+    assert!(success, "{bin} {args:?} failed: {text}");
+    text
+}
+
+/// The `inloc` preset cut down to a handful of its scans and queries (same scan and cut-out
+/// sizes), with the given storage.
+fn few_inloc_scans(scans: ScanStorage, cutouts: CutoutXyzStorage) -> rp_synth::SynthConfig {
+    let mut c = rp_synth::SynthConfig::preset("inloc").expect("the inloc preset");
+    c.building.rooms_per_floor = 1;
+    c.scans.per_room = 1;
+    c.scans.corridor_spacing_m = 50.0;
+    c.scans.storage = scans;
+    c.cutouts.xyz_storage = cutouts;
+    c.queries.test = 3;
+    c.queries.train = 2;
+    c.queries.full_resolution_factor = 1;
+    c.candidates.per_query = 3;
+    c
+}
+
+fn generate(cfg: &rp_synth::SynthConfig, dir: &Path) -> rp_dataset::NativeDataset {
+    rp_dataset::generate_to_dir(cfg, dir).expect("generates");
+    rp_dataset::NativeDataset::open(dir).expect("opens")
+}
+
+/// Every stage on `dataset`; the score rows and Table 1.
+fn pipeline(config: &Path, cache: &Path, dataset: &Path, out: &Path) -> (String, String) {
+    let c = ["--config", config.to_str().unwrap(), "--cache", cache.to_str().unwrap()];
+    ok(env!("CARGO_BIN_EXE_rp-import"), &[&c[..], &["--dataset", dataset.to_str().unwrap()]].concat());
+    for bin in [
+        env!("CARGO_BIN_EXE_rp-normals"),
+        env!("CARGO_BIN_EXE_rp-semantics"),
+        env!("CARGO_BIN_EXE_rp-scangraph"),
+        env!("CARGO_BIN_EXE_rp-render"),
+        env!("CARGO_BIN_EXE_rp-score"),
+    ] {
+        ok(bin, &c);
+    }
+    ok(env!("CARGO_BIN_EXE_rp-eval"), &[&c[..], &["--out", out.to_str().unwrap()]].concat());
+    let scores = ok(
+        env!("CARGO_BIN_EXE_rp-inspect"),
+        &[&c[..], &["sql", "SELECT query, rank, method, mode, value FROM current_scores ORDER BY 1, 2, 3, 4"]].concat(),
+    );
+    (scores, std::fs::read_to_string(out.join("table.csv")).expect("table.csv"))
+}
+
+fn config_with(dir: &Path, copy_into_cache: bool) -> PathBuf {
+    let text = std::fs::read_to_string(Path::new(ROOT).join("pipeline.toml")).unwrap();
+    let text = text.replace("copy_into_cache = false", &format!("copy_into_cache = {copy_into_cache}"));
+    let text = text.replace("superclass_csv = \"data/", &format!("superclass_csv = \"{ROOT}/data/"));
+    common::write_config(dir, if copy_into_cache { "copy.toml" } else { "refer.toml" }, &text)
+}
+
+#[test]
+fn compact_forms_at_inloc_size_round_trip_and_keep_the_table() {
+    let t = tempfile::tempdir().unwrap();
+    let full = generate(&few_inloc_scans(ScanStorage::Xyz, CutoutXyzStorage::Stored), &t.path().join("full"));
+    let derived = generate(&few_inloc_scans(ScanStorage::Xyz, CutoutXyzStorage::FromScan), &t.path().join("derived"));
+    let compact =
+        generate(&few_inloc_scans(ScanStorage::RangeMm, CutoutXyzStorage::FromScan), &t.path().join("compact"));
+    assert!(full.num_scans() >= 2, "{} scans", full.num_scans());
+    assert_eq!(full.manifest().scans[0].rows, 2048);
+    assert_eq!(full.manifest().db_images[0].intrinsics.width, 1024);
+    assert_eq!(full.manifest().version, 2);
+    assert_eq!(compact.manifest().version, 3);
+
+    // cut-out points resampled from the scan: exactly the stored ones
+    for i in 0..full.num_db_images() {
+        let (a, b) = (full.load_db_image(i).unwrap(), derived.load_db_image(i).unwrap());
+        assert!(a.xyz.data.iter().zip(&b.xyz.data).all(|(x, y)| x.to_bits() == y.to_bits()), "{}", a.name);
+    }
+    // range images: every point within half a millimetre, the same cells valid
+    let mut worst = 0.0f32;
+    for i in 0..full.num_scans() {
+        let (a, b) = (full.load_scan(i).unwrap(), compact.load_scan(i).unwrap());
+        assert_eq!(a.rgb, b.rgb);
+        for (p, q) in a.xyz.data.chunks_exact(3).zip(b.xyz.data.chunks_exact(3)) {
+            assert_eq!(p[0].is_nan(), q[0].is_nan());
+            if !p[0].is_nan() {
+                worst = worst.max((0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f32>().sqrt());
+            }
+        }
+    }
+    assert!(worst <= 0.000_501, "a point moved by {worst} m");
+    // bytes on disk: the compact dataset is a fraction of the full one
+    let size = |d: &str| common::list_files(&t.path().join(d)).iter().map(|(_, n)| n).sum::<u64>();
+    let (full_bytes, compact_bytes) = (size("full"), size("compact"));
+    assert!(compact_bytes * 4 < full_bytes, "compact {compact_bytes} vs full {full_bytes} bytes");
+
+    let refer = config_with(t.path(), false);
+    let (s_full, table_full) = pipeline(&refer, &t.path().join("c-full"), &t.path().join("full"), &t.path().join("o1"));
+    let (s_compact, table_compact) =
+        pipeline(&refer, &t.path().join("c-compact"), &t.path().join("compact"), &t.path().join("o2"));
+    assert_eq!(table_full, table_compact, "Table 1 moved with the compact forms");
+    assert!(s_full.lines().count() > 10, "{s_full}");
+    let _ = s_compact;
+}
+
+#[test]
+fn one_copy_import_scores_as_a_copying_import_and_refuses_changed_files() {
+    let t = tempfile::tempdir().unwrap();
+    let data = t.path().join("tiny");
+    common::copy_dir(common::tiny_dataset(), &data);
+    let (refer, copy) = (config_with(t.path(), false), config_with(t.path(), true));
+    let (s_refer, table_refer) = pipeline(&refer, &t.path().join("c-refer"), &data, &t.path().join("o1"));
+    let (s_copy, table_copy) = pipeline(&copy, &t.path().join("c-copy"), &data, &t.path().join("o2"));
+    assert_eq!(s_refer, s_copy);
+    assert_eq!(table_refer, table_copy);
+    let cache_bytes = |c: &str| common::list_files(&t.path().join(c)).iter().map(|(_, n)| n).sum::<u64>();
+    assert!(cache_bytes("c-refer") * 3 / 2 < cache_bytes("c-copy"), "the one-copy cache is not smaller");
+
+    // a scan file changed after the import: the next stage to read it names it and fails
+    let ds = rp_dataset::NativeDataset::open(&data).unwrap();
+    let victim = ds.manifest().scans[0].rgb.clone();
+    let name = ds.manifest().scans[0].name.clone();
+    let img = image::open(data.join(&victim)).unwrap().to_rgb8();
+    let mut img = img;
+    img.get_pixel_mut(0, 0).0[0] ^= 0xff;
+    img.save(data.join(&victim)).unwrap();
+    let c =
+        ["--config", refer.to_str().unwrap(), "--cache", t.path().join("c-refer").to_str().unwrap().to_string().leak()];
+    // normals are cached; a changed normals config makes the stage read the scans again
+    let edited = std::fs::read_to_string(&refer).unwrap().replace("min_neighbors = 6", "min_neighbors = 7");
+    let edited = common::write_config(t.path(), "edited.toml", &edited);
+    let c2 = ["--config", edited.to_str().unwrap(), c[2], c[3]];
+    let (success, text) = run(env!("CARGO_BIN_EXE_rp-normals"), &c2);
+    assert!(!success, "{text}");
+    assert!(
+        text.contains(&name) && text.contains("changed since it was imported") && text.contains("rp-import"),
+        "{text}"
+    );
+    // importing again picks the change up
+    ok(env!("CARGO_BIN_EXE_rp-import"), &[&c2[..], &["--dataset", data.to_str().unwrap()]].concat());
+    ok(env!("CARGO_BIN_EXE_rp-normals"), &c2);
+}
