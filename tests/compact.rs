@@ -50,22 +50,7 @@ fn generate(cfg: &rp_synth::SynthConfig, dir: &Path) -> rp_dataset::NativeDatase
 
 /// Every stage on `dataset`; the score rows and Table 1.
 fn pipeline(config: &Path, cache: &Path, dataset: &Path, out: &Path) -> (String, String) {
-    let c = ["--config", config.to_str().unwrap(), "--cache", cache.to_str().unwrap()];
-    ok(env!("CARGO_BIN_EXE_rp-import"), &[&c[..], &["--dataset", dataset.to_str().unwrap()]].concat());
-    for bin in [
-        env!("CARGO_BIN_EXE_rp-normals"),
-        env!("CARGO_BIN_EXE_rp-semantics"),
-        env!("CARGO_BIN_EXE_rp-scangraph"),
-        env!("CARGO_BIN_EXE_rp-render"),
-        env!("CARGO_BIN_EXE_rp-score"),
-    ] {
-        ok(bin, &c);
-    }
-    ok(env!("CARGO_BIN_EXE_rp-eval"), &[&c[..], &["--out", out.to_str().unwrap()]].concat());
-    let scores = ok(
-        env!("CARGO_BIN_EXE_rp-inspect"),
-        &[&c[..], &["sql", "SELECT query, rank, method, mode, value FROM current_scores ORDER BY 1, 2, 3, 4"]].concat(),
-    );
+    let scores = common::pipeline_scores(config, cache, dataset, out);
     (scores, std::fs::read_to_string(out.join("table.csv")).expect("table.csv"))
 }
 

@@ -16,33 +16,6 @@ fn run(bin: &str, args: &[&str]) -> String {
     String::from_utf8_lossy(&out.stdout).to_string() + &stderr
 }
 
-fn pipeline(config: &Path, cache: &Path, dataset: &Path, out: &Path) -> String {
-    let c = ["--config", config.to_str().unwrap(), "--cache", cache.to_str().unwrap()];
-    let mut args = c.to_vec();
-    args.extend(["--dataset", dataset.to_str().unwrap()]);
-    run(env!("CARGO_BIN_EXE_rp-import"), &args);
-    for bin in [
-        env!("CARGO_BIN_EXE_rp-normals"),
-        env!("CARGO_BIN_EXE_rp-semantics"),
-        env!("CARGO_BIN_EXE_rp-scangraph"),
-        env!("CARGO_BIN_EXE_rp-render"),
-        env!("CARGO_BIN_EXE_rp-score"),
-    ] {
-        run(bin, &c);
-    }
-    let mut e = c.to_vec();
-    e.extend(["--out", out.to_str().unwrap()]);
-    run(env!("CARGO_BIN_EXE_rp-eval"), &e);
-    run(
-        env!("CARGO_BIN_EXE_rp-inspect"),
-        &[
-            &c[..],
-            &["sql", "SELECT query, rank, method, mode, value, valid_fraction FROM current_scores ORDER BY 1, 2, 3, 4"],
-        ]
-        .concat(),
-    )
-}
-
 /// Generates the tiny built-in dataset into `t/native` and exports it to `t/inloc`; returns the
 /// shipped config's path and both folders.
 fn tiny_native_and_inloc(t: &Path) -> (PathBuf, PathBuf, PathBuf) {
@@ -76,8 +49,8 @@ fn inloc_export_imports_back_to_the_same_scores_and_table() {
     assert_ne!(inloc_text, text);
     let inloc_config = common::write_config(t, "inloc.toml", &inloc_text);
 
-    let a = pipeline(&config, &t.join("cache-native"), &native, &t.join("out-native"));
-    let b = pipeline(&inloc_config, &t.join("cache-inloc"), &inloc, &t.join("out-inloc"));
+    let a = common::pipeline_scores(&config, &t.join("cache-native"), &native, &t.join("out-native"));
+    let b = common::pipeline_scores(&inloc_config, &t.join("cache-inloc"), &inloc, &t.join("out-inloc"));
     assert!(a.lines().count() > 100, "scores listed: {a}");
     assert_eq!(a, b, "scores differ between the native and the InLoc import");
     densepv_equals_inlocs_own(&t.join("cache-inloc"));

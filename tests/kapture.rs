@@ -5,6 +5,8 @@
 //! colours and points this test computes itself). And a damaged kapture dataset imports nothing,
 //! with one error line naming the file and line.
 
+mod common;
+
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -59,30 +61,6 @@ fn config(dir: &Path, name: &str, format: &str) -> PathBuf {
     let p = dir.join(name);
     std::fs::write(&p, text).unwrap();
     p
-}
-
-fn pipeline(config: &Path, cache: &Path, dataset: &Path, out: &Path) -> String {
-    let c = ["--config", config.to_str().unwrap(), "--cache", cache.to_str().unwrap()];
-    let mut args = c.to_vec();
-    args.extend(["--dataset", dataset.to_str().unwrap()]);
-    run(env!("CARGO_BIN_EXE_rp-import"), &args);
-    for bin in [
-        env!("CARGO_BIN_EXE_rp-normals"),
-        env!("CARGO_BIN_EXE_rp-semantics"),
-        env!("CARGO_BIN_EXE_rp-scangraph"),
-        env!("CARGO_BIN_EXE_rp-render"),
-        env!("CARGO_BIN_EXE_rp-score"),
-    ] {
-        run(bin, &c);
-    }
-    let mut e = c.to_vec();
-    e.extend(["--out", out.to_str().unwrap()]);
-    run(env!("CARGO_BIN_EXE_rp-eval"), &e);
-    sql(
-        config,
-        cache,
-        "SELECT query, rank, method, mode, value, valid_fraction FROM current_scores ORDER BY 1, 2, 3, 4",
-    )
 }
 
 fn sql(config: &Path, cache: &Path, q: &str) -> String {
@@ -266,8 +244,8 @@ fn kapture_rgbd_frames_score_as_the_same_frames_in_the_native_format() {
     write_native(&t.join("native"), &frames, &queries, &cands);
     let kc = config(t, "kapture.toml", "kapture");
     let nc = config(t, "native.toml", "native");
-    let a = pipeline(&nc, &t.join("cache-native"), &t.join("native"), &t.join("out-native"));
-    let b = pipeline(&kc, &t.join("cache-kapture"), &t.join("kapture"), &t.join("out-kapture"));
+    let a = common::pipeline_scores(&nc, &t.join("cache-native"), &t.join("native"), &t.join("out-native"));
+    let b = common::pipeline_scores(&kc, &t.join("cache-kapture"), &t.join("kapture"), &t.join("out-kapture"));
     let rows = a.lines().filter(|l| l.contains("DensePV")).count();
     assert!(rows >= 2 * queries.len(), "DensePV rows listed: {a}");
     assert_eq!(a, b, "scores differ between the native and the kapture import");

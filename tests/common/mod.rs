@@ -105,6 +105,20 @@ pub fn stage(bin: &str, config: &Path, cache: &Path, extra: &[&str]) -> Out {
     run(bin, &args)
 }
 
+/// Every stage from import to eval on `dataset`, as `make demo` runs them (each must succeed), then
+/// the score rows as `rp-inspect sql` prints them.
+pub fn pipeline_scores(config: &Path, cache: &Path, dataset: &Path, out: &Path) -> String {
+    stage("rp-import", config, cache, &["--dataset", &dataset.display().to_string()]).assert_ok();
+    for s in ["rp-normals", "rp-semantics", "rp-scangraph", "rp-render", "rp-score"] {
+        stage(s, config, cache, &[]).assert_ok();
+    }
+    stage("rp-eval", config, cache, &["--out", &out.display().to_string()]).assert_ok();
+    let q = "SELECT query, rank, method, mode, value, valid_fraction FROM current_scores ORDER BY 1, 2, 3, 4";
+    let o = stage("rp-inspect", config, cache, &["sql", q]);
+    o.assert_ok();
+    o.stdout
+}
+
 /// The summary line a stage prints: "<stage>: N items, C computed, K cached, S skipped in T s [...]".
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Summary {
