@@ -127,7 +127,11 @@ fn streaming_writer_is_byte_identical_on_one_thread() {
     let dir = tempfile::tempdir().unwrap();
     let root = dir.path().join("streamed");
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
-    pool.install(|| rp_dataset::generate_to_dir(&SynthConfig::preset("tiny").unwrap(), &root)).unwrap();
+    // the in-memory writer stores cut-out points; the preset leaves them out (compared in
+    // tests/compact.rs at the root): compare like with like
+    let mut cfg = SynthConfig::preset("tiny").unwrap();
+    cfg.cutouts.xyz_storage = rp_synth::config::CutoutXyzStorage::Stored;
+    pool.install(|| rp_dataset::generate_to_dir(&cfg, &root)).unwrap();
     let a = all_files(&TINY.root);
     let b = all_files(&root);
     assert_eq!(a.len(), b.len());

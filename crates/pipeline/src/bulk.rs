@@ -163,6 +163,20 @@ pub fn db_arrays(
     Ok(DbArrays { xyz, labels })
 }
 
+/// A database image's colours (`H × W × 3`).
+pub fn db_rgb(cfg: &rp_config::DatasetConfig, ictx: &ItemCtx<'_>, name: &str) -> anyhow::Result<Grid<u8>> {
+    let key = db_key(name);
+    let Some(r) = source_ref(ictx, &key)? else {
+        return load_grid(ictx, stage::IMPORT, &key, "rgb");
+    };
+    let src = open(cfg, &r)?;
+    let (i, bytes) = src.db_content(&r.entity)?.ok_or_else(|| gone(&r, "database image"))?;
+    if content_hash(&bytes) != r.content {
+        return Err(changed(&r, "database image"));
+    }
+    Ok(src.load_db_image(i)?.rgb)
+}
+
 /// The absolute form of a dataset folder (what a [`SourceRef`] records).
 pub fn absolute(path: &Path) -> PathBuf {
     std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf())

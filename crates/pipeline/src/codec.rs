@@ -106,7 +106,7 @@ pub fn decode_normals_u8(n: &Grid<u8>) -> Grid<f32> {
 /// scan normals and database normal maps: 4 bytes instead of 12). The normal is projected onto
 /// the octahedron `|x| + |y| + |z| = 1`, the lower half folded over the upper, and each of the two
 /// coordinates in [−1, 1] quantised to `1 + round((c + 1) · 32767)`; `[0, 0]` = no normal (NaN or
-/// zero input). Decoding is within 5e-5 rad of the input.
+/// zero input). Decoding is within 6e-5 rad of the input (5.2e-5 the largest seen).
 pub fn encode_normals_oct(n: &Grid<f32>) -> Grid<u16> {
     let q = |c: f32| 1 + ((c.clamp(-1.0, 1.0) + 1.0) * 32767.0).round() as u16;
     let data = n
@@ -199,7 +199,7 @@ mod tests {
     }
 
     #[test]
-    fn octahedral_normals_round_trip_within_5e_5_rad() {
+    fn octahedral_normals_round_trip_within_6e_5_rad() {
         let mut v =
             vec![0.0f32, 0.0, 1.0, 0.0, 0.0, -1.0, 1.0, 0.0, 0.0, 0.0, -1.0, 0.0, f32::NAN, 0.0, 0.0, 0.0, 0.0, 0.0];
         // a spiral over the whole sphere
@@ -213,8 +213,11 @@ mod tests {
         let enc = encode_normals_oct(&n);
         let back = decode_normals_oct(&enc);
         for (a, b) in n.data.chunks_exact(3).zip(back.data.chunks_exact(3)).skip(6) {
-            let dot: f32 = (0..3).map(|k| a[k] * b[k]).sum();
-            assert!(dot.min(1.0).acos() < 5e-5, "{a:?} -> {b:?}");
+            // the angle from the cross and dot products in f64 (acos near 1 in f32 is too coarse)
+            let v = |p: &[f32]| nalgebra::Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+            let (a, b) = (v(a), v(b));
+            let angle = a.cross(&b).norm().atan2(a.dot(&b));
+            assert!(angle < 6e-5, "{a:?} -> {b:?}: {angle}");
         }
         for k in 0..4 {
             let (a, b) = (&n.data[3 * k..3 * k + 3], &back.data[3 * k..3 * k + 3]);

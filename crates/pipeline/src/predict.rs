@@ -186,7 +186,11 @@ pub fn run_with(ctx: &Ctx<'_>, models: &Models) -> anyhow::Result<rp_runner::Run
     let frame = &ctx.cfg.predict.normals_frame;
     let r = crate::exec(ctx, &spec, &items, |want, ictx| {
         let key = ictx.key;
-        let rgb: Grid<u8> = load_grid(ictx, stage::IMPORT, key, "rgb")?;
+        // database images' colours may be in the dataset only (one copy: crate::bulk)
+        let rgb: Grid<u8> = match key.strip_prefix("db/") {
+            Some(name) => crate::bulk::db_rgb(&ctx.cfg.dataset, ictx, name)?,
+            None => load_grid(ictx, stage::IMPORT, key, "rgb")?,
+        };
         let mut out = Output::new();
         if want.labels {
             let m = models.segmentation.as_ref().context("no segmentation model loaded")?;
