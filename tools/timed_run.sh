@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# Runs every stage on a built-in preset, one `/usr/bin/time -v` per stage, and records wall time,
+# peak RSS and the cache's size after each stage (for issue 15's InLoc-scale measurements).
+#   tools/timed_run.sh inloc /big/disk/inloc-run            # everything, from rp-synth
+#   STAGES="render score train" tools/timed_run.sh inloc /big/disk/inloc-run   # resume
+# Writes DIR/dataset, DIR/cache, DIR/logs/<stage>.err and DIR/logs/status. Needs release binaries
+# (`cargo build --release --bins`) and GNU time.
+set -euo pipefail
+preset=${1:?preset}; dir=${2:?output folder}
+root=$(cd "$(dirname "$0")/.." && pwd)
+bin=$root/target/release
+mkdir -p "$dir/logs"
+config=$dir/pipeline.toml
+sed "s/^preset = \"demo\"/preset = \"$preset\"/" "$root/pipeline.toml" > "$config"
+ln -sfn "$root/data" "$dir/data"
+R=(--config "$config" --cache "$dir/cache")
+for s in ${STAGES:-synth import predict normals semantics scangraph render score train eval}; do
+  case $s in
+    synth) args=(--config "$config" --preset "$preset" --out "$dir/dataset") ;;
+    import) args=("${R[@]}" --dataset "$dir/dataset") ;;
+    eval) args=("${R[@]}" --out "$dir/out") ;;
+    *) args=("${R[@]}") ;;
+  esac
+  start=$(date +%s)
+  if ! /usr/bin/time -v "$bin/rp-$s" "${args[@]}" > "$dir/logs/$s.out" 2> "$dir/logs/$s.err"; then
+    echo "$s failed (see $dir/logs/$s.err)" | tee -a "$dir/logs/status"; exit 1
+  fi
+  rss=$(awk '/Maximum resident/ {print $NF}' "$dir/logs/$s.err")
+  size=$(du -sb "$dir/cache" 2>/dev/null | cut -f1 || echo 0)
+  echo "$s: $(( $(date +%s) - start )) s, peak RSS ${rss} kB, cache ${size:-0} bytes" | tee -a "$dir/logs/status"
+done
+echo "dataset $(du -sb "$dir/dataset" | cut -f1) bytes" | tee -a "$dir/logs/status"
