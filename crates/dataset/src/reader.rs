@@ -448,21 +448,11 @@ fn read_gray16(path: &Path) -> Result<Grid<u16>> {
 }
 
 fn read_labels(path: &Path) -> Result<Grid<u16>> {
-    match decode(path)? {
-        DynamicImage::ImageLuma16(img) => {
-            let (w, h) = img.dimensions();
-            let data = img.into_raw();
-            if let Some(&value) = data.iter().find(|&&v| v > ade20k::NUM_CLASSES) {
-                return Err(DatasetError::BadLabel { path: path.to_path_buf(), value, max: ade20k::NUM_CLASSES });
-            }
-            Ok(Grid { width: w as usize, height: h as usize, channels: 1, data })
-        }
-        other => Err(DatasetError::ImageKind {
-            path: path.to_path_buf(),
-            expected: "16-bit grayscale",
-            found: format!("{:?}", other.color()),
-        }),
+    let g = read_gray16(path)?;
+    if let Some(&value) = g.data.iter().find(|&&v| v > ade20k::NUM_CLASSES) {
+        return Err(DatasetError::BadLabel { path: path.to_path_buf(), value, max: ade20k::NUM_CLASSES });
     }
+    Ok(g)
 }
 
 /// Parses `candidates.txt`; ranks count per query in line order.

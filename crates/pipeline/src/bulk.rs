@@ -97,6 +97,22 @@ fn source_ref(ictx: &ItemCtx<'_>, key: &str) -> anyhow::Result<Option<SourceRef>
     Ok(Some(r))
 }
 
+/// The reopened source of `r` and the entity's index there, after checking that the entity's
+/// content (`content`: its index and content bytes) is what the import recorded.
+fn verified(
+    cfg: &rp_config::DatasetConfig,
+    r: &SourceRef,
+    kind: &str,
+    content: impl Fn(&dyn Source, &str) -> anyhow::Result<Option<(usize, Vec<u8>)>>,
+) -> anyhow::Result<(Arc<dyn Source>, usize)> {
+    let src = open(cfg, r)?;
+    let (i, bytes) = content(src.as_ref(), &r.entity)?.ok_or_else(|| gone(r, kind))?;
+    if content_hash(&bytes) != r.content {
+        return Err(changed(r, kind));
+    }
+    Ok((src, i))
+}
+
 fn changed(r: &SourceRef, kind: &str) -> anyhow::Error {
     anyhow::anyhow!("the files of {kind} {} in {} changed since it was imported; rerun rp-import", r.entity, r.dataset)
 }
@@ -117,11 +133,7 @@ pub fn scan_arrays(
         let rgb: Grid<u8> = load_grid(ictx, stage::IMPORT, &key, "rgb")?;
         return Ok((xyz, rgb));
     };
-    let src = open(cfg, &r)?;
-    let (i, bytes) = src.scan_content(&r.entity)?.ok_or_else(|| gone(&r, "scan"))?;
-    if content_hash(&bytes) != r.content {
-        return Err(changed(&r, "scan"));
-    }
+    let (src, i) = verified(cfg, &r, "scan", |src, name| src.scan_content(name))?;
     let Scan { xyz, rgb, .. } = src.load_scan(i)?;
     Ok((xyz, rgb))
 }
@@ -129,10 +141,11 @@ pub fn scan_arrays(
 /// A scan's points.
 pub fn scan_points(cfg: &rp_config::DatasetConfig, ictx: &ItemCtx<'_>, name: &str) -> anyhow::Result<Grid<f32>> {
     let key = scan_key(name);
-    if source_ref(ictx, &key)?.is_none() {
+    let Some(r) = source_ref(ictx, &key)? else {
         return load_grid(ictx, stage::IMPORT, &key, "xyz");
-    }
-    Ok(scan_arrays(cfg, ictx, name)?.0)
+    };
+    let (src, i) = verified(cfg, &r, "scan", |src, name| src.scan_content(name))?;
+    Ok(src.load_scan(i)?.xyz)
 }
 
 /// What the stages read of a database image.
@@ -154,11 +167,7 @@ pub fn db_arrays(
         let labels = has_labels.then(|| load_grid(ictx, stage::IMPORT, &key, "labels")).transpose()?;
         return Ok(DbArrays { xyz, labels });
     };
-    let src = open(cfg, &r)?;
-    let (i, bytes) = src.db_content(&r.entity)?.ok_or_else(|| gone(&r, "database image"))?;
-    if content_hash(&bytes) != r.content {
-        return Err(changed(&r, "database image"));
-    }
+    let (src, i) = verified(cfg, &r, "database image", |src, name| src.db_content(name))?;
     let DbImage { xyz, labels, .. } = src.load_db_image(i)?;
     Ok(DbArrays { xyz, labels })
 }
@@ -169,11 +178,7 @@ pub fn db_rgb(cfg: &rp_config::DatasetConfig, ictx: &ItemCtx<'_>, name: &str) ->
     let Some(r) = source_ref(ictx, &key)? else {
         return load_grid(ictx, stage::IMPORT, &key, "rgb");
     };
-    let src = open(cfg, &r)?;
-    let (i, bytes) = src.db_content(&r.entity)?.ok_or_else(|| gone(&r, "database image"))?;
-    if content_hash(&bytes) != r.content {
-        return Err(changed(&r, "database image"));
-    }
+    let (src, i) = verified(cfg, &r, "database image", |src, name| src.db_content(name))?;
     Ok(src.load_db_image(i)?.rgb)
 }
 
