@@ -93,6 +93,20 @@ pub struct DbImage {
     pub labels: Option<Grid<u16>>,
 }
 
+/// Which arrays of a database image a reader loads (a stage that needs only the points or only
+/// the labels skips decoding the rest; what is not loaded is an empty grid, or `None` labels).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct DbParts {
+    pub rgb: bool,
+    pub xyz: bool,
+    pub labels: bool,
+}
+
+impl DbParts {
+    /// Everything.
+    pub const ALL: DbParts = DbParts { rgb: true, xyz: true, labels: true };
+}
+
 /// Which query set a query belongs to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Split {

@@ -76,11 +76,39 @@ impl<T: Copy> Grid<T> {
     pub fn at(&self, x: usize, y: usize, c: usize) -> T {
         self.data[(y * self.width + x) * self.channels + c]
     }
+
+    /// Every `step`-th pixel of every `step`-th row, starting at `(offset, offset)`: a
+    /// `ceil((width − offset) / step) × ceil((height − offset) / step)` grid (`step` 1 and offset 0
+    /// is a copy). Panics if `step` is 0 or `offset ≥ step`.
+    pub fn subsampled(&self, step: usize, offset: usize) -> Grid<T> {
+        assert!(step > 0 && offset < step, "subsampled: step {step}, offset {offset}");
+        let (w, h) =
+            (self.width.saturating_sub(offset).div_ceil(step), self.height.saturating_sub(offset).div_ceil(step));
+        let mut data = Vec::with_capacity(w * h * self.channels);
+        for y in (offset..self.height).step_by(step) {
+            for x in (offset..self.width).step_by(step) {
+                data.extend_from_slice(self.pixel(x, y));
+            }
+        }
+        Grid { width: w, height: h, channels: self.channels, data }
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn subsampled_keeps_every_step_th_pixel() {
+        let g = Grid::from_vec(5, 3, 1, (0..15).collect::<Vec<i32>>()).unwrap();
+        let s = g.subsampled(2, 0);
+        assert_eq!((s.width, s.height, s.data.clone()), (3, 2, vec![0, 2, 4, 10, 12, 14]));
+        let s = g.subsampled(2, 1);
+        assert_eq!((s.width, s.height, s.data), (2, 1, vec![6, 8]));
+        assert_eq!(g.subsampled(1, 0), g);
+        let rgb = Grid::from_vec(2, 2, 3, (0..12).collect::<Vec<i32>>()).unwrap();
+        assert_eq!(rgb.subsampled(2, 0).data, vec![0, 1, 2]);
+    }
 
     #[test]
     fn indexing_is_row_major() {

@@ -4,7 +4,7 @@ use crate::error::{DatasetError, Result, io_err};
 use crate::manifest::*;
 use crate::npy;
 use image::DynamicImage;
-use rp_core::dataset::{Candidate, DbImage, Query, Scan, Split};
+use rp_core::dataset::{Candidate, DbImage, DbParts, Query, Scan, Split};
 use rp_core::{Grid, Intrinsics, Iso3, ade20k};
 use rp_synth::Dataset;
 use std::collections::{BTreeMap, BTreeSet};
@@ -179,12 +179,30 @@ impl NativeDataset {
 
     /// Loads database image `i` (manifest order).
     pub fn load_db_image(&self, i: usize) -> Result<DbImage> {
+        self.load_db_parts(i, DbParts::ALL)
+    }
+
+    /// The points of scan `i` (`rows × cols × 3`, scan frame), shared with the reader's cache of
+    /// recently read scans (which the cut-outs resampled from them use).
+    pub fn load_scan_points(&self, i: usize) -> Result<Arc<Grid<f32>>> {
+        self.recent_scan_points(i)
+    }
+
+    /// [`Self::load_db_image`] with only the arrays `parts` asks for (the others empty grids,
+    /// labels `None`): the points alone need no image decoding, the labels alone no resampling.
+    pub fn load_db_parts(&self, i: usize, parts: DbParts) -> Result<DbImage> {
         let e = self.manifest.db_images.get(i).ok_or_else(|| self.entry_err("database image", i))?;
         let (w, h) = (e.intrinsics.width, e.intrinsics.height);
         let rgb_path = self.root.join(&e.rgb);
-        let rgb = read_rgb(&rgb_path)?;
-        check_size(&rgb_path, &e.name, w, h, rgb.width, rgb.height)?;
+        let rgb = if parts.rgb {
+            let rgb = read_rgb(&rgb_path)?;
+            check_size(&rgb_path, &e.name, w, h, rgb.width, rgb.height)?;
+            rgb
+        } else {
+            Grid { width: 0, height: 0, channels: 3, data: Vec::new() }
+        };
         let xyz = match &e.xyz {
+            _ if !parts.xyz => Grid { width: 0, height: 0, channels: 3, data: Vec::new() },
             Some(p) => {
                 let xyz_path = self.root.join(p);
                 let xyz = read_grid3(&xyz_path)?;
@@ -206,13 +224,13 @@ impl NativeDataset {
             }
         };
         let labels = match &e.labels {
-            Some(p) => {
+            Some(p) if parts.labels => {
                 let path = self.root.join(p);
                 let l = read_labels(&path)?;
                 check_size(&path, &e.name, w, h, l.width, l.height)?;
                 Some(l)
             }
-            None => None,
+            _ => None,
         };
         Ok(DbImage {
             name: e.name.clone(),
@@ -247,11 +265,19 @@ impl NativeDataset {
     /// Loads query `i` (manifest order); a full-resolution photo (`rgb_scale`) is shrunk by
     /// `rp_synth::imresize::imresize` to the working image.
     pub fn load_query(&self, i: usize) -> Result<Query> {
+        self.load_query_with(i, true)
+    }
+
+    /// [`Self::load_query`]; with `shrink` false a full-resolution photo is decoded and its size
+    /// checked but not shrunk (the query's `rgb` is then empty): what validation needs.
+    fn load_query_with(&self, i: usize, shrink: bool) -> Result<Query> {
         let e = self.manifest.queries.get(i).ok_or_else(|| self.entry_err("query", i))?;
         let (w, h) = (e.intrinsics.width, e.intrinsics.height);
         let rgb_path = self.root.join(&e.rgb);
         let rgb = match self.load_query_photo(i)? {
-            Some(p) => rp_synth::imresize::imresize(&p.rgb, p.scale),
+            Some(p) if shrink => rp_synth::imresize::imresize(&p.rgb, p.scale),
+            // load_query_photo checked that it shrinks to the query's size
+            Some(_) => Grid { width: w, height: h, channels: 3, data: Vec::new() },
             None => read_rgb(&rgb_path)?,
         };
         check_size(&rgb_path, &e.name, w, h, rgb.width, rgb.height)?;
@@ -336,14 +362,17 @@ impl NativeDataset {
         let mut r = ValidationReport { candidates: self.candidates.len(), files: 2, ..Default::default() };
         r.scans = first(self.num_scans(), |i| self.load_scan(i).map(|_| ()))?.len();
         r.files += 2 * r.scans;
+        // Cut-out points resampled from their (already checked) scan have no file to check.
         let db_files = first(self.num_db_images(), |i| {
-            let d = self.load_db_image(i)?;
-            Ok(1 + self.manifest.db_images[i].xyz.is_some() as usize + d.labels.is_some() as usize)
+            let stored = self.manifest.db_images[i].xyz.is_some();
+            let d = self.load_db_parts(i, DbParts { xyz: stored, ..DbParts::ALL })?;
+            Ok(1 + stored as usize + d.labels.is_some() as usize)
         })?;
         r.db_images = db_files.len();
         r.files += db_files.iter().sum::<usize>();
+        // A full-resolution photo is decoded and its size checked, not shrunk.
         let q_files = first(self.num_queries(), |i| {
-            let q = self.load_query(i)?;
+            let q = self.load_query_with(i, false)?;
             Ok(1 + q.labels.is_some() as usize + q.normals.is_some() as usize)
         })?;
         r.queries = q_files.len();

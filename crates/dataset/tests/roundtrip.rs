@@ -155,6 +155,38 @@ fn missing_file_is_named() {
 }
 
 #[test]
+fn partial_loads_are_the_parts_of_the_whole() {
+    use rp_core::dataset::DbParts;
+    let ds = NativeDataset::open(&TINY.root).unwrap();
+    for i in [0, ds.num_db_images() - 1] {
+        let all = ds.load_db_image(i).unwrap();
+        let none = DbParts { rgb: false, xyz: false, labels: false };
+        for (parts, rgb, xyz, labels) in [
+            (DbParts { xyz: true, ..none }, false, true, false),
+            (DbParts { labels: true, ..none }, false, false, true),
+            (DbParts { rgb: true, ..none }, true, false, false),
+            (none, false, false, false),
+        ] {
+            let d = ds.load_db_parts(i, parts).unwrap();
+            assert_eq!(
+                (&d.name, &d.scan, &d.intrinsics, &d.camera_from_world),
+                (&all.name, &all.scan, &all.intrinsics, &all.camera_from_world)
+            );
+            assert_eq!(d.rgb.data.is_empty(), !rgb);
+            assert!(!rgb || d.rgb == all.rgb);
+            assert_eq!(d.xyz.data.is_empty(), !xyz);
+            assert!(!xyz || d.xyz.data.iter().zip(&all.xyz.data).all(|(a, b)| a.to_bits() == b.to_bits()));
+            assert_eq!(d.labels.as_ref(), if labels { all.labels.as_ref() } else { None });
+        }
+    }
+    for i in 0..ds.num_scans() {
+        let (points, whole) = (ds.load_scan_points(i).unwrap(), ds.load_scan(i).unwrap().xyz);
+        assert_eq!(points.shape(), whole.shape());
+        assert!(points.data.iter().zip(&whole.data).all(|(a, b)| a.to_bits() == b.to_bits()));
+    }
+}
+
+#[test]
 fn truncated_image_and_npy_are_named() {
     let (_d, root) = scratch();
     let png = root.join("queries/test_0000.full.png");

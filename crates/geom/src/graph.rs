@@ -29,6 +29,11 @@ pub struct ScanGraphConfig {
     pub keep_points_without_normal: bool,
     /// Scan points must lie in front of this camera depth.
     pub min_depth_m: f64,
+    /// The overlap test runs on at most this many pixels per database image (0 = full size): an
+    /// image over it is tested on blocks of `f × f` pixels, `f` the smallest integer that fits,
+    /// and its scans subsampled by the same `f` on their grids, so points per pixel, and so the
+    /// overlap ratio, stay about the same (see [`overlap_factor`], [`scan_overlap_counts_subsampled`]).
+    pub max_image_pixels: usize,
 }
 
 impl Default for ScanGraphConfig {
@@ -41,6 +46,7 @@ impl Default for ScanGraphConfig {
             max_backface_angle_deg: 90.0,
             keep_points_without_normal: true,
             min_depth_m: 0.0,
+            max_image_pixels: 49_152,
         }
     }
 }
@@ -67,6 +73,9 @@ impl ScanGraphConfig {
         }
         if !(self.min_depth_m.is_finite() && self.min_depth_m >= 0.0) {
             return bad("min_depth_m must be finite and non-negative");
+        }
+        if self.max_image_pixels != 0 && self.max_image_pixels < 64 {
+            return bad("max_image_pixels must be 0 (full size) or at least 64");
         }
         Ok(())
     }
@@ -106,6 +115,40 @@ impl OverlapCounts {
     /// The paper's overlap: consistent pixels over image pixels.
     pub fn ratio(&self) -> f64 {
         if self.image == 0 { 0.0 } else { self.consistent as f64 / self.image as f64 }
+    }
+}
+
+/// The factor the overlap test subsamples a `width × height` database image (and its scans'
+/// grids) by: the smallest `f ≥ 1` with `ceil(width / f) · ceil(height / f) ≤ max_pixels`
+/// (`max_pixels` 0: 1, full size).
+pub fn overlap_factor(width: usize, height: usize, max_pixels: usize) -> usize {
+    if max_pixels == 0 {
+        return 1;
+    }
+    let mut f = 1;
+    while width.div_ceil(f) * height.div_ceil(f) > max_pixels && f < width.max(height) {
+        f += 1;
+    }
+    f
+}
+
+/// The camera of a database image subsampled by `factor`: coarse pixel `(i, j)` stands for the
+/// `f × f` block of image pixels `f·i .. f·i + f − 1` (columns) by `f·j .. f·j + f − 1` (rows),
+/// cut at the image's edge; `fx' = fx / f`, `cx' = (cx − (f − 1) / 2) / f`, so a point projects into
+/// the coarse pixel whose block it projects into at full size (the overlap test's projection
+/// rounds to the nearest pixel centre).
+pub fn subsampled_intrinsics(intrinsics: &Intrinsics, factor: usize) -> Intrinsics {
+    if factor <= 1 {
+        return *intrinsics;
+    }
+    let (f, o) = (factor as f64, (factor as f64 - 1.0) / 2.0);
+    Intrinsics {
+        width: intrinsics.width.div_ceil(factor),
+        height: intrinsics.height.div_ceil(factor),
+        fx: intrinsics.fx / f,
+        fy: intrinsics.fy / f,
+        cx: (intrinsics.cx - o) / f,
+        cy: (intrinsics.cy - o) / f,
     }
 }
 
@@ -192,6 +235,22 @@ pub fn scan_overlap_counts(
     scan: &PreparedScan,
     cfg: &ScanGraphConfig,
 ) -> Result<OverlapCounts, GeomError> {
+    scan_overlap_counts_subsampled(db, scan, cfg, 1)
+}
+
+/// [`scan_overlap_counts`] on the database image subsampled by `factor` (see
+/// [`subsampled_intrinsics`]), for a `scan` the caller subsampled by the same factor on its grid
+/// (every `factor`-th cell of every `factor`-th row), so that points per pixel stay about those
+/// at full size. The counts are of coarse pixels: one has a reference depth if any pixel of its
+/// block has one, and its visible point is consistent if it agrees with the depth of any pixel
+/// of its block (the pixel it would fall in at full size is one of them). Factor 1 is the full
+/// size test.
+pub fn scan_overlap_counts_subsampled(
+    db: &DbView,
+    scan: &PreparedScan,
+    cfg: &ScanGraphConfig,
+    factor: usize,
+) -> Result<OverlapCounts, GeomError> {
     cfg.validate()?;
     let k = &db.intrinsics;
     k.validate()?;
@@ -206,6 +265,8 @@ pub fn scan_overlap_counts(
             got: format!("{}x{}x{}", db.depth.height, db.depth.width, db.depth.channels),
         });
     }
+    let f = factor.max(1);
+    let kc = subsampled_intrinsics(k, f);
     let opts = RasterOptions {
         min_depth_m: cfg.min_depth_m,
         max_depth_m: None,
@@ -213,16 +274,24 @@ pub fn scan_overlap_counts(
         keep_points_without_normal: cfg.keep_points_without_normal,
         projection: crate::render::Projection::F32,
     };
-    let zb = rasterize(&[scan], &db.camera_from_world, k, &opts)?;
-    let mut counts = OverlapCounts { consistent: 0, projected: 0, reference: 0, image: k.width * k.height };
-    for (i, &d_ref) in db.depth.data.iter().enumerate() {
-        let has_ref = d_ref.is_finite();
-        counts.reference += has_ref as usize;
-        let Some((_, _, d)) = zb.winner(i) else { continue };
-        counts.projected += 1;
-        let (d, d_ref) = (d as f64, d_ref as f64);
-        if has_ref && (d - d_ref).abs() < cfg.depth_tolerance_m + cfg.depth_tolerance_rel * d_ref {
-            counts.consistent += 1;
+    let zb = rasterize(&[scan], &db.camera_from_world, &kc, &opts)?;
+    let mut counts = OverlapCounts { consistent: 0, projected: 0, reference: 0, image: kc.width * kc.height };
+    let agrees = |d: f64, d_ref: f64| (d - d_ref).abs() < cfg.depth_tolerance_m + cfg.depth_tolerance_rel * d_ref;
+    for j in 0..kc.height {
+        let rows = f * j..(f * j + f).min(k.height);
+        for i in 0..kc.width {
+            let cols = f * i..(f * i + f).min(k.width);
+            let block =
+                rows.clone().flat_map(|y| db.depth.data[y * k.width + cols.start..y * k.width + cols.end].iter());
+            let winner = zb.winner(j * kc.width + i).map(|(_, _, d)| d as f64);
+            let (mut has_ref, mut consistent) = (false, false);
+            for &d_ref in block.filter(|d| d.is_finite()) {
+                has_ref = true;
+                consistent |= winner.is_some_and(|d| agrees(d, d_ref as f64));
+            }
+            counts.reference += has_ref as usize;
+            counts.projected += winner.is_some() as usize;
+            counts.consistent += consistent as usize;
         }
     }
     Ok(counts)
@@ -233,8 +302,9 @@ pub fn scan_overlap(db: &DbView, scan: &PreparedScan, cfg: &ScanGraphConfig) -> 
     Ok(scan_overlap_counts(db, scan, cfg)?.ratio())
 }
 
-/// Edges of the image-scan graph: for every database image, its `nearest_scans` closest scans
-/// whose overlap exceeds `min_overlap`; sorted by database index, then scan index. Database images
+/// Edges of the image-scan graph at full size (`max_image_pixels` is the caller's to apply, as
+/// the scan-graph stage does with [`overlap_factor`]): for every database image, its
+/// `nearest_scans` closest scans whose overlap exceeds `min_overlap`; sorted by database index, then scan index. Database images
 /// run in parallel; the result is the same on any number of threads.
 pub fn build_edges(dbs: &[DbView], scans: &[&PreparedScan], cfg: &ScanGraphConfig) -> Result<Vec<Edge>, GeomError> {
     cfg.validate()?;

@@ -9,8 +9,8 @@ pub mod render;
 pub mod synthetic;
 
 pub use graph::{
-    DbView, Edge, OverlapCounts, ScanGraphConfig, build_edges, db_depth_map, nearest_scans, scan_overlap,
-    scan_overlap_counts,
+    DbView, Edge, OverlapCounts, ScanGraphConfig, build_edges, db_depth_map, nearest_scans, overlap_factor,
+    scan_overlap, scan_overlap_counts, scan_overlap_counts_subsampled, subsampled_intrinsics,
 };
 pub use normals::{NormalsConfig, bake_image_normals, bake_scan_normals};
 pub use prepared::{Block, PreparedScan};

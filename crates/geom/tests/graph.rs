@@ -8,8 +8,8 @@ use nalgebra::Point3;
 use rp_core::{Grid, Intrinsics, Iso3};
 use rp_geom::synthetic::BoxRoom;
 use rp_geom::{
-    DbView, Edge, GeomError, ScanGraphConfig, build_edges, db_depth_map, nearest_scans, scan_overlap,
-    scan_overlap_counts,
+    DbView, Edge, GeomError, PreparedScan, ScanGraphConfig, build_edges, db_depth_map, nearest_scans, overlap_factor,
+    scan_overlap, scan_overlap_counts, scan_overlap_counts_subsampled, subsampled_intrinsics,
 };
 
 /// Fraction of a db image's covered pixels its own scan must explain.
@@ -88,6 +88,82 @@ fn a_neighbouring_scan_in_the_same_room_is_linked() {
     // Only the nearest scan considered: one edge.
     let one = ScanGraphConfig { nearest_scans: 1, ..cfg };
     assert_eq!(build_edges(&[view(&d)], &[&p0, &p1], &one).unwrap().len(), 1);
+}
+
+#[test]
+fn overlap_factor_is_the_smallest_that_fits() {
+    assert_eq!(overlap_factor(1024, 768, 49_152), 4); // 256 x 192
+    assert_eq!(overlap_factor(1024, 768, 49_151), 5);
+    assert_eq!(overlap_factor(160, 120, 49_152), 1);
+    assert_eq!(overlap_factor(1024, 768, 0), 1);
+    assert_eq!(overlap_factor(640, 480, 49_152), 3); // 214 x 160
+}
+
+#[test]
+fn a_point_projects_into_the_coarse_pixel_of_its_block() {
+    let k = Intrinsics { width: 101, height: 77, fx: 90.0, fy: 91.0, cx: 50.3, cy: 37.8 };
+    for f in [2usize, 3, 4] {
+        let kc = subsampled_intrinsics(&k, f);
+        assert_eq!((kc.width, kc.height), (101usize.div_ceil(f), 77usize.div_ceil(f)));
+        // a point landing anywhere in fine pixel (u, v) (centre ± 0.49) lands in coarse pixel
+        // (u / f, v / f) under the same nearest-centre rounding
+        for (u, v) in [(0usize, 0usize), (f - 1, f), (37, 22), (100, 76)] {
+            for (du, dv) in [(-0.49, -0.49), (0.0, 0.0), (0.49, 0.49)] {
+                let p = Point3::from(k.ray(u as f64 + du, v as f64 + dv));
+                let c = kc.project(&p).unwrap();
+                assert_eq!(
+                    ((c.x + 0.5).floor() as usize, (c.y + 0.5).floor() as usize),
+                    (u / f, v / f),
+                    "f {f} ({u}, {v})"
+                );
+            }
+        }
+    }
+    assert_eq!(subsampled_intrinsics(&k, 1), k);
+}
+
+/// The prepared scan of every `step`-th cell of every `step`-th row of `s`.
+fn prepare_subsampled(s: &RoomScan, step: usize) -> PreparedScan {
+    let labels = Grid::from_vec(s.xyz.width, s.xyz.height, 1, s.labels.clone()).unwrap().subsampled(step, 0);
+    PreparedScan::new(
+        &s.xyz.subsampled(step, 0),
+        &s.rgb.subsampled(step, 0),
+        &s.normals.subsampled(step, 0),
+        Some(&labels.data),
+        &s.world_from_scan,
+        &base(),
+    )
+    .unwrap()
+}
+
+#[test]
+fn subsampled_overlap_is_close_to_the_full_size_one() {
+    // A database image with about as many pixels as scan points in its view (as InLoc's 1024 x 768
+    // cut-outs of 2048 x 4096 panoramas) and a depth at every pixel (as a cut-out's XYZcut),
+    // tested at full size and on 4 x 4 blocks against the scans subsampled by 4.
+    let room = BoxRoom::default();
+    let s0 = room_scan(&room, 600, 1200, 0.0, 1);
+    let s1 = room_scan(&BoxRoom { scanner: [4.0, 2.5, 1.2], ..room.clone() }, 600, 1200, 1.0, 1);
+    let k = Intrinsics::from_hfov(320, 240, 60f64.to_radians());
+    let cfg = ScanGraphConfig::default();
+    for target in [[6.0, 1.0, 1.0], [0.0, 4.0, 2.0], [3.0, 0.0, 0.5]] {
+        let pose = look(s0.room.scanner, target);
+        let depth = (0..k.width * k.height)
+            .map(|i| analytic_depth(&room, &pose, &k, (i % k.width) as f64, (i / k.width) as f64).0 as f32);
+        let depth = Grid::from_vec(k.width, k.height, 1, depth.collect()).unwrap();
+        let f = overlap_factor(k.width, k.height, 5_000);
+        assert_eq!(f, 4);
+        let view = DbView { intrinsics: k, camera_from_world: pose, depth: &depth };
+        for s in [&s0, &s1] {
+            let a = scan_overlap(&view, &prepare(s), &cfg).unwrap();
+            let b = scan_overlap_counts_subsampled(&view, &prepare_subsampled(s, f), &cfg, f).unwrap().ratio();
+            let one = scan_overlap_counts_subsampled(&view, &prepare(s), &cfg, 1).unwrap().ratio();
+            assert_eq!(a, one);
+            assert!(a > 0.1, "{target:?}: {a}");
+            // measured: within 0.002 on all six
+            assert!((a - b).abs() < 0.01, "{target:?}: full {a}, subsampled {b}");
+        }
+    }
 }
 
 #[test]

@@ -16,7 +16,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 
 use anyhow::Context;
 use rp_core::Grid;
-use rp_core::dataset::{DbImage, Scan};
+use rp_core::dataset::{DbImage, DbParts, Scan};
 use rp_runner::ItemCtx;
 use serde::{Deserialize, Serialize};
 
@@ -139,37 +139,45 @@ pub fn scan_arrays(
 }
 
 /// A scan's points.
-pub fn scan_points(cfg: &rp_config::DatasetConfig, ictx: &ItemCtx<'_>, name: &str) -> anyhow::Result<Grid<f32>> {
+pub fn scan_points(cfg: &rp_config::DatasetConfig, ictx: &ItemCtx<'_>, name: &str) -> anyhow::Result<Arc<Grid<f32>>> {
     let key = scan_key(name);
     let Some(r) = source_ref(ictx, &key)? else {
-        return load_grid(ictx, stage::IMPORT, &key, "xyz");
+        return Ok(Arc::new(load_grid(ictx, stage::IMPORT, &key, "xyz")?));
     };
     let (src, i) = verified(cfg, &r, "scan", |src, name| src.scan_content(name))?;
-    Ok(src.load_scan(i)?.xyz)
+    src.load_scan_points(i)
 }
 
 /// What the stages read of a database image.
 pub struct DbArrays {
+    /// Empty (0 × 0) unless asked for.
     pub xyz: Grid<f32>,
     pub labels: Option<Grid<u16>>,
 }
 
-/// A database image's points (scan frame) and labels (if it has them).
+/// A database image's points (scan frame) if `with_xyz`, and its labels if `with_labels` (and it
+/// has them).
 pub fn db_arrays(
     cfg: &rp_config::DatasetConfig,
     ictx: &ItemCtx<'_>,
     name: &str,
-    has_labels: bool,
+    with_xyz: bool,
+    with_labels: bool,
 ) -> anyhow::Result<DbArrays> {
     let key = db_key(name);
     let Some(r) = source_ref(ictx, &key)? else {
-        let xyz = load_grid(ictx, stage::IMPORT, &key, "xyz")?;
-        let labels = has_labels.then(|| load_grid(ictx, stage::IMPORT, &key, "labels")).transpose()?;
+        let xyz = if with_xyz { load_grid(ictx, stage::IMPORT, &key, "xyz")? } else { empty() };
+        let labels = with_labels.then(|| load_grid(ictx, stage::IMPORT, &key, "labels")).transpose()?;
         return Ok(DbArrays { xyz, labels });
     };
     let (src, i) = verified(cfg, &r, "database image", |src, name| src.db_content(name))?;
-    let DbImage { xyz, labels, .. } = src.load_db_image(i)?;
+    let parts = DbParts { rgb: false, xyz: with_xyz, labels: with_labels };
+    let DbImage { xyz, labels, .. } = src.load_db_parts(i, parts)?;
     Ok(DbArrays { xyz, labels })
+}
+
+fn empty<T>() -> Grid<T> {
+    Grid { width: 0, height: 0, channels: 3, data: Vec::new() }
 }
 
 /// A database image's colours (`H × W × 3`).
@@ -179,7 +187,7 @@ pub fn db_rgb(cfg: &rp_config::DatasetConfig, ictx: &ItemCtx<'_>, name: &str) ->
         return load_grid(ictx, stage::IMPORT, &key, "rgb");
     };
     let (src, i) = verified(cfg, &r, "database image", |src, name| src.db_content(name))?;
-    Ok(src.load_db_image(i)?.rgb)
+    Ok(src.load_db_parts(i, DbParts { rgb: true, xyz: false, labels: false })?.rgb)
 }
 
 /// The absolute form of a dataset folder (what a [`SourceRef`] records).

@@ -71,8 +71,14 @@ pub fn normals(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
                 Ok(Outcome::Done(Output::new().grid("normals", &encode_normals_oct(&n))))
             }
             NormalsItem::Db { camera_from_scan } => {
-                let xyz =
-                    crate::bulk::db_arrays(&ctx.cfg.dataset, ictx, key.strip_prefix("db/").unwrap_or(key), false)?.xyz;
+                let xyz = crate::bulk::db_arrays(
+                    &ctx.cfg.dataset,
+                    ictx,
+                    key.strip_prefix("db/").unwrap_or(key),
+                    true,
+                    false,
+                )?
+                .xyz;
                 let n = rp_geom::bake_image_normals(&xyz, camera_from_scan, cfg)?;
                 Ok(Outcome::Done(Output::new().grid("normals", &encode_normals_oct(&n))))
             }
@@ -119,13 +125,15 @@ pub fn scangraph(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
         let name = ictx.key.strip_prefix("db/").unwrap_or(ictx.key);
         let d = &cat.dbs[name];
         let own = &cat.scans[&d.row.scan];
-        let xyz = crate::bulk::db_arrays(&ctx.cfg.dataset, ictx, name, false)?.xyz;
+        let xyz = crate::bulk::db_arrays(&ctx.cfg.dataset, ictx, name, true, false)?.xyz;
         let depth = rp_geom::db_depth_map(&xyz, &(d.camera_from_world * own.world_from_scan))?;
+        // Large images are tested subsampled, their scans by the same factor (`max_image_pixels`).
+        let f = rp_geom::overlap_factor(d.intrinsics.width, d.intrinsics.height, cfg.max_image_pixels);
         let view = DbView { intrinsics: d.intrinsics, camera_from_world: d.camera_from_world, depth: &depth };
         let mut rows = Vec::with_capacity(near.len());
         for s in near {
-            let prepared = cache.get(ictx, &cat, s, false, &prep_cfg)?;
-            let overlap = rp_geom::scan_overlap(&view, &prepared, cfg)?;
+            let prepared = cache.get_subsampled(ictx, &cat, s, f, false, &prep_cfg)?;
+            let overlap = rp_geom::scan_overlap_counts_subsampled(&view, &prepared, cfg, f)?.ratio();
             rows.push(EdgeRow {
                 db_image: name.to_string(),
                 scan: s.clone(),

@@ -3,9 +3,11 @@
 //! anything is written, so a damaged dataset imports nothing.
 
 use std::path::Path;
+use std::sync::Arc;
 
 use anyhow::Context;
-use rp_core::dataset::{Candidate, DbImage, Query, Scan};
+use rp_core::Grid;
+use rp_core::dataset::{Candidate, DbImage, DbParts, Query, Scan};
 use rp_runner::{Outcome, Output, WorkItem};
 use rp_store::records::{CandidateRow, DbImageRow, QueryRow, ScanRow};
 
@@ -25,7 +27,16 @@ pub trait Source: Send + Sync {
     fn db_images(&self) -> anyhow::Result<Vec<(String, Vec<u8>)>>;
     fn queries(&self) -> anyhow::Result<Vec<(String, Vec<u8>)>>;
     fn load_scan(&self, i: usize) -> anyhow::Result<Scan>;
+    /// A scan's points alone (the default loads the whole scan).
+    fn load_scan_points(&self, i: usize) -> anyhow::Result<Arc<Grid<f32>>> {
+        Ok(Arc::new(self.load_scan(i)?.xyz))
+    }
     fn load_db_image(&self, i: usize) -> anyhow::Result<DbImage>;
+    /// A database image with only the arrays `parts` asks for (the default loads them all).
+    fn load_db_parts(&self, i: usize, parts: DbParts) -> anyhow::Result<DbImage> {
+        let _ = parts;
+        self.load_db_image(i)
+    }
     fn load_query(&self, i: usize) -> anyhow::Result<Query>;
     /// All candidates, grouped by query, in rank order within a query.
     fn candidates(&self) -> Vec<Candidate>;
@@ -46,11 +57,30 @@ pub trait Source: Send + Sync {
     }
 }
 
+/// blake3 of a file's bytes. A process hashes each file once while its size and modification time
+/// stay the same: a cut-out resampled from its scan counts the scan's points file as its content,
+/// so without this every cut-out of a scan would hash the scan's file again (at InLoc size 36
+/// cut-outs × 16 MB per scan, in every stage that reads them).
 fn hash_file(path: &Path) -> anyhow::Result<[u8; 32]> {
-    let mut h = blake3::Hasher::new();
+    type Seen = std::sync::Mutex<std::collections::HashMap<std::path::PathBuf, (u64, std::time::SystemTime, [u8; 32])>>;
+    static SEEN: std::sync::OnceLock<Seen> = std::sync::OnceLock::new();
+    let seen = SEEN.get_or_init(Default::default);
     let mut f = std::fs::File::open(path).with_context(|| format!("{}", path.display()))?;
+    let meta = f.metadata().with_context(|| format!("{}", path.display()))?;
+    let stamp = meta.modified().ok().map(|m| (meta.len(), m));
+    if let Some((len, modified)) = stamp
+        && let Some(&(l, m, h)) = seen.lock().unwrap().get(path)
+        && (l, m) == (len, modified)
+    {
+        return Ok(h);
+    }
+    let mut h = blake3::Hasher::new();
     std::io::copy(&mut f, &mut h).with_context(|| format!("{}", path.display()))?;
-    Ok(*h.finalize().as_bytes())
+    let hash = *h.finalize().as_bytes();
+    if let Some((len, modified)) = stamp {
+        seen.lock().unwrap().insert(path.to_path_buf(), (len, modified, hash));
+    }
+    Ok(hash)
 }
 
 /// [`hash_files`] for files named relative to a dataset root.
@@ -114,6 +144,12 @@ impl Source for rp_dataset::NativeDataset {
     }
     fn load_db_image(&self, i: usize) -> anyhow::Result<DbImage> {
         Ok(rp_dataset::NativeDataset::load_db_image(self, i)?)
+    }
+    fn load_scan_points(&self, i: usize) -> anyhow::Result<Arc<Grid<f32>>> {
+        Ok(rp_dataset::NativeDataset::load_scan_points(self, i)?)
+    }
+    fn load_db_parts(&self, i: usize, parts: DbParts) -> anyhow::Result<DbImage> {
+        Ok(rp_dataset::NativeDataset::load_db_parts(self, i, parts)?)
     }
     fn load_query(&self, i: usize) -> anyhow::Result<Query> {
         Ok(rp_dataset::NativeDataset::load_query(self, i)?)
@@ -324,7 +360,10 @@ pub fn run_validated(ctx: &Ctx<'_>, source: &dyn Source) -> anyhow::Result<rp_ru
                 })
             }
             Entity::Db(i, reference) => {
-                let d = source.load_db_image(*i)?;
+                // One copy: the row needs the metadata and whether there are labels, no arrays.
+                let parts =
+                    if reference.is_some() { DbParts { rgb: false, xyz: false, labels: true } } else { DbParts::ALL };
+                let d = source.load_db_parts(*i, parts)?;
                 let p = pose_cols(&d.camera_from_world);
                 let k = d.intrinsics;
                 let out = match reference {

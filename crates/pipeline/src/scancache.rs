@@ -97,6 +97,22 @@ impl ScanCache {
         with_labels: bool,
         cfg: &RenderConfig,
     ) -> anyhow::Result<Arc<PreparedScan>> {
+        self.get_subsampled(ctx, cat, name, 1, with_labels, cfg)
+    }
+
+    /// [`Self::get`] of the scan subsampled on its grid: every `step`-th cell of every `step`-th
+    /// row (`step` 1: the whole scan). Each step is a cache entry of its own.
+    pub fn get_subsampled(
+        &self,
+        ctx: &ItemCtx<'_>,
+        cat: &Catalog,
+        scan: &str,
+        step: usize,
+        with_labels: bool,
+        cfg: &RenderConfig,
+    ) -> anyhow::Result<Arc<PreparedScan>> {
+        let entry = if step <= 1 { scan.to_string() } else { format!("{scan}@{step}") };
+        let name = entry.as_str();
         let slot = {
             let mut st = self.state.lock().unwrap();
             st.tick += 1;
@@ -111,7 +127,7 @@ impl ScanCache {
             self.state.lock().unwrap().stats.hits += 1;
             return Ok(s.clone());
         }
-        let prepared = Arc::new(prepare(&self.dataset, ctx, cat, name, with_labels, cfg)?);
+        let prepared = Arc::new(prepare(&self.dataset, ctx, cat, scan, step.max(1), with_labels, cfg)?);
         *guard = Some(prepared.clone());
         drop(guard);
         self.admit(name, prepared.heap_bytes());
@@ -150,15 +166,22 @@ fn prepare(
     ctx: &ItemCtx<'_>,
     cat: &Catalog,
     name: &str,
+    step: usize,
     with_labels: bool,
     cfg: &RenderConfig,
 ) -> anyhow::Result<PreparedScan> {
     let info = cat.scans.get(name).with_context(|| format!("unknown scan {name}"))?;
     let key = scan_key(name);
-    let (xyz, rgb) = crate::bulk::scan_arrays(dataset, ctx, name)?;
-    let normals = load_normals(ctx, stage::NORMALS, &key)?;
-    let labels: Option<Grid<u16>> =
+    let (mut xyz, mut rgb) = crate::bulk::scan_arrays(dataset, ctx, name)?;
+    let mut normals = load_normals(ctx, stage::NORMALS, &key)?;
+    let mut labels: Option<Grid<u16>> =
         if with_labels { Some(load_grid(ctx, stage::SEMANTICS, &key, "labels")?) } else { None };
+    if step > 1 {
+        xyz = xyz.subsampled(step, 0);
+        rgb = rgb.subsampled(step, 0);
+        normals = normals.subsampled(step, 0);
+        labels = labels.map(|l| l.subsampled(step, 0));
+    }
     PreparedScan::new(&xyz, &rgb, &normals, labels.as_ref().map(|l| l.data.as_slice()), &info.world_from_scan, cfg)
         .with_context(|| format!("scan {name}"))
 }

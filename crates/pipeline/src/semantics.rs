@@ -120,11 +120,11 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
                 let mut grids = Vec::with_capacity(dbs.len());
                 for (d, from) in dbs {
                     let (labels, dxyz) = if *from == stage::IMPORT {
-                        let a = crate::bulk::db_arrays(&ctx.cfg.dataset, ictx, d, true)?;
+                        let a = crate::bulk::db_arrays(&ctx.cfg.dataset, ictx, d, true, true)?;
                         (a.labels.with_context(|| format!("database image {d} has no labels"))?, a.xyz)
                     } else {
                         let labels: Grid<u16> = load_grid(ictx, from, &db_key(d), "labels")?;
-                        (labels, crate::bulk::db_arrays(&ctx.cfg.dataset, ictx, d, false)?.xyz)
+                        (labels, crate::bulk::db_arrays(&ctx.cfg.dataset, ictx, d, true, false)?.xyz)
                     };
                     if let Err(e) = rp_semantics::validate_labels(&labels) {
                         return bad(e);
@@ -149,7 +149,7 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
 /// [`crate::bulk`], which may read them from the dataset).
 fn db_labels(ctx: &Ctx<'_>, ictx: &rp_runner::ItemCtx<'_>, from: &str, name: &str) -> anyhow::Result<Grid<u16>> {
     if from == stage::IMPORT {
-        let a = crate::bulk::db_arrays(&ctx.cfg.dataset, ictx, name, true)?;
+        let a = crate::bulk::db_arrays(&ctx.cfg.dataset, ictx, name, false, true)?;
         return a.labels.with_context(|| format!("database image {name} has no labels"));
     }
     load_grid(ictx, from, &db_key(name), "labels")
