@@ -241,10 +241,10 @@ pub fn scan_overlap_counts(
 /// [`scan_overlap_counts`] on the database image subsampled by `factor` (see
 /// [`subsampled_intrinsics`]), for a `scan` the caller subsampled by the same factor on its grid
 /// (every `factor`-th cell of every `factor`-th row), so that points per pixel stay about those
-/// at full size. The counts are of coarse pixels: one has a reference depth if any pixel of its
-/// block has one, and its visible point is consistent if it agrees with the depth of any pixel
-/// of its block (the pixel it would fall in at full size is one of them). Factor 1 is the full
-/// size test.
+/// at full size. The counts are of coarse pixels (blocks): one has a reference depth if any pixel
+/// of its block has one, and its visible point (the nearest of the block's) is consistent if it
+/// agrees with the depth of the image pixel it falls in at full size. Factor 1 is the full-size
+/// test.
 pub fn scan_overlap_counts_subsampled(
     db: &DbView,
     scan: &PreparedScan,
@@ -277,21 +277,30 @@ pub fn scan_overlap_counts_subsampled(
     let zb = rasterize(&[scan], &db.camera_from_world, &kc, &opts)?;
     let mut counts = OverlapCounts { consistent: 0, projected: 0, reference: 0, image: kc.width * kc.height };
     let agrees = |d: f64, d_ref: f64| (d - d_ref).abs() < cfg.depth_tolerance_m + cfg.depth_tolerance_rel * d_ref;
+    let m = db.camera_from_world.to_homogeneous();
+    // The image pixel a visible point falls in at full size (nearest centre, kept in its block).
+    let fine_pixel = |idx: usize, cols: &std::ops::Range<usize>, rows: &std::ops::Range<usize>| {
+        let p = scan.point_world(idx).map(f64::from);
+        let c: [f64; 3] = std::array::from_fn(|r| m[(r, 0)] * p[0] + m[(r, 1)] * p[1] + m[(r, 2)] * p[2] + m[(r, 3)]);
+        let u = (k.fx * c[0] / c[2] + k.cx + 0.5).floor().clamp(cols.start as f64, (cols.end - 1) as f64);
+        let v = (k.fy * c[1] / c[2] + k.cy + 0.5).floor().clamp(rows.start as f64, (rows.end - 1) as f64);
+        v as usize * k.width + u as usize
+    };
     for j in 0..kc.height {
         let rows = f * j..(f * j + f).min(k.height);
         for i in 0..kc.width {
             let cols = f * i..(f * i + f).min(k.width);
-            let block =
-                rows.clone().flat_map(|y| db.depth.data[y * k.width + cols.start..y * k.width + cols.end].iter());
-            let winner = zb.winner(j * kc.width + i).map(|(_, _, d)| d as f64);
-            let (mut has_ref, mut consistent) = (false, false);
-            for &d_ref in block.filter(|d| d.is_finite()) {
-                has_ref = true;
-                consistent |= winner.is_some_and(|d| agrees(d, d_ref as f64));
-            }
+            let has_ref = rows
+                .clone()
+                .any(|y| db.depth.data[y * k.width + cols.start..y * k.width + cols.end].iter().any(|d| d.is_finite()));
             counts.reference += has_ref as usize;
-            counts.projected += winner.is_some() as usize;
-            counts.consistent += consistent as usize;
+            let Some((_, idx, d)) = zb.winner(j * kc.width + i) else { continue };
+            counts.projected += 1;
+            let at = if f == 1 { j * k.width + i } else { fine_pixel(idx, &cols, &rows) };
+            let d_ref = db.depth.data[at];
+            if d_ref.is_finite() && agrees(d as f64, d_ref as f64) {
+                counts.consistent += 1;
+            }
         }
     }
     Ok(counts)

@@ -16,7 +16,8 @@ use crate::{Ctx, check_upstream, stage, stage_spec};
 
 /// 2: normals stored octahedral (`u16 × 2`, [`crate::codec::encode_normals_oct`]).
 pub const NORMALS_CODE_VERSION: u32 = 2;
-pub const SCANGRAPH_CODE_VERSION: u32 = 1;
+/// 2: images over `[scangraph] max_image_pixels` tested on pixel blocks against subsampled scans.
+pub const SCANGRAPH_CODE_VERSION: u32 = 2;
 pub const RENDER_CODE_VERSION: u32 = 3;
 
 /// Render modes as stored: artifact prefixes and the `mode` column.
