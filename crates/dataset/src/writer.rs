@@ -117,6 +117,13 @@ impl NativeWriter {
     }
 
     fn write_db(&mut self, img: &DbImage) -> Result<()> {
+        let entry = self.db_files(img)?;
+        self.db_images.push(entry);
+        Ok(())
+    }
+
+    /// Writes a database image's files and returns its manifest entry.
+    fn db_files(&self, img: &DbImage) -> Result<DbImageEntry> {
         let rgb = format!("db/{}.png", img.name);
         let xyz = match self.cutout_xyz {
             CutoutXyzStorage::FromScan => {
@@ -138,7 +145,7 @@ impl NativeWriter {
             }
             None => None,
         };
-        self.db_images.push(DbImageEntry {
+        Ok(DbImageEntry {
             name: img.name.clone(),
             scan: img.scan.clone(),
             intrinsics: img.intrinsics,
@@ -146,11 +153,17 @@ impl NativeWriter {
             rgb,
             xyz,
             labels,
-        });
-        Ok(())
+        })
     }
 
     fn write_query(&mut self, q: &Query, photo: Option<&QueryPhoto>) -> Result<()> {
+        let entry = self.query_files(q, photo)?;
+        self.queries.push(entry);
+        Ok(())
+    }
+
+    /// Writes a query's files and returns its manifest entry.
+    fn query_files(&self, q: &Query, photo: Option<&QueryPhoto>) -> Result<QueryEntry> {
         let (rgb, rgb_scale) = match photo {
             Some(p) => {
                 let (w, h) = rp_synth::imresize::imresize_size(p.rgb.width, p.rgb.height, p.scale);
@@ -195,7 +208,7 @@ impl NativeWriter {
             }
             None => None,
         };
-        self.queries.push(QueryEntry {
+        Ok(QueryEntry {
             name: q.name.clone(),
             split: q.split.as_str().to_string(),
             intrinsics: q.intrinsics,
@@ -204,8 +217,7 @@ impl NativeWriter {
             rgb_scale,
             labels,
             normals,
-        });
-        Ok(())
+        })
     }
 
     /// Writes `dataset.json` and `candidates.txt`.
@@ -300,6 +312,27 @@ impl DatasetSink for NativeWriter {
     }
     fn candidates(&mut self, _query: &str, candidates: Vec<Candidate>) -> std::result::Result<(), SinkError> {
         self.candidates.extend(candidates);
+        Ok(())
+    }
+    /// Encodes the images' files in parallel (the same bytes as one at a time), records them in
+    /// order; the first failure in order is the error.
+    fn db_images(&mut self, images: Vec<DbImage>) -> std::result::Result<(), SinkError> {
+        use rayon::prelude::*;
+        let entries: Vec<Result<DbImageEntry>> = images.par_iter().map(|img| self.db_files(img)).collect();
+        for e in entries {
+            self.db_images.push(e?);
+        }
+        Ok(())
+    }
+    /// [`Self::db_images`] for queries.
+    fn queries(&mut self, queries: Vec<rp_synth::QueryBundle>) -> std::result::Result<(), SinkError> {
+        use rayon::prelude::*;
+        let entries: Vec<Result<QueryEntry>> =
+            queries.par_iter().map(|(q, photo, _)| self.query_files(q, photo.as_ref())).collect();
+        for (e, (_, _, cands)) in entries.into_iter().zip(queries) {
+            self.queries.push(e?);
+            self.candidates.extend(cands);
+        }
         Ok(())
     }
     fn finish(&mut self) -> std::result::Result<(), SinkError> {

@@ -16,8 +16,8 @@ pub mod storage;
 
 pub use config::{ConfigError, SynthConfig};
 pub use sink::{
-    CandidateKind, Dataset, DatasetSink, MemorySink, ObjectTruth, QueryPhoto, QueryTruth, ScanTruth, SinkError,
-    Summary, SurfaceTruth, Truth,
+    CandidateKind, Dataset, DatasetSink, MemorySink, ObjectTruth, QueryBundle, QueryPhoto, QueryTruth, ScanTruth,
+    SinkError, Summary, SurfaceTruth, Truth,
 };
 
 use building::{Building, ObjectState};
@@ -117,8 +117,10 @@ fn scan_of(building: &Building, index: usize, pano: capture::Panorama) -> Scan {
 /// What the producer hands to the sink, in the sink's call order.
 enum Entity {
     Scan(Scan),
-    Db(DbImage),
-    Query(Query, Option<QueryPhoto>, Vec<rp_core::dataset::Candidate>),
+    /// The scan's cut-outs, in order.
+    Dbs(Vec<DbImage>),
+    /// A batch of queries, in order.
+    Queries(Vec<sink::QueryBundle>),
 }
 
 /// Queries generated at once (bounds memory on large presets; the order stays the plan's).
@@ -132,21 +134,16 @@ fn run(cfg: &SynthConfig, sink: &mut (dyn DatasetSink + Send)) -> Result<(Summar
     let building = building::build(cfg);
     let floor_names: Vec<String> = building.floors.iter().map(|f| f.name.clone()).collect();
     sink.begin(&floor_names).map_err(SynthError::Sink)?;
-    let (tx, rx) = std::sync::mpsc::sync_channel::<Entity>(8);
+    // Entities are whole batches (a scan's cut-outs, a batch of queries): two in flight bound
+    // the memory while the sink encodes one batch and the producer computes the next.
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Entity>(2);
     let (produced, consumed) = std::thread::scope(|scope| {
         let consumer = scope.spawn(|| -> Result<(), SinkError> {
             for entity in rx {
                 match entity {
                     Entity::Scan(scan) => sink.scan(scan)?,
-                    Entity::Db(img) => sink.db_image(img)?,
-                    Entity::Query(q, photo, cands) => {
-                        let name = q.name.clone();
-                        match photo {
-                            Some(p) => sink.query_with_photo(q, p)?,
-                            None => sink.query(q)?,
-                        }
-                        sink.candidates(&name, cands)?;
-                    }
+                    Entity::Dbs(images) => sink.db_images(images)?,
+                    Entity::Queries(queries) => sink.queries(queries)?,
                 }
             }
             Ok(()) // returning early drops the receiver, which stops the producer at its next send
@@ -211,12 +208,14 @@ fn produce(
         if tx.send(Entity::Scan(scan)).is_err() {
             return Ok(None);
         }
+        let mut batch = Vec::with_capacity(images.len());
         for (img, meta) in images {
             dbs.push(meta);
             summary.db_images += 1;
-            if tx.send(Entity::Db(img)).is_err() {
-                return Ok(None);
-            }
+            batch.push(img);
+        }
+        if tx.send(Entity::Dbs(batch)).is_err() {
+            return Ok(None);
         }
     }
     // queries: train on the first floor, test on the others
@@ -233,14 +232,16 @@ fn produce(
                 make_query(cfg, building, &dbs, &name, split, floor)
             })
             .collect();
+        let mut bundles = Vec::with_capacity(made.len());
         for m in made {
             let (query, photo, qt, cands) = m?;
             summary.queries += 1;
             summary.candidates += cands.len();
             truth.queries.push(qt);
-            if tx.send(Entity::Query(query, photo, cands)).is_err() {
-                return Ok(None);
-            }
+            bundles.push((query, photo, cands));
+        }
+        if tx.send(Entity::Queries(bundles)).is_err() {
+            return Ok(None);
         }
     }
     Ok(Some((summary, truth)))

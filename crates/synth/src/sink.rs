@@ -36,7 +36,29 @@ pub trait DatasetSink {
     }
     fn candidates(&mut self, query: &str, candidates: Vec<Candidate>) -> Result<(), SinkError>;
     fn finish(&mut self) -> Result<(), SinkError>;
+    /// A scan's database images, in order (as many `db_image` calls, the default): a sink may
+    /// encode them at once.
+    fn db_images(&mut self, images: Vec<DbImage>) -> Result<(), SinkError> {
+        images.into_iter().try_for_each(|i| self.db_image(i))
+    }
+    /// Consecutive queries, each with its photo if it has one and its candidates, in order (as
+    /// many `query`/`query_with_photo` + `candidates` calls, the default).
+    fn queries(&mut self, queries: Vec<QueryBundle>) -> Result<(), SinkError> {
+        for (q, photo, cands) in queries {
+            let name = q.name.clone();
+            match photo {
+                Some(p) => self.query_with_photo(q, p)?,
+                None => self.query(q)?,
+            }
+            self.candidates(&name, cands)?;
+        }
+        Ok(())
+    }
 }
+
+/// A query as the generator hands it to a sink: the query, its full-resolution photo if it has
+/// one, its candidates in rank order.
+pub type QueryBundle = (Query, Option<QueryPhoto>, Vec<Candidate>);
 
 /// A whole dataset in memory.
 #[derive(Clone, Debug, Default, PartialEq)]
