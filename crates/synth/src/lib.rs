@@ -116,7 +116,7 @@ fn scan_of(building: &Building, index: usize, pano: capture::Panorama) -> Scan {
 
 /// What the producer hands to the sink, in the sink's call order.
 enum Entity {
-    Scan(Scan),
+    Scan(Box<Scan>),
     /// The scan's cut-outs, in order.
     Dbs(Vec<DbImage>),
     /// A batch of queries, in order.
@@ -141,7 +141,7 @@ fn run(cfg: &SynthConfig, sink: &mut (dyn DatasetSink + Send)) -> Result<(Summar
         let consumer = scope.spawn(|| -> Result<(), SinkError> {
             for entity in rx {
                 match entity {
-                    Entity::Scan(scan) => sink.scan(scan)?,
+                    Entity::Scan(scan) => sink.scan(*scan)?,
                     Entity::Dbs(images) => sink.db_images(images)?,
                     Entity::Queries(queries) => sink.queries(queries)?,
                 }
@@ -205,7 +205,7 @@ fn produce(
             views.par_iter().map(|&(pi, yi)| cutout(cfg, building, si, pi, yi, &k, &pano)).collect();
         let scan = scan_of(building, si, pano);
         summary.valid_scan_points += scan.valid_points() as u64;
-        if tx.send(Entity::Scan(scan)).is_err() {
+        if tx.send(Entity::Scan(Box::new(scan))).is_err() {
             return Ok(None);
         }
         let mut batch = Vec::with_capacity(images.len());
