@@ -77,16 +77,14 @@ impl<T: Copy> Grid<T> {
         self.data[(y * self.width + x) * self.channels + c]
     }
 
-    /// Every `step`-th pixel of every `step`-th row, starting at `(offset, offset)`: a
-    /// `ceil((width − offset) / step) × ceil((height − offset) / step)` grid (`step` 1 and offset 0
-    /// is a copy). Panics if `step` is 0 or `offset ≥ step`.
-    pub fn subsampled(&self, step: usize, offset: usize) -> Grid<T> {
-        assert!(step > 0 && offset < step, "subsampled: step {step}, offset {offset}");
-        let (w, h) =
-            (self.width.saturating_sub(offset).div_ceil(step), self.height.saturating_sub(offset).div_ceil(step));
+    /// Every `step`-th pixel of every `step`-th row, from `(0, 0)`: a `ceil(width / step) ×
+    /// ceil(height / step)` grid (`step` 1 is a copy). Panics if `step` is 0.
+    pub fn subsampled(&self, step: usize) -> Grid<T> {
+        assert!(step > 0, "subsampled: step 0");
+        let (w, h) = (self.width.div_ceil(step), self.height.div_ceil(step));
         let mut data = Vec::with_capacity(w * h * self.channels);
-        for y in (offset..self.height).step_by(step) {
-            for x in (offset..self.width).step_by(step) {
+        for y in (0..self.height).step_by(step) {
+            for x in (0..self.width).step_by(step) {
                 data.extend_from_slice(self.pixel(x, y));
             }
         }
@@ -101,13 +99,11 @@ mod tests {
     #[test]
     fn subsampled_keeps_every_step_th_pixel() {
         let g = Grid::from_vec(5, 3, 1, (0..15).collect::<Vec<i32>>()).unwrap();
-        let s = g.subsampled(2, 0);
-        assert_eq!((s.width, s.height, s.data.clone()), (3, 2, vec![0, 2, 4, 10, 12, 14]));
-        let s = g.subsampled(2, 1);
-        assert_eq!((s.width, s.height, s.data), (2, 1, vec![6, 8]));
-        assert_eq!(g.subsampled(1, 0), g);
+        let s = g.subsampled(2);
+        assert_eq!((s.width, s.height, s.data), (3, 2, vec![0, 2, 4, 10, 12, 14]));
+        assert_eq!(g.subsampled(1), g);
         let rgb = Grid::from_vec(2, 2, 3, (0..12).collect::<Vec<i32>>()).unwrap();
-        assert_eq!(rgb.subsampled(2, 0).data, vec![0, 1, 2]);
+        assert_eq!(rgb.subsampled(2).data, vec![0, 1, 2]);
     }
 
     #[test]

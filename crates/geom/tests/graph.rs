@@ -124,11 +124,11 @@ fn a_point_projects_into_the_coarse_pixel_of_its_block() {
 
 /// The prepared scan of every `step`-th cell of every `step`-th row of `s`.
 fn prepare_subsampled(s: &RoomScan, step: usize) -> PreparedScan {
-    let labels = Grid::from_vec(s.xyz.width, s.xyz.height, 1, s.labels.clone()).unwrap().subsampled(step, 0);
+    let labels = Grid::from_vec(s.xyz.width, s.xyz.height, 1, s.labels.clone()).unwrap().subsampled(step);
     PreparedScan::new(
-        &s.xyz.subsampled(step, 0),
-        &s.rgb.subsampled(step, 0),
-        &s.normals.subsampled(step, 0),
+        &s.xyz.subsampled(step),
+        &s.rgb.subsampled(step),
+        &s.normals.subsampled(step),
         Some(&labels.data),
         &s.world_from_scan,
         &base(),

@@ -177,10 +177,10 @@ fn prepare(
     let mut labels: Option<Grid<u16>> =
         if with_labels { Some(load_grid(ctx, stage::SEMANTICS, &key, "labels")?) } else { None };
     if step > 1 {
-        xyz = xyz.subsampled(step, 0);
-        rgb = rgb.subsampled(step, 0);
-        normals = normals.subsampled(step, 0);
-        labels = labels.map(|l| l.subsampled(step, 0));
+        xyz = xyz.subsampled(step);
+        rgb = rgb.subsampled(step);
+        normals = normals.subsampled(step);
+        labels = labels.map(|l| l.subsampled(step));
     }
     PreparedScan::new(&xyz, &rgb, &normals, labels.as_ref().map(|l| l.data.as_slice()), &info.world_from_scan, cfg)
         .with_context(|| format!("scan {name}"))
