@@ -464,6 +464,34 @@ fn inspect_commands_work_on_the_result() {
     let (w, h, _) = png_info(&cmp);
     assert_eq!((w, h), (5 * qw + 4 * 4, qh), "compare = photo | rgb | depth | normals | labels");
 
+    // explain: one line per candidate with both modes' rendered fractions and scores, and each
+    // merged render's pixels by scan, which add up to its rendered fraction.
+    let ex = inspect(cache, &["explain", "test_0000"]);
+    ex.assert_ok();
+    let (table, merged) = ex.stdout.split_once("\nscans of the merged").expect("two parts");
+    let numbered = |text: &str| {
+        text.lines().filter(|l| l.split_whitespace().next().is_some_and(|t| t.parse::<i64>().is_ok())).count()
+    };
+    assert!(ex.stdout.starts_with("query test_0000 (test, "), "{}", ex.stdout);
+    assert_eq!(numbered(table), per_query, "{}", ex.stdout);
+    assert!(numbered(merged) > 0 && merged.contains(" %"), "{}", ex.stdout);
+    assert_eq!(table.matches('*').count() - 1, 6, "one top-1 mark per method and mode:\n{}", ex.stdout);
+    let db = rp_store::Store::open_read_only(cache, &rp_store::StoreOptions::default()).unwrap();
+    let (_, sums) = db
+        .query_strings(
+            "SELECT r.valid_fraction, SUM(s.fraction) FROM current_renders r JOIN current_render_sources s \
+             ON s.query = r.query AND s.rank = r.rank AND s.mode = r.mode GROUP BY r.query, r.rank, r.mode",
+        )
+        .unwrap();
+    assert!(!sums.is_empty());
+    for row in &sums {
+        let (v, s): (f64, f64) = (row[0].parse().unwrap(), row[1].parse().unwrap());
+        assert!((v - s).abs() < 1e-9, "rendered fraction {v} vs sources {s}");
+    }
+    let none = inspect(cache, &["explain", "no_such_query"]);
+    none.assert_failed();
+    assert!(none.stderr.contains("no_such_query"), "{}", none.stderr);
+
     let check = inspect(cache, &["check"]);
     check.assert_ok();
     assert!(check.stdout.contains("cache is consistent"), "{}", check.stdout);

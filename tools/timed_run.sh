@@ -4,11 +4,12 @@
 #   tools/timed_run.sh inloc /big/disk/inloc-run            # everything, from rp-synth
 #   STAGES="render score train" tools/timed_run.sh inloc /big/disk/inloc-run   # resume
 # Writes DIR/dataset, DIR/cache, DIR/logs/<stage>.err and DIR/logs/status. Needs release binaries
-# (`cargo build --release --bins`) and GNU time.
+# (`cargo build --release --bins`; BIN=folder runs copies of them, so a rebuild does not change a
+# run midway) and GNU time.
 set -euo pipefail
 preset=${1:?preset}; dir=${2:?output folder}
 root=$(cd "$(dirname "$0")/.." && pwd)
-bin=$root/target/release
+bin=${BIN:-$root/target/release}
 mkdir -p "$dir/logs"
 config=$dir/pipeline.toml
 sed "s/^preset = \"demo\"/preset = \"$preset\"/" "$root/pipeline.toml" > "$config"

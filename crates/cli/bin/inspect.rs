@@ -57,6 +57,14 @@ enum Command {
         #[arg(long, short)]
         out: PathBuf,
     },
+    /// Why the scan graph changed a query's decision: per candidate its error, rendered fraction
+    /// and scores in both modes, each method's top-1, and the scans each merged render drew from.
+    Explain {
+        query: String,
+        /// Methods whose scores are shown, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "DensePV,DensePV+S,DensePNV")]
+        methods: Vec<String>,
+    },
     /// Removes blobs no index row refers to (and, with --items, items no head needs).
     Gc {
         #[arg(long)]
@@ -113,6 +121,7 @@ fn main() -> ExitCode {
                 inspect::compare(&store, query, *rank, mode, out)?;
                 eprintln!("wrote {}", out.display());
             }
+            Command::Explain { query, methods } => print!("{}", inspect::explain(&store, query, methods)?),
             Command::Gc { items } => {
                 let r = store.gc(*items)?;
                 println!(

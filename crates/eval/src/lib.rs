@@ -18,7 +18,7 @@ pub use metrics::{
     Chosen, ChosenError, Evaluation, GroundTruth, MethodChoice, MethodEvaluation, PAPER_THRESHOLDS, QueryResult,
     errors_csv, evaluate,
 };
-pub use oracle::{PAPER_ORACLE_MEMBERS, oracle, percent_better};
+pub use oracle::{PAPER_ORACLE_MEMBERS, candidate_recall, oracle, percent_better};
 pub use plot::{Panel, Series, line_plot, panels_plot};
 pub use submission::submission;
 pub use table::{RowSpec, Table, build_table};

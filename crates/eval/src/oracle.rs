@@ -83,3 +83,51 @@ pub fn percent_better(evaluation: &crate::Evaluation, method: &str, reference: &
         .count();
     Ok(crate::metrics::percent(better, m.queries.len()))
 }
+
+/// The ceiling of every verification method: per threshold, the percentage of ground-truth queries
+/// for which *any* of their candidates lies within it (no method that picks one of the candidates
+/// can do better). Its per-query entry, for the error listing, is the candidate nearest the ground
+/// truth (as [`oracle`] orders poses: position error, then orientation error, then the lower rank).
+///
+/// `candidates` maps a query to its candidates with a pose (candidates without one cannot be
+/// within any threshold); a ground-truth query missing from it has none. Queries of `candidates`
+/// without ground truth are counted in `ignored_without_ground_truth`.
+pub fn candidate_recall(
+    candidates: &std::collections::BTreeMap<String, Vec<Chosen>>,
+    gt: &GroundTruth,
+    thresholds: &[(f64, f64)],
+    name: &str,
+) -> Result<crate::MethodEvaluation, EvalError> {
+    check_ground_truth(gt)?;
+    crate::metrics::check_thresholds(thresholds)?;
+    let mut queries = Vec::with_capacity(gt.len());
+    let mut within = vec![0usize; thresholds.len()];
+    for (query, gt_pose) in gt {
+        let errors: Vec<crate::ChosenError> = match candidates.get(query) {
+            Some(list) => {
+                if list.iter().any(|c| !crate::metrics::is_finite_pose(&c.camera_from_world)) {
+                    return Err(EvalError::NonFinitePose { method: name.to_string(), query: query.clone() });
+                }
+                list.iter().map(|c| errors_of(c, gt_pose)).collect()
+            }
+            None => Vec::new(),
+        };
+        for (count, &(m, deg)) in within.iter_mut().zip(thresholds) {
+            *count += usize::from(errors.iter().any(|e| e.position_error_m <= m && e.orientation_error_deg <= deg));
+        }
+        let nearest = errors.into_iter().min_by(|a, b| {
+            a.position_error_m
+                .total_cmp(&b.position_error_m)
+                .then(a.orientation_error_deg.total_cmp(&b.orientation_error_deg))
+                .then(a.rank.cmp(&b.rank))
+        });
+        queries.push(crate::QueryResult { query: query.clone(), chosen: nearest });
+    }
+    let ignored_without_ground_truth = candidates.keys().filter(|q| !gt.contains_key(*q)).count();
+    Ok(crate::MethodEvaluation {
+        method: name.to_string(),
+        localised_percent: within.iter().map(|&n| crate::metrics::percent(n, gt.len())).collect(),
+        queries,
+        ignored_without_ground_truth,
+    })
+}

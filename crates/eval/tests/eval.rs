@@ -481,3 +481,38 @@ fn error_listing_csv() {
          \"A, quoted\",q1,,,,\n"
     );
 }
+
+#[test]
+fn candidate_recall_counts_queries_with_any_candidate_within_each_threshold() {
+    let gt = gt_of(4);
+    let cand = |q: &str, rank: usize, d: f64, a: f64| Chosen {
+        rank,
+        db_image: format!("db_{q}_{rank}"),
+        camera_from_world: offset(&gt[q], d, a),
+    };
+    let mut c: std::collections::BTreeMap<String, Vec<Chosen>> = std::collections::BTreeMap::new();
+    // q0: one candidate inside every threshold, listed after a far one.
+    c.insert("q0".into(), vec![cand("q0", 0, 5.0, 1.0), cand("q0", 1, 0.1, 1.0)]);
+    // q1: 0.3 m / 3 deg (inside from [0.5, 5] on) and 0.2 m / 8 deg (inside from [1, 10] on only).
+    c.insert("q1".into(), vec![cand("q1", 0, 0.2, 8.0), cand("q1", 1, 0.3, 3.0)]);
+    // q2: nothing near; q3: no candidates at all; a query without ground truth is ignored.
+    c.insert("q2".into(), vec![cand("q2", 0, 3.0, 1.0)]);
+    c.insert("extra".into(), vec![cand("q2", 0, 0.0, 0.0)]);
+    let r = candidate_recall(&c, &gt, &PAPER_THRESHOLDS, "Candidate recall").unwrap();
+    assert_eq!(r.localised_percent, vec![25.0, 50.0, 50.0, 50.0]);
+    assert_eq!(r.ignored_without_ground_truth, 1);
+    // The per-query entry is the nearest candidate (position first).
+    let ranks: Vec<Option<usize>> = r.queries.iter().map(|q| q.chosen.as_ref().map(|c| c.rank)).collect();
+    assert_eq!(ranks, vec![Some(1), Some(0), Some(0), None]);
+    // The recall bounds every method that picks one of the candidates, the oracle included.
+    let picks: Vec<MethodChoice> =
+        ["q0", "q1", "q2"].iter().map(|q| choice("M", q, Some(c[*q][0].camera_from_world))).collect();
+    let e = evaluate(&picks, &gt, &PAPER_THRESHOLDS).unwrap();
+    for (m, rc) in percents(&e, "M").iter().zip(&r.localised_percent) {
+        assert!(m <= rc, "{m} > {rc}");
+    }
+    let mut nan = Chosen { rank: 0, db_image: "x".into(), camera_from_world: Iso3::identity() };
+    nan.camera_from_world.translation.vector.x = f64::NAN;
+    c.insert("q3".into(), vec![nan]);
+    assert!(candidate_recall(&c, &gt, &PAPER_THRESHOLDS, "R").is_err());
+}

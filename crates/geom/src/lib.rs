@@ -15,7 +15,8 @@ pub use graph::{
 pub use normals::{NormalsConfig, bake_image_normals, bake_scan_normals};
 pub use prepared::{Block, PreparedScan};
 pub use render::{
-    BackfaceCulling, NO_SOURCE, OcclusionTest, Projection, Render, RenderConfig, points_in_visible_blocks, render,
+    BackfaceCulling, MergeRule, NO_SOURCE, OcclusionTest, Projection, Render, RenderConfig, points_in_visible_blocks,
+    render,
 };
 
 use rp_core::{Grid, Iso3};

@@ -45,6 +45,27 @@ pub enum OcclusionTest {
     Always,
 }
 
+/// Which scan's point a merged render shows where several scans see the same surface (see
+/// [`RenderConfig::merge`]). Every rule shows the same front surface, the nearest point that
+/// survives back-face culling and the occlusion test; they differ only in whose point of that
+/// surface a pixel takes: the scans whose own nearest point at the pixel lies within
+/// `merge_margin_m + merge_margin_rel · d` of the front depth `d` all see it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MergeRule {
+    /// The nearest point of any scan, whichever scan it comes from: where two scans sample one
+    /// surface, range noise decides pixel by pixel, so their points interleave.
+    Nearest,
+    /// The candidate's own scan (the first one rendered) wherever it sees the front surface; other
+    /// scans fill its holes and show surfaces in front of it by more than the margin.
+    OwnFirst,
+    /// The scan that sees the front surface best: the largest sampling density `cos θ / ρ²` (θ the
+    /// angle between the point's normal and its direction to the scan's scanner, ρ its distance
+    /// from it; a point without normal counts as seen edge-on); equal densities go to the earlier
+    /// scan (the own scan first).
+    BestView,
+}
+
 /// The arithmetic of the projection pass (see [`RenderConfig::projection`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -96,6 +117,19 @@ pub struct RenderConfig {
     /// Arithmetic of the projection pass: [`Projection::F64`] reproduces InLoc's single-scan
     /// rendering pixel for pixel (up to the order of points within exact depth ties).
     pub projection: Projection,
+    /// Whose point a merged render shows where several scans see the front surface.
+    pub merge: MergeRule,
+    /// Hole filling: a pixel no surviving point landed in takes the nearest surface splat that
+    /// covers it (the occlusion pass's discs, see [`RenderConfig::occlusion`]): its depth along
+    /// the pixel's ray and that point's colour, normal and label. One pixel per point leaves a
+    /// speckle of holes where a scan is sparser than the image (a neighbouring scan far away or
+    /// at a grazing angle); DensePV masks the photo with the render's holes, so a speckled render
+    /// shares the speckle's structure with the masked photo whatever the content.
+    pub fill_holes: OcclusionTest,
+    /// A scan sees the front surface at depth `d` where its nearest point lies within
+    /// `merge_margin_m + merge_margin_rel · d` behind it.
+    pub merge_margin_m: f64,
+    pub merge_margin_rel: f64,
 }
 
 impl Default for RenderConfig {
@@ -113,6 +147,10 @@ impl Default for RenderConfig {
             occlusion_tolerance_m: 0.05,
             occlusion_tolerance_rel: 0.03,
             projection: Projection::F64,
+            merge: MergeRule::Nearest,
+            fill_holes: OcclusionTest::Never,
+            merge_margin_m: 0.05,
+            merge_margin_rel: 0.03,
         }
     }
 }
@@ -147,6 +185,13 @@ impl RenderConfig {
             && self.occlusion_tolerance_rel >= 0.0)
         {
             return bad("occlusion tolerances must be finite and non-negative");
+        }
+        if !(self.merge_margin_m.is_finite()
+            && self.merge_margin_m >= 0.0
+            && self.merge_margin_rel.is_finite()
+            && self.merge_margin_rel >= 0.0)
+        {
+            return bad("merge margins must be finite and non-negative");
         }
         Ok(())
     }
@@ -218,6 +263,19 @@ pub(crate) fn rasterize(
     k: &Intrinsics,
     opts: &RasterOptions,
 ) -> Result<ZBuffer, GeomError> {
+    Ok(rasterize_scans(scans, camera_from_world, k, opts, false)?.0)
+}
+
+/// [`rasterize`], and with `per_scan` also each scan's own z-buffer (keys with global ids). The
+/// merged buffer is the same either way: the per-pixel winner over the scans in order (`f32`: the
+/// smaller key; `f64`: the later of equal depths) is the winner of the one pass over all points.
+fn rasterize_scans(
+    scans: &[&PreparedScan],
+    camera_from_world: &Iso3,
+    k: &Intrinsics,
+    opts: &RasterOptions,
+    per_scan: bool,
+) -> Result<(ZBuffer, Vec<Vec<u64>>), GeomError> {
     check_pose(camera_from_world)?;
     k.validate()?;
     if scans.is_empty() {
@@ -240,10 +298,20 @@ pub(crate) fn rasterize(
     }
     let mut zb = ZBuffer { width: k.width, height: k.height, keys: vec![EMPTY_KEY; pixels], offsets };
     let frustum = Frustum::new(camera_from_world, k, opts);
+    let mut own: Vec<Vec<u64>> = Vec::new();
     match opts.projection {
         Projection::F32 => {
             for (s, scan) in scans.iter().enumerate() {
-                project_scan(scan, zb.offsets[s], &frustum, &mut zb.keys);
+                if per_scan {
+                    let mut keys = vec![EMPTY_KEY; pixels];
+                    project_scan(scan, zb.offsets[s], &frustum, &mut keys);
+                    for (m, &key) in zb.keys.iter_mut().zip(&keys) {
+                        *m = (*m).min(key);
+                    }
+                    own.push(keys);
+                } else {
+                    project_scan(scan, zb.offsets[s], &frustum, &mut zb.keys);
+                }
             }
         }
         Projection::F64 => {
@@ -254,18 +322,39 @@ pub(crate) fn rasterize(
             }
             let mut depth = vec![f64::INFINITY; pixels];
             let mut ids = vec![u32::MAX; pixels];
+            let (mut sd, mut si) = (Vec::new(), Vec::new());
             for (s, scan) in scans.iter().enumerate() {
-                project_scan_f64(scan, zb.offsets[s], &frustum, camera_from_world, k, &mut depth, &mut ids);
-            }
-            for ((key, &d), &id) in zb.keys.iter_mut().zip(&depth).zip(&ids) {
-                if id != u32::MAX {
-                    // d > 0, so its f32 rounding orders like its bits (0 at worst).
-                    *key = (((d as f32).to_bits() as u64) << 32) | id as u64;
+                if per_scan {
+                    sd.clear();
+                    sd.resize(pixels, f64::INFINITY);
+                    si.clear();
+                    si.resize(pixels, u32::MAX);
+                    project_scan_f64(scan, zb.offsets[s], &frustum, camera_from_world, k, &mut sd, &mut si);
+                    for (((d, id), &ds), &is) in depth.iter_mut().zip(ids.iter_mut()).zip(&sd).zip(&si) {
+                        // The later of equal depths wins, as in one pass over every point.
+                        if is != u32::MAX && ds <= *d {
+                            (*d, *id) = (ds, is);
+                        }
+                    }
+                    own.push(f64_keys(&sd, &si));
+                } else {
+                    project_scan_f64(scan, zb.offsets[s], &frustum, camera_from_world, k, &mut depth, &mut ids);
                 }
             }
+            zb.keys = f64_keys(&depth, &ids);
         }
     }
-    Ok(zb)
+    Ok((zb, own))
+}
+
+/// Z-buffer keys of `f64` depths and global ids (`u32::MAX` = empty).
+fn f64_keys(depth: &[f64], ids: &[u32]) -> Vec<u64> {
+    depth
+        .iter()
+        .zip(ids)
+        // d > 0, so its f32 rounding orders like its bits (0 at worst).
+        .map(|(&d, &id)| if id == u32::MAX { EMPTY_KEY } else { (((d as f32).to_bits() as u64) << 32) | id as u64 })
+        .collect()
 }
 
 /// The camera as the inner loop sees it, in f32, plus the culling planes in f64.
@@ -736,17 +825,93 @@ pub fn render(
         keep_points_without_normal: cfg.keep_points_without_normal,
         projection: cfg.projection,
     };
-    let mut zb = rasterize(scans, camera_from_world, k, &opts)?;
+    let per_scan = scans.len() > 1 && cfg.merge != MergeRule::Nearest;
+    let (mut zb, own) = rasterize_scans(scans, camera_from_world, k, &opts, per_scan)?;
     let occlude = match cfg.occlusion {
         OcclusionTest::Never => false,
         OcclusionTest::MultiScan => scans.len() > 1,
         OcclusionTest::Always => true,
     };
-    if occlude {
-        let occluders = occluder_depth(scans, camera_from_world, k, &opts, cfg, &zb);
-        drop_occluded(&mut zb, &occluders, cfg);
+    let fill = match cfg.fill_holes {
+        OcclusionTest::Never => false,
+        OcclusionTest::MultiScan => scans.len() > 1,
+        OcclusionTest::Always => true,
+    };
+    if occlude || fill {
+        let (occluders, splat_ids) = occluder_depth(scans, camera_from_world, k, &opts, cfg, &zb, fill);
+        if occlude {
+            drop_occluded(&mut zb, &occluders, cfg);
+        }
+        if per_scan {
+            choose_merged(&mut zb, &own, scans, cfg);
+        }
+        if fill {
+            for ((key, &d), &id) in zb.keys.iter_mut().zip(&occluders).zip(&splat_ids) {
+                if *key == EMPTY_KEY && id != u32::MAX && d.is_finite() && d > 0.0 {
+                    *key = ((d.to_bits() as u64) << 32) | id as u64;
+                }
+            }
+        }
+    } else if per_scan {
+        choose_merged(&mut zb, &own, scans, cfg);
     }
     Ok(resolve(&zb, scans, camera_from_world))
+}
+
+/// Where the merged z-buffer `zb` shows a front surface, hands the pixel to the scan that
+/// [`RenderConfig::merge`] prefers among those whose own nearest point (`own[s]`) lies within the
+/// merge margin of it.
+fn choose_merged(zb: &mut ZBuffer, own: &[Vec<u64>], scans: &[&PreparedScan], cfg: &RenderConfig) {
+    let (mm, mr) = (cfg.merge_margin_m as f32, cfg.merge_margin_rel as f32);
+    let centres: Vec<[f32; 3]> = scans.iter().map(|s| s.center().coords.map(|c| c as f32).into()).collect();
+    for (i, key) in zb.keys.iter_mut().enumerate() {
+        if *key == EMPTY_KEY {
+            continue;
+        }
+        let front = f32::from_bits((*key >> 32) as u32);
+        let limit = occlusion_limit(front, mm, mr);
+        let sees = |s: usize| {
+            let k = own[s][i];
+            k != EMPTY_KEY && f32::from_bits((k >> 32) as u32) <= limit
+        };
+        match cfg.merge {
+            MergeRule::Nearest => {}
+            MergeRule::OwnFirst => {
+                if sees(0) {
+                    *key = own[0][i];
+                }
+            }
+            MergeRule::BestView => {
+                let mut best: Option<(f32, u64)> = None;
+                for s in (0..scans.len()).filter(|&s| sees(s)) {
+                    let k = own[s][i];
+                    let j = (k as u32 - zb.offsets[s]) as usize;
+                    let q = sampling_density(scans[s], j, &centres[s]);
+                    if best.is_none_or(|(b, _)| q > b) {
+                        best = Some((q, k));
+                    }
+                }
+                if let Some((_, k)) = best {
+                    *key = k;
+                }
+            }
+        }
+    }
+}
+
+/// How densely scan `scan`'s scanner (at `centre`) samples the surface at its point `i`:
+/// `cos θ / ρ²`, θ between the point's normal and its direction to the scanner, ρ the distance;
+/// 0 for a point without normal or seen from behind.
+fn sampling_density(scan: &PreparedScan, i: usize, centre: &[f32; 3]) -> f32 {
+    let n = scan.attrs[i].normal;
+    if n == [0, 0, 0] {
+        return 0.0;
+    }
+    let p = scan.point_world(i);
+    let d = [centre[0] - p[0], centre[1] - p[1], centre[2] - p[2]];
+    let rho2 = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).max(1e-12);
+    let cos = (n[0] as f32 * d[0] + n[1] as f32 * d[1] + n[2] as f32 * d[2]) / (NORMAL_SCALE * rho2.sqrt());
+    cos.max(0.0) / rho2
 }
 
 /// A chunk of points as the occluder pass sees them, computed branch-free so that it vectorises,
@@ -861,6 +1026,10 @@ fn floor_small(x: f32) -> i32 {
 /// leaves every winner in its splat's tiles within the tolerance) is skipped. Since the tolerance
 /// test is monotone in the occluder depth, the decisions, and so the render, are the same as with
 /// every point splatted; the depths of pixels no decision depends on may stay larger.
+///
+/// With `fill`, empty pixels count as having a winner infinitely deep (so every splat reaching
+/// them is drawn) and the second result holds, per pixel, the global id of the point whose splat
+/// wrote the depth (`u32::MAX` where none); without, it is empty.
 fn occluder_depth(
     scans: &[&PreparedScan],
     camera_from_world: &Iso3,
@@ -868,9 +1037,11 @@ fn occluder_depth(
     opts: &RasterOptions,
     cfg: &RenderConfig,
     zb: &ZBuffer,
-) -> Vec<f32> {
+    fill: bool,
+) -> (Vec<f32>, Vec<u32>) {
     let (tm, tr) = (cfg.occlusion_tolerance_m as f32, cfg.occlusion_tolerance_rel as f32);
-    let tiles = WinnerTiles::new(zb);
+    let tiles = WinnerTiles::new(zb, fill);
+    let mut ids = if fill { vec![u32::MAX; k.width * k.height] } else { Vec::new() };
     // Points up to a largest splat outside the image still cover pixels inside.
     let f = Frustum::with_margin(camera_from_world, k, opts, cfg.occlusion_max_splat_px as f64 + CULL_MARGIN_PX);
     let (w, h) = (k.width as i64, k.height as i64);
@@ -882,7 +1053,8 @@ fn occluder_depth(
     let max_half = cfg.occlusion_max_splat_px as f32;
     let mut cam = SplatChunk::default();
     let sp = SplatParams { max_half, radius_scale, tolerance_m: tm, tolerance_rel: tr };
-    for scan in scans {
+    for (s, scan) in scans.iter().enumerate() {
+        let first_id = zb.offsets[s];
         let [xs, ys, zs] = scan.coordinates_world();
         for block in &scan.blocks {
             if !f.block_visible(block) || f.block_splats_skipped(block, &sp, &tiles) {
@@ -942,6 +1114,9 @@ fn occluder_depth(
                             let cell = &mut out[pixel];
                             if a == pu && b == pv {
                                 // The point's own pixel: its own depth, whatever the disc.
+                                if fill && z < *cell {
+                                    ids[pixel] = first_id + i as u32;
+                                }
                                 *cell = cell.min(z);
                                 continue;
                             }
@@ -953,6 +1128,9 @@ fn occluder_depth(
                             let e = [t * dx - x, t * dy - y, t - z];
                             if e[0] * e[0] + e[1] * e[1] + e[2] * e[2] <= r2 {
                                 *cell = t;
+                                if fill {
+                                    ids[pixel] = first_id + i as u32;
+                                }
                             }
                         }
                     }
@@ -960,7 +1138,7 @@ fn occluder_depth(
             }
         }
     }
-    out
+    (out, ids)
 }
 
 /// Empties the z-buffer cells whose winner lies deeper than the occluder depth allows (every other
@@ -1007,11 +1185,14 @@ struct WinnerTiles {
 }
 
 impl WinnerTiles {
-    fn new(zb: &ZBuffer) -> WinnerTiles {
+    /// `empty_deepest`: an empty pixel counts as a winner at +∞ (every splat there matters, for
+    /// hole filling) instead of −∞ (none does).
+    fn new(zb: &ZBuffer, empty_deepest: bool) -> WinnerTiles {
+        let empty = if empty_deepest { f32::INFINITY } else { f32::NEG_INFINITY };
         let winner_depth: Vec<f32> = zb
             .keys
             .iter()
-            .map(|&key| if key == EMPTY_KEY { f32::NEG_INFINITY } else { f32::from_bits((key >> 32) as u32) })
+            .map(|&key| if key == EMPTY_KEY { empty } else { f32::from_bits((key >> 32) as u32) })
             .collect();
         let tiles_w = zb.width.div_ceil(WINNER_TILE);
         let mut max = vec![f32::NEG_INFINITY; tiles_w * zb.height.div_ceil(WINNER_TILE)];

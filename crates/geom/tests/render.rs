@@ -385,3 +385,62 @@ fn bad_occlusion_configs_are_rejected() {
         assert_eq!(partial.occlusion, OcclusionTest::Never);
     })
 }
+
+/// Two scans of one room sample the same walls. Every merge rule shows the same front surface
+/// (the same valid pixels, depths within the merge margin); `nearest` interleaves the two scans'
+/// points where they agree to within rounding, `own_first` shows the own (first) scan wherever
+/// it sees the surface, and `best_view` the scan nearer the wall.
+#[test]
+fn merge_rules_show_one_surface_from_the_preferred_scan() {
+    use rp_geom::MergeRule;
+    both_modes(|| {
+        let room = BoxRoom::default();
+        // Own scan far from the wall x = 6 it looks at, the other one near it.
+        let own_room = BoxRoom { scanner: [1.0, 1.5, 1.5], ..room.clone() };
+        let near_room = BoxRoom { scanner: [4.8, 2.2, 1.4], ..room.clone() };
+        let (own, near) =
+            (prepare(&room_scan(&own_room, 300, 600, 0.3, 1)), prepare(&room_scan(&near_room, 300, 600, -0.7, 2)));
+        let pose = look([2.5, 2.0, 1.6], [6.0, 2.0, 1.4]);
+        let with = |merge| render(&[&own, &near], &pose, &k(), &RenderConfig { merge, ..base() }).unwrap();
+        let alone = render(&[&own], &pose, &k(), &base()).unwrap();
+        let (nearest, own_first, best) =
+            (with(MergeRule::Nearest), with(MergeRule::OwnFirst), with(MergeRule::BestView));
+        assert_eq!(nearest.valid, own_first.valid);
+        assert_eq!(nearest.valid, best.valid);
+        let margin = |d: f32| base().merge_margin_m as f32 + base().merge_margin_rel as f32 * d;
+        for r in [&own_first, &best] {
+            for (a, b) in r.depth.data.iter().zip(&nearest.depth.data).filter(|(a, _)| a.is_finite()) {
+                assert!(*a >= *b && *a - *b <= margin(*b), "{a} vs front {b}");
+            }
+        }
+        let share = |r: &rp_geom::Render, scan: u16, of: &dyn Fn(usize) -> bool| {
+            let n = (0..r.valid.data.len()).filter(|&i| of(i)).count();
+            let m = (0..r.valid.data.len()).filter(|&i| of(i) && r.source_scan.data[i] == scan).count();
+            m as f64 / n.max(1) as f64
+        };
+        let own_sees = |i: usize| alone.valid.data[i] && nearest.valid.data[i];
+        assert!((0..alone.valid.data.len()).filter(|&i| own_sees(i)).count() > 10_000);
+        // Where the own scan sees the surface, own_first takes it; nearest mixes in the other scan.
+        assert!(share(&own_first, 0, &own_sees) > 0.995, "{}", share(&own_first, 0, &own_sees));
+        assert!(share(&nearest, 1, &own_sees) > 0.05, "nearest interleaves: {}", share(&nearest, 1, &own_sees));
+        // On the wall it looks at (the face covering most of the image) the other scanner is
+        // about 1.2 m away, the own one 5 m: best_view takes the near one.
+        let face = |i: usize| analytic_depth(&room, &pose, &k(), (i % k().width) as f64, (i / k().width) as f64).1;
+        let faces: Vec<usize> = (0..nearest.valid.data.len()).map(face).collect();
+        let wall =
+            (0..6).max_by_key(|&f| faces.iter().zip(&nearest.valid.data).filter(|(x, v)| **x == f && **v).count());
+        let on_face = |i: usize| nearest.valid.data[i] && Some(faces[i]) == wall;
+        assert!(share(&best, 1, &on_face) > 0.99, "best_view on the facing wall: {}", share(&best, 1, &on_face));
+        // One scan: every rule renders as InLoc does.
+        for merge in [MergeRule::OwnFirst, MergeRule::BestView] {
+            let one = render(&[&own], &pose, &k(), &RenderConfig { merge, ..base() }).unwrap();
+            assert_eq!(one, alone);
+        }
+        // Margins are checked.
+        for cfg in
+            [RenderConfig { merge_margin_m: -0.1, ..base() }, RenderConfig { merge_margin_rel: f64::NAN, ..base() }]
+        {
+            assert!(matches!(cfg.validate(), Err(GeomError::BadConfig(_))), "{cfg:?}");
+        }
+    })
+}

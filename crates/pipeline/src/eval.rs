@@ -16,14 +16,16 @@ use crate::score::{DENSE_PE, TIE_BREAK_SUFFIX};
 use crate::{Ctx, check_upstream, stage, stage_spec};
 
 /// 2: n/a rows and notes (missing inputs, tied top-1 picks, the submission's method), the
-/// tie-break rows of `[score] tie_break`, the submission fallback.
-pub const CODE_VERSION: u32 = 2;
+/// tie-break rows of `[score] tie_break`, the submission fallback. 3: the "Candidate recall" row.
+pub const CODE_VERSION: u32 = 3;
 /// Item key of the evaluation.
 pub const ITEM: &str = "table";
 /// Files the evaluation writes (artifact name = file name).
 pub const FILES: [&str; 6] = ["table.txt", "table.md", "table.csv", "curves.png", "errors.csv", "submission.txt"];
 /// Artifact of the eval item with the warnings rp-eval prints (one a line; empty when none).
 pub const WARNINGS: &str = "warnings.txt";
+/// The table's ceiling row: the share of test queries with any candidate within the threshold.
+pub const CANDIDATE_RECALL: &str = "Candidate recall";
 /// Steps of the accuracy curves.
 const CURVE_STEPS: usize = 200;
 
@@ -246,7 +248,22 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
         let members: Vec<&str> = ecfg.oracle.iter().map(String::as_str).collect();
         let oracle = rp_eval::oracle(&choices, &gt, &members, "Oracle")?;
         choices.extend(oracle);
-        let evaluation = rp_eval::evaluate(&choices, &gt, &ecfg.thresholds)?;
+        let mut evaluation = rp_eval::evaluate(&choices, &gt, &ecfg.thresholds)?;
+        // The ceiling under the oracle: queries with any candidate within the threshold.
+        let with_pose: BTreeMap<String, Vec<Chosen>> = test
+            .iter()
+            .map(|q| {
+                let list = cat.candidates.get(*q).into_iter().flatten().filter_map(|c| {
+                    Some(Chosen {
+                        rank: c.row.rank as usize,
+                        db_image: c.row.db_image.clone(),
+                        camera_from_world: c.camera_from_world?,
+                    })
+                });
+                ((*q).clone(), list.collect())
+            })
+            .collect();
+        evaluation.methods.push(rp_eval::candidate_recall(&with_pose, &gt, &ecfg.thresholds, CANDIDATE_RECALL)?);
 
         let mut rows: Vec<RowSpec> = rows_spec
             .iter()
@@ -261,6 +278,7 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
             })
             .collect();
         rows.push(RowSpec::new("Oracle", "oracle").label("Oracle (upper bound)").oracle(true));
+        rows.push(RowSpec::new(CANDIDATE_RECALL, "oracle").label("Candidate recall").oracle(true));
         let mut table = rp_eval::build_table(&evaluation, &rows)?;
         let tie_break = ctx.cfg.score.tie_break != rp_score::TieBreak::None;
         let shown_ties: Vec<(String, usize, usize)> =

@@ -7,7 +7,7 @@ use std::sync::Arc;
 use anyhow::Context;
 use rp_geom::{DbView, PreparedScan, RenderConfig};
 use rp_runner::{Outcome, Output, WorkItem};
-use rp_store::records::{EdgeRow, RenderRow};
+use rp_store::records::{EdgeRow, RenderRow, RenderSourceRow};
 
 use crate::catalog::{CandInfo, Catalog};
 use crate::codec::{encode_depth_mm, encode_normals_oct, encode_normals_u8};
@@ -18,7 +18,8 @@ use crate::{Ctx, check_upstream, stage, stage_spec};
 pub const NORMALS_CODE_VERSION: u32 = 2;
 /// 2: images over `[scangraph] max_image_pixels` tested on pixel blocks against subsampled scans.
 pub const SCANGRAPH_CODE_VERSION: u32 = 2;
-pub const RENDER_CODE_VERSION: u32 = 3;
+/// 4: `render_sources` rows (each scan's pixels of a render) and `[render.renderer] merge`.
+pub const RENDER_CODE_VERSION: u32 = 4;
 
 /// Render modes as stored: artifact prefixes and the `mode` column.
 pub const MODE_SINGLE: &str = "single";
@@ -298,6 +299,20 @@ pub fn render(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
             let r = rp_geom::render(&refs, &pose, &k, &rcfg.renderer)?;
             kernel_ns.fetch_add(t0.elapsed().as_nanos() as u64, std::sync::atomic::Ordering::Relaxed);
             let valid = r.valid_pixels();
+            let mut from_scan = vec![0i64; scans.len()];
+            for &s in r.source_scan.data.iter().filter(|&&s| s != rp_geom::NO_SOURCE) {
+                from_scan[s as usize] += 1;
+            }
+            for (scan, &pixels) in scans.iter().zip(&from_scan) {
+                out = out.record(RenderSourceRow {
+                    query: it.cand.row.query.clone(),
+                    rank: it.cand.row.rank,
+                    mode: mode.to_string(),
+                    scan: (*scan).clone(),
+                    pixels,
+                    fraction: pixels as f64 / (k.width * k.height).max(1) as f64,
+                });
+            }
             out = out
                 .grid(&format!("{mode}.rgb"), &r.rgb)
                 .grid(&format!("{mode}.depth_mm"), &encode_depth_mm(&r.depth))

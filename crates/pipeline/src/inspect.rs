@@ -373,3 +373,97 @@ pub fn compare(store: &Store, query: &str, rank: i64, mode: &str, out: &Path) ->
     }
     write_png(out, &side_by_side(&imgs))
 }
+
+/// Why the scan graph changed (or kept) a query's decision: per candidate its error against the
+/// reference pose (when there is one), the rendered fraction in both modes and each of `methods`'
+/// score in both modes, the candidates each method ranks first (`*`), and which scans each merged
+/// render took its pixels from.
+pub fn explain(store: &Store, query: &str, methods: &[String]) -> anyhow::Result<String> {
+    use rp_store::records::{RenderRow, RenderSourceRow, ScoreRow};
+    let cat = crate::catalog::Catalog::load(store)?;
+    let q = cat.queries.get(query).with_context(|| format!("no query '{query}' in the cache"))?;
+    let cands = cat.candidates.get(query).with_context(|| format!("query '{query}' has no candidates"))?;
+    let modes = [crate::geometry::MODE_SINGLE, crate::geometry::MODE_GRAPH];
+    // Records of the query's render items and its score item.
+    let mut renders: Vec<RenderRow> = Vec::new();
+    let mut sources: Vec<RenderSourceRow> = Vec::new();
+    for c in cands {
+        if let Some(h) = store.head(stage::RENDER, &crate::geometry::render_key(query, c.row.rank))? {
+            renders.extend(store.records_of::<RenderRow>(&h.fingerprint)?);
+            sources.extend(store.records_of::<RenderSourceRow>(&h.fingerprint)?);
+        }
+    }
+    let scores: Vec<ScoreRow> = match store.head(stage::SCORE, query)? {
+        Some(h) => store.records_of::<ScoreRow>(&h.fingerprint)?,
+        None => Vec::new(),
+    };
+    anyhow::ensure!(!renders.is_empty(), "query '{query}' has no renders: run rp-render first");
+    let top = crate::eval::top1(&scores);
+    let mut out = String::new();
+    let gt = q.gt_camera_from_world;
+    let _ = writeln!(
+        out,
+        "query {query} ({}, {} candidates{})",
+        q.row.split,
+        cands.len(),
+        if gt.is_some() { "" } else { ", no reference pose" }
+    );
+    let score = |rank: i64, method: &str, mode: &str| {
+        scores.iter().find(|s| s.rank == rank && s.method == method && s.mode == mode).and_then(|s| s.value)
+    };
+    let valid =
+        |rank: i64, mode: &str| renders.iter().find(|r| r.rank == rank && r.mode == mode).map(|r| r.valid_fraction);
+    // Header.
+    let mut header =
+        format!("{:>4}  {:<28} {:>8} {:>7}  {:>6} {:>6}", "rank", "db_image", "err_m", "err_deg", "valid", "valid");
+    let mut header2 = format!("{:>4}  {:<28} {:>8} {:>7}  {:>6} {:>6}", "", "", "", "", "single", "graph");
+    for m in methods {
+        let _ = write!(header, "  {:>16}", m);
+        let _ = write!(header2, "  {:>7} {:>8}", "single", "graph");
+    }
+    let _ = writeln!(out, "{header}\n{header2}");
+    let picked = |method: &str, mode: &str, rank: i64| {
+        top.get(&(crate::eval::method_id(method, mode), query.to_string())).is_some_and(|t| t.rank == rank)
+    };
+    let fmt_opt = |v: Option<f64>, prec: usize| v.map_or_else(|| "-".to_string(), |v| format!("{v:.prec$}"));
+    for c in cands {
+        let rank = c.row.rank;
+        let (err_m, err_deg) = match (gt, c.camera_from_world) {
+            (Some(g), Some(p)) => (
+                Some(rp_core::pose::position_error_m(&p, &g)),
+                Some(rp_core::pose::orientation_error_rad(&p, &g).to_degrees()),
+            ),
+            _ => (None, None),
+        };
+        let mut line = format!(
+            "{rank:>4}  {:<28} {:>8} {:>7}  {:>6} {:>6}",
+            c.row.db_image,
+            fmt_opt(err_m, 2),
+            fmt_opt(err_deg, 1),
+            fmt_opt(valid(rank, modes[0]), 2),
+            fmt_opt(valid(rank, modes[1]), 2)
+        );
+        for m in methods {
+            for (mode, width) in [(modes[0], 7), (modes[1], 8)] {
+                let mark = if picked(m, mode, rank) { "*" } else { " " };
+                let cell = format!("{}{mark}", fmt_opt(score(rank, m, mode), 3));
+                let _ = write!(line, " {cell:>width$}");
+            }
+            line.push(' ');
+        }
+        let _ = writeln!(out, "{}", line.trim_end());
+    }
+    let _ =
+        writeln!(out, "* = the method's top-1 in that mode; err = position / orientation error of the candidate pose");
+    let _ = writeln!(out, "\nscans of the merged (graph) renders, share of the image's pixels (own scan first):");
+    for c in cands {
+        let rows: Vec<&RenderSourceRow> =
+            sources.iter().filter(|s| s.rank == c.row.rank && s.mode == crate::geometry::MODE_GRAPH).collect();
+        if rows.is_empty() {
+            continue;
+        }
+        let parts: Vec<String> = rows.iter().map(|s| format!("{} {:.1} %", s.scan, 100.0 * s.fraction)).collect();
+        let _ = writeln!(out, "{:>4}  {}", c.row.rank, parts.join(", "));
+    }
+    Ok(out)
+}

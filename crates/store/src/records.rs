@@ -115,6 +115,14 @@ record! {
 }
 
 record! {
+    /// How many of a candidate render's pixels each of its scans gave (the own scan first, then
+    /// the scans the graph links, in render order; `pixels` may be 0), per render mode.
+    RenderSourceRow => "render_sources" {
+        query: String, rank: i64, mode: String, scan: String, pixels: i64, fraction: f64,
+    }
+}
+
+record! {
     /// One verification score of one candidate. `value` is NULL where the method had no valid
     /// pixel to look at (such a candidate ranks last).
     ScoreRow => "scores" {
@@ -158,6 +166,7 @@ pub enum AnyRecord {
     Choice(ChoiceRow),
     Summary(SummaryRow),
     Epoch(EpochRow),
+    RenderSource(RenderSourceRow),
 }
 
 macro_rules! any_record {
@@ -192,5 +201,6 @@ any_record!(
     Score(ScoreRow),
     Choice(ChoiceRow),
     Summary(SummaryRow),
-    Epoch(EpochRow)
+    Epoch(EpochRow),
+    RenderSource(RenderSourceRow)
 );

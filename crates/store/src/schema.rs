@@ -6,7 +6,7 @@ use rusqlite::Connection;
 use crate::records::all_tables;
 
 /// Schema version this build writes. A database with a higher version is refused.
-pub const SCHEMA_VERSION: u32 = 2;
+pub const SCHEMA_VERSION: u32 = 3;
 
 /// Version 2: a scan says whether it is a panorama or a perspective depth frame (with the depth
 /// camera's intrinsics); scans imported before are panoramas.
@@ -17,6 +17,9 @@ ALTER TABLE scans ADD COLUMN fy REAL;
 ALTER TABLE scans ADD COLUMN cx REAL;
 ALTER TABLE scans ADD COLUMN cy REAL;
 ";
+
+/// Version 3 added the `render_sources` table (each scan's share of a candidate render).
+const V3_TABLES: [&str; 1] = ["render_sources"];
 
 const CORE_V1: &str = "
 CREATE TABLE IF NOT EXISTS meta(key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -98,20 +101,32 @@ pub(crate) fn migrate(conn: &mut Connection, found: u32) -> rusqlite::Result<()>
     let tx = conn.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
     // Re-read inside the write lock: another process may have migrated meanwhile.
     let now: u32 = current_version(&tx)?;
-    if now < 1 {
-        tx.execute_batch(CORE_V1)?;
+    let create = |tx: &rusqlite::Transaction<'_>, only: Option<&[&str]>| -> rusqlite::Result<()> {
         for (table, columns, decls) in all_tables() {
+            if only.is_some_and(|o| !o.contains(&table)) {
+                continue;
+            }
             let cols: Vec<String> = columns.iter().zip(decls).map(|(c, d)| format!("{c} {d}")).collect();
             tx.execute_batch(&format!(
-                "CREATE TABLE {table}(fingerprint TEXT NOT NULL REFERENCES items(fingerprint) ON DELETE CASCADE, {});
-                 CREATE INDEX {table}_by_fingerprint ON {table}(fingerprint);
-                 CREATE VIEW current_{table} AS SELECT t.* FROM {table} t JOIN heads h ON h.fingerprint = t.fingerprint;",
+                "CREATE TABLE IF NOT EXISTS {table}(fingerprint TEXT NOT NULL REFERENCES items(fingerprint) ON DELETE CASCADE, {});
+                 CREATE INDEX IF NOT EXISTS {table}_by_fingerprint ON {table}(fingerprint);
+                 CREATE VIEW IF NOT EXISTS current_{table} AS SELECT t.* FROM {table} t JOIN heads h ON h.fingerprint = t.fingerprint;",
                 cols.join(", ")
             ))?;
         }
-    } else if now < 2 {
-        // Version 1 made the tables from the record types of its day.
-        tx.execute_batch(SCANS_V2)?;
+        Ok(())
+    };
+    if now < 1 {
+        tx.execute_batch(CORE_V1)?;
+        create(&tx, None)?;
+    } else {
+        if now < 2 {
+            // Version 1 made the tables from the record types of its day.
+            tx.execute_batch(SCANS_V2)?;
+        }
+        if now < 3 {
+            create(&tx, Some(&V3_TABLES))?;
+        }
     }
     tx.execute("INSERT OR REPLACE INTO meta(key, value) VALUES ('schema_version', ?1)", [SCHEMA_VERSION.to_string()])?;
     tx.commit()

@@ -60,6 +60,7 @@ fn a_version_1_index_gains_the_scan_projection_columns() {
         for col in ["projection", "fx", "fy", "cx", "cy"] {
             c.execute_batch(&format!("ALTER TABLE scans DROP COLUMN {col}")).unwrap();
         }
+        c.execute_batch("DROP VIEW current_render_sources; DROP TABLE render_sources").unwrap();
         c.execute("UPDATE meta SET value = '1' WHERE key = 'schema_version'", []).unwrap();
     }
     let store = Store::open(dir.path(), &StoreOptions::default()).unwrap();
@@ -68,4 +69,48 @@ fn a_version_1_index_gains_the_scan_projection_columns() {
     assert_eq!(rows, vec![scan_row("new", "perspective", Some(50.0)), scan_row("old", "panoramic", None)]);
     let (_, v) = store.query_strings("SELECT value FROM meta WHERE key = 'schema_version'").unwrap();
     assert_eq!(v, vec![vec![rp_store::SCHEMA_VERSION.to_string()]]);
+}
+
+#[test]
+fn a_version_2_index_gains_the_render_sources_table() {
+    use rp_store::records::RenderSourceRow;
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join(rp_store::INDEX_FILE);
+    {
+        let store = Store::open(dir.path(), &StoreOptions::default()).unwrap();
+        commit(&store, "a", scan_row("old", "panoramic", None));
+    }
+    {
+        let c = rusqlite::Connection::open(&db).unwrap();
+        c.execute_batch("DROP VIEW current_render_sources; DROP TABLE render_sources").unwrap();
+        c.execute("UPDATE meta SET value = '2' WHERE key = 'schema_version'", []).unwrap();
+    }
+    let store = Store::open(dir.path(), &StoreOptions::default()).unwrap();
+    let run = store.begin_run("render", 1, "c", "{}", 1).unwrap();
+    let row = RenderSourceRow {
+        query: "q".into(),
+        rank: 0,
+        mode: "graph".into(),
+        scan: "old".into(),
+        pixels: 7,
+        fraction: 0.5,
+    };
+    store
+        .commit_item(&ItemCommit {
+            stage: "render".into(),
+            item: "q/00".into(),
+            fingerprint: "r".into(),
+            run_id: run,
+            config_hash: "c".into(),
+            code_version: 1,
+            status: ItemStatus::Ok,
+            compute_ms: 0,
+            artifacts: vec![],
+            inputs: vec![],
+            records: vec![row.clone().into()],
+            reason: "new item".into(),
+        })
+        .unwrap();
+    assert_eq!(store.current_records::<RenderSourceRow>("render").unwrap(), vec![row]);
+    assert_eq!(store.current_records::<ScanRow>("import").unwrap(), vec![scan_row("old", "panoramic", None)]);
 }
