@@ -1,0 +1,154 @@
+//! Why a TrainPV training set does (or does not) learn: statistics of the stored training sets
+//! (`trainset` items) and short training runs with one setting changed at a time.
+//!
+//! For each variant (`random`, `dpe`) it prints the map size after pooling, the valid share and
+//! the cosine values over valid pixels, the reprojection errors (the smallest per query and the
+//! others' ratio to it, which set how peaked the target `softmax(−r / min r)` is: its entropy),
+//! and the untrained network's score spread across a query's candidates; then the epoch table of
+//! `[trainpv.train]` as configured and with each override given as `key=value` (JSON values,
+//! several comma-separated per run, e.g. `learning_rate=1e-3` or `map_pool=4,relu_after_last=false`).
+//!
+//! ```text
+//! cargo run --release -p rp-pipeline --example trainpv_diagnose -- cache/inloc pipeline.toml dpe \
+//!     learning_rate=1e-3 relu_after_last=false
+//! ```
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use rp_pipeline::stage;
+use rp_trainpv::{Candidate, QueryExample, SimilarityMap, TrainConfig, TrainSet, TrainedModel};
+
+fn load_set(store: &rp_store::Store, variant: &str) -> anyhow::Result<TrainSet> {
+    let mut set = TrainSet::default();
+    for h in store.heads(stage::TRAINSET)? {
+        let arts = store.artifacts(&h.fingerprint)?;
+        if !arts.iter().any(|a| a.name == format!("{variant}.r")) {
+            continue;
+        }
+        let maps = store.load::<f32>(&h.fingerprint, &format!("{variant}.maps"))?;
+        let valid = store.load::<u8>(&h.fingerprint, &format!("{variant}.valid"))?;
+        let r = store.load::<f64>(&h.fingerprint, &format!("{variant}.r"))?;
+        let (n, hh, w) = (maps.shape[0], maps.shape[1], maps.shape[2]);
+        let mut candidates = Vec::new();
+        for i in 0..n {
+            let s = i * hh * w..(i + 1) * hh * w;
+            let valid = valid.data[s.clone()].iter().map(|&b| b != 0).collect();
+            let map = SimilarityMap::new(hh, w, maps.data[s].to_vec(), Some(valid))?;
+            candidates.push(Candidate { map, reprojection_error_px: r.data[i] });
+        }
+        if !candidates.is_empty() {
+            set.queries.push(QueryExample { candidates });
+        }
+    }
+    Ok(set)
+}
+
+fn mean_std(v: &[f64]) -> (f64, f64) {
+    let n = v.len().max(1) as f64;
+    let m = v.iter().sum::<f64>() / n;
+    (m, (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n).sqrt())
+}
+
+fn quantiles(mut v: Vec<f64>) -> String {
+    v.sort_by(f64::total_cmp);
+    let q = |p: f64| v.get(((v.len() as f64 - 1.0) * p).round() as usize).copied().unwrap_or(f64::NAN);
+    format!("min {:.3} q25 {:.3} median {:.3} q75 {:.3} max {:.3}", q(0.0), q(0.25), q(0.5), q(0.75), q(1.0))
+}
+
+fn describe(set: &TrainSet, cfg: &TrainConfig) -> anyhow::Result<()> {
+    let first = &set.queries.first().context("empty set")?.candidates[0].map;
+    let pooled = first.avg_pooled(cfg.map_pool)?;
+    let (mut valid_share, mut cos, mut min_r, mut ratio, mut entropy, mut spread) =
+        (vec![], vec![], vec![], vec![], vec![], vec![]);
+    let untrained = TrainedModel::untrained(cfg)?;
+    for q in &set.queries {
+        for c in &q.candidates {
+            let v = c.map.valid.as_ref().unwrap();
+            valid_share.push(v.iter().filter(|b| **b).count() as f64 / v.len() as f64);
+            cos.extend(c.map.values.iter().zip(v).filter(|(_, b)| **b).map(|(x, _)| f64::from(*x)));
+        }
+        let r: Vec<f64> = q.candidates.iter().map(|c| c.reprojection_error_px).collect();
+        let m = r.iter().copied().fold(f64::INFINITY, f64::min);
+        min_r.push(m);
+        ratio.extend(r.iter().filter(|x| **x > m).map(|x| x / m.max(cfg.min_reprojection_error_px)));
+        let p = rp_trainpv::target_distribution(&r, cfg.min_reprojection_error_px)?;
+        entropy
+            .push(-p.iter().filter(|x| **x > 0.0).map(|x| x * x.ln()).sum::<f64>() / (r.len() as f64).ln().max(1e-9));
+        let maps: Vec<SimilarityMap> = q.candidates.iter().map(|c| c.map.clone()).collect();
+        let s: Vec<f64> = untrained.score(&maps)?.into_iter().map(f64::from).collect();
+        spread.push(mean_std(&s).1);
+    }
+    let (cm, cs) = mean_std(&cos);
+    println!(
+        "  {} queries, {} candidates; map {}x{} (pooled by {}: {}x{})",
+        set.queries.len(),
+        set.queries.iter().map(|q| q.candidates.len()).sum::<usize>(),
+        first.height,
+        first.width,
+        cfg.map_pool,
+        pooled.height,
+        pooled.width
+    );
+    println!("  valid share of the map: {}", quantiles(valid_share));
+    println!("  cosine over valid pixels: mean {cm:.3} std {cs:.3}");
+    println!("  smallest r per query (px): {}", quantiles(min_r));
+    println!("  other candidates' r / smallest r: {}", quantiles(ratio));
+    println!("  target entropy / ln(candidates): {}", quantiles(entropy));
+    println!("  untrained scores' std across a query's candidates: {}", quantiles(spread));
+    Ok(())
+}
+
+fn run(set: &TrainSet, cfg: &TrainConfig, label: &str) -> anyhow::Result<()> {
+    println!("  -- {label}");
+    let t0 = std::time::Instant::now();
+    let mut progress = |e: rp_trainpv::EpochReport| {
+        println!(
+            "     epoch {:>3}  train {:.4}  val {}  val top-1 {}{}  ({:.0} s)",
+            e.epoch,
+            e.train_loss,
+            e.val_loss.map_or("-".into(), |v| format!("{v:.4}")),
+            e.val_top1.map_or("-".into(), |v| format!("{v:.3}")),
+            if e.is_best { " *" } else { "" },
+            t0.elapsed().as_secs_f64()
+        );
+    };
+    rp_trainpv::train(set, &TrainSet::default(), cfg, &mut progress)?;
+    Ok(())
+}
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    anyhow::ensure!(
+        args.len() >= 3,
+        "usage: trainpv_diagnose CACHE_DIR PIPELINE_TOML VARIANT [key=value[,key=value] ...]"
+    );
+    let cfg = rp_config::PipelineConfig::load(&PathBuf::from(&args[1]))?;
+    let store = rp_store::Store::open_read_only(&PathBuf::from(&args[0]), &cfg.store)?;
+    let mut base = cfg.trainpv.train.clone();
+    if base.validation_fraction == 0.0 {
+        base.validation_fraction = rp_pipeline::trainpv::DEFAULT_VALIDATION_FRACTION;
+    }
+    let variant = &args[2];
+    let set = load_set(&store, variant)?;
+    println!("variant {variant}");
+    describe(&set, &base)?;
+    if args.len() == 3 {
+        return run(&set, &base, "as configured");
+    }
+    for over in &args[3..] {
+        let mut json = serde_json::to_value(&base)?;
+        for kv in over.split(',') {
+            let (k, v) = kv.split_once('=').with_context(|| format!("{kv}: expected key=value"))?;
+            let v: serde_json::Value = serde_json::from_str(v).unwrap_or(serde_json::Value::String(v.into()));
+            anyhow::ensure!(json.get(k).is_some(), "{k} is not a [trainpv.train] key");
+            json[k] = v;
+        }
+        let cfg: TrainConfig = serde_json::from_value(json)?;
+        if cfg.map_pool != base.map_pool {
+            describe(&set, &cfg)?;
+        }
+        run(&set, &cfg, over)?;
+    }
+    Ok(())
+}
