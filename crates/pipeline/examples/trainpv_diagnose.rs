@@ -59,8 +59,8 @@ fn quantiles(mut v: Vec<f64>) -> String {
 fn describe(set: &TrainSet, cfg: &TrainConfig) -> anyhow::Result<()> {
     let first = &set.queries.first().context("empty set")?.candidates[0].map;
     let pooled = first.avg_pooled(cfg.map_pool)?;
-    let (mut valid_share, mut cos, mut min_r, mut ratio, mut entropy, mut spread) =
-        (vec![], vec![], vec![], vec![], vec![], vec![]);
+    let (mut valid_share, mut cos, mut min_r, mut ratio, mut entropy, mut spread, mut level) =
+        (vec![], vec![], vec![], vec![], vec![], vec![], vec![]);
     let untrained = TrainedModel::untrained(cfg)?;
     for q in &set.queries {
         for c in &q.candidates {
@@ -78,6 +78,7 @@ fn describe(set: &TrainSet, cfg: &TrainConfig) -> anyhow::Result<()> {
         let maps: Vec<SimilarityMap> = q.candidates.iter().map(|c| c.map.clone()).collect();
         let s: Vec<f64> = untrained.score(&maps)?.into_iter().map(f64::from).collect();
         spread.push(mean_std(&s).1);
+        level.extend(s);
     }
     let (cm, cs) = mean_std(&cos);
     println!(
@@ -96,6 +97,7 @@ fn describe(set: &TrainSet, cfg: &TrainConfig) -> anyhow::Result<()> {
     println!("  other candidates' r / smallest r: {}", quantiles(ratio));
     println!("  target entropy / ln(candidates): {}", quantiles(entropy));
     println!("  untrained scores' std across a query's candidates: {}", quantiles(spread));
+    println!("  untrained scores: {} (the last layer's bias alone gives {:?})", quantiles(level), cfg.last_bias_init);
     Ok(())
 }
 

@@ -16,8 +16,9 @@ use crate::score::{DENSE_PE, TIE_BREAK_SUFFIX};
 use crate::{Ctx, check_upstream, stage, stage_spec};
 
 /// 2: n/a rows and notes (missing inputs, tied top-1 picks, the submission's method), the
-/// tie-break rows of `[score] tie_break`, the submission fallback. 3: the "Candidate recall" row.
-pub const CODE_VERSION: u32 = 3;
+/// tie-break rows of `[score] tie_break`, the submission fallback. 3: the "Candidate recall" row. 4: the note of the queries the scan graph
+/// turns right -> wrong and wrong -> right.
+pub const CODE_VERSION: u32 = 4;
 /// Item key of the evaluation.
 pub const ITEM: &str = "table";
 /// Files the evaluation writes (artifact name = file name).
@@ -284,6 +285,9 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
         let shown_ties: Vec<(String, usize, usize)> =
             ties.iter().filter(|(id, _, _)| !missing.contains_key(id)).cloned().collect();
         table.notes.push(ties_note(&shown_ties, tie_break));
+        if let Some(line) = graph_flips_note(&evaluation, &rows_spec, &missing) {
+            table.notes.push(line);
+        }
         // Curves of the methods with scores (an n/a method would be a line at 0 %).
         let names: Vec<String> = rows_spec
             .iter()
@@ -376,6 +380,40 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
         Ok(Outcome::Done(out))
     })?;
     Ok(r)
+}
+
+/// The queries the scan graph turns right → wrong and wrong → right at the first threshold, per
+/// method with both modes in the table (`None` when there are none).
+fn graph_flips_note(
+    evaluation: &rp_eval::Evaluation,
+    rows: &[(&str, &str, &str)],
+    missing: &BTreeMap<String, String>,
+) -> Option<String> {
+    let &(m_max, deg_max) = evaluation.thresholds.first()?;
+    let mut parts = Vec::new();
+    for (m, mode, _) in rows.iter().filter(|(m, mode, _)| *mode == MODE_SINGLE && *m != DENSE_PE) {
+        let (single, graph) = (method_id(m, mode), method_id(m, MODE_GRAPH));
+        if missing.contains_key(&single) || missing.contains_key(&graph) {
+            continue;
+        }
+        let (Some(a), Some(b)) = (evaluation.method(&single), evaluation.method(&graph)) else { continue };
+        let (mut lost, mut won) = (0, 0);
+        for (qa, qb) in a.queries.iter().zip(&b.queries) {
+            match (qa.within(m_max, deg_max), qb.within(m_max, deg_max)) {
+                (true, false) => lost += 1,
+                (false, true) => won += 1,
+                _ => {}
+            }
+        }
+        parts.push(format!("{m} {lost} / {won}"));
+    }
+    (!parts.is_empty()).then(|| {
+        format!(
+            "scan graph vs single scan at {}, queries right -> wrong / wrong -> right: {}",
+            rp_eval::table::column_label(m_max, deg_max),
+            parts.join(", ")
+        )
+    })
 }
 
 /// Writes the evaluation's files into `dir` (atomically each) and returns the terminal table.

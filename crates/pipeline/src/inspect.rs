@@ -455,14 +455,30 @@ pub fn explain(store: &Store, query: &str, methods: &[String]) -> anyhow::Result
     }
     let _ =
         writeln!(out, "* = the method's top-1 in that mode; err = position / orientation error of the candidate pose");
-    let _ = writeln!(out, "\nscans of the merged (graph) renders, share of the image's pixels (own scan first):");
+    let _ = writeln!(
+        out,
+        "\nscans of the merged (graph) renders, share of the image's pixels (own scan first, then by share):"
+    );
     for c in cands {
-        let rows: Vec<&RenderSourceRow> =
+        let mut rows: Vec<&RenderSourceRow> =
             sources.iter().filter(|s| s.rank == c.row.rank && s.mode == crate::geometry::MODE_GRAPH).collect();
         if rows.is_empty() {
             continue;
         }
-        let parts: Vec<String> = rows.iter().map(|s| format!("{} {:.1} %", s.scan, 100.0 * s.fraction)).collect();
+        let own = cat.dbs.get(&c.row.db_image).map(|d| d.row.scan.as_str());
+        rows.sort_by(|a, b| {
+            (Some(b.scan.as_str()) == own)
+                .cmp(&(Some(a.scan.as_str()) == own))
+                .then(b.pixels.cmp(&a.pixels))
+                .then(a.scan.cmp(&b.scan))
+        });
+        let parts: Vec<String> = rows
+            .iter()
+            .map(|s| {
+                let tag = if Some(s.scan.as_str()) == own { " (own)" } else { "" };
+                format!("{}{tag} {:.1} %", s.scan, 100.0 * s.fraction)
+            })
+            .collect();
         let _ = writeln!(out, "{:>4}  {}", c.row.rank, parts.join(", "));
     }
     Ok(out)

@@ -98,10 +98,12 @@ pub struct TrainConfig {
     /// Implementation that trains and scores (`"fast"` default, or `"candle"`). Both read and
     /// write the same weights.
     pub backend: Backend,
-    /// Speed knob, not in the paper: average-pool every similarity map by this factor (blocks of
-    /// `map_pool × map_pool` pixels, partial blocks at the right/bottom edge averaged over the
-    /// pixels they have) before the network, in training and scoring alike. The work per map falls
-    /// by ≈ `map_pool²`. 1 = no pooling (default, the paper's setup). See
+    /// Average-pool every similarity map by this factor (blocks of `map_pool × map_pool` pixels,
+    /// partial blocks at the right/bottom edge averaged over the pixels they have) before the
+    /// network, in training and scoring alike; the work per map falls by ≈ `map_pool²`. The
+    /// paper's maps come from ResNet-18 conv4 features (stride 16); dense-SIFT maps (stride 4)
+    /// reach that stride at 4, which is what the pipeline uses (finer maps starve the final ReLU,
+    /// see `pipeline.toml`). 1 = no pooling (default: the map as given). See
     /// [`SimilarityMap::avg_pooled`](crate::SimilarityMap::avg_pooled).
     pub map_pool: usize,
 }
