@@ -399,7 +399,7 @@ fn merge_rules_show_one_surface_from_the_preferred_scan() {
         let own_room = BoxRoom { scanner: [1.0, 1.5, 1.5], ..room.clone() };
         let near_room = BoxRoom { scanner: [4.8, 2.2, 1.4], ..room.clone() };
         let (own, near) =
-            (prepare(&room_scan(&own_room, 300, 600, 0.3, 1)), prepare(&room_scan(&near_room, 300, 600, -0.7, 2)));
+            (prepare(&room_scan(&own_room, 900, 1800, 0.3, 1)), prepare(&room_scan(&near_room, 300, 600, -0.7, 2)));
         let pose = look([2.5, 2.0, 1.6], [6.0, 2.0, 1.4]);
         let with = |merge| render(&[&own, &near], &pose, &k(), &RenderConfig { merge, ..base() }).unwrap();
         let alone = render(&[&own], &pose, &k(), &base()).unwrap();
@@ -419,22 +419,25 @@ fn merge_rules_show_one_surface_from_the_preferred_scan() {
             m as f64 / n.max(1) as f64
         };
         let own_sees = |i: usize| alone.valid.data[i] && nearest.valid.data[i];
-        assert!((0..alone.valid.data.len()).filter(|&i| own_sees(i)).count() > 10_000);
+        let seen = (0..alone.valid.data.len()).filter(|&i| own_sees(i)).count();
+        assert!(seen > 10_000, "the own scan sees {seen} pixels");
         // Where the own scan sees the surface, own_first takes it; nearest mixes in the other scan.
         assert!(share(&own_first, 0, &own_sees) > 0.995, "{}", share(&own_first, 0, &own_sees));
         assert!(share(&nearest, 1, &own_sees) > 0.05, "nearest interleaves: {}", share(&nearest, 1, &own_sees));
         // On the wall it looks at (the face covering most of the image) the other scanner is
-        // about 1.2 m away, the own one 5 m: best_view takes the near one.
+        // about 1.2 m away, the own one 5 m: where both see it, best_view takes the near one.
         let face = |i: usize| analytic_depth(&room, &pose, &k(), (i % k().width) as f64, (i / k().width) as f64).1;
         let faces: Vec<usize> = (0..nearest.valid.data.len()).map(face).collect();
         let wall =
             (0..6).max_by_key(|&f| faces.iter().zip(&nearest.valid.data).filter(|(x, v)| **x == f && **v).count());
-        let on_face = |i: usize| nearest.valid.data[i] && Some(faces[i]) == wall;
+        let near_alone = render(&[&near], &pose, &k(), &base()).unwrap();
+        let on_face = |i: usize| own_sees(i) && near_alone.valid.data[i] && Some(faces[i]) == wall;
         assert!(share(&best, 1, &on_face) > 0.99, "best_view on the facing wall: {}", share(&best, 1, &on_face));
         // One scan: every rule renders as InLoc does.
         for merge in [MergeRule::OwnFirst, MergeRule::BestView] {
             let one = render(&[&own], &pose, &k(), &RenderConfig { merge, ..base() }).unwrap();
-            assert_eq!(one, alone);
+            let bits = |r: &rp_geom::Render| r.depth.data.iter().map(|d| d.to_bits()).collect::<Vec<_>>();
+            assert!(bits(&one) == bits(&alone) && one.rgb == alone.rgb && one.valid == alone.valid, "{merge:?}");
         }
         // Margins are checked.
         for cfg in
@@ -442,5 +445,45 @@ fn merge_rules_show_one_surface_from_the_preferred_scan() {
         {
             assert!(matches!(cfg.validate(), Err(GeomError::BadConfig(_))), "{cfg:?}");
         }
+    })
+}
+
+/// Hole filling: a sparse scan merged with another leaves a speckle of holes; with `fill_holes`
+/// the splats of the surface fill them, at the surface's depth, and the filled render keeps every
+/// pixel the unfilled one has. Single-scan renders are not filled under `multi_scan`.
+#[test]
+fn filling_closes_the_speckle_of_a_sparse_merge_on_the_surface() {
+    both_modes(|| {
+        let room = BoxRoom::default();
+        let other = BoxRoom { scanner: [4.5, 1.0, 1.2], ..room.clone() };
+        let (s1, s2) = (prepare(&room_scan(&room, 120, 240, 0.0, 1)), prepare(&room_scan(&other, 120, 240, 1.0, 1)));
+        let pose = look([1.0, 1.0, 1.5], [6.0, 3.0, 1.0]);
+        let plain = render(&[&s1, &s2], &pose, &k(), &base()).unwrap();
+        let cfg = RenderConfig { fill_holes: OcclusionTest::MultiScan, ..base() };
+        let filled = render(&[&s1, &s2], &pose, &k(), &cfg).unwrap();
+        let px = k().width * k().height;
+        assert!(plain.valid_pixels() < px / 2, "sparse: {}", plain.valid_pixels());
+        assert!(filled.valid_pixels() > px * 95 / 100, "filled: {} of {px}", filled.valid_pixels());
+        for i in 0..px {
+            if plain.valid.data[i] {
+                assert!(filled.valid.data[i]);
+                assert_eq!(filled.depth.data[i].to_bits(), plain.depth.data[i].to_bits());
+            }
+            if filled.valid.data[i] {
+                let (u, v) = (i % k().width, i / k().width);
+                let (d, _) = analytic_depth(&room, &pose, &k(), u as f64, v as f64);
+                assert!(
+                    (filled.depth.data[i] as f64 - d).abs() < 0.05 + 0.03 * d,
+                    "({u},{v}): {} vs {d}",
+                    filled.depth.data[i]
+                );
+                assert!(filled.source_scan.data[i] != NO_SOURCE);
+            }
+        }
+        let single = render(&[&s1], &pose, &k(), &cfg).unwrap();
+        let single_plain = render(&[&s1], &pose, &k(), &base()).unwrap();
+        assert_eq!(single.valid, single_plain.valid);
+        let always = RenderConfig { fill_holes: OcclusionTest::Always, ..base() };
+        assert!(render(&[&s1], &pose, &k(), &always).unwrap().valid_pixels() > single_plain.valid_pixels());
     })
 }
