@@ -12,7 +12,7 @@ use rayon::prelude::*;
 use rp_core::{Grid, Intrinsics, Iso3};
 use rp_dsift::DsiftConfig;
 use rp_geom::synthetic::{BoxRoom, box_room_normals, box_room_rgb, box_room_scan};
-use rp_geom::{PreparedScan, Render, RenderConfig, render};
+use rp_geom::{MergeRule, OcclusionTest, PreparedScan, Render, RenderConfig, render};
 use rp_score::{QueryView, RenderView, ScoreConfig, rgb_to_gray, score_candidate};
 use rp_semantics::{PscLevel, SuperclassTable};
 use std::hint::black_box;
@@ -82,11 +82,13 @@ impl Scene {
 
     /// Both renders of candidate `i`.
     fn renders(&self, i: usize) -> [Render; 2] {
+        self.renders_with(i, &self.cfg)
+    }
+
+    /// Both renders of candidate `i` with `cfg`.
+    fn renders_with(&self, i: usize, cfg: &RenderConfig) -> [Render; 2] {
         let p = &self.poses[i];
-        [
-            render(&[&self.own], p, &self.k, &self.cfg).unwrap(),
-            render(&[&self.own, &self.other], p, &self.k, &self.cfg).unwrap(),
-        ]
+        [render(&[&self.own], p, &self.k, cfg).unwrap(), render(&[&self.own, &self.other], p, &self.k, cfg).unwrap()]
     }
 
     /// Every method on one render (grey conversion included, as the score stage does it).
@@ -111,7 +113,15 @@ impl Scene {
     /// The whole verification of the query: render and score every candidate in both modes,
     /// candidates in parallel on the current rayon pool.
     fn verify(&self) -> usize {
-        (0..CANDIDATES).into_par_iter().map(|i| self.renders(i).iter().map(|r| self.score(r)).sum::<usize>()).sum()
+        self.verify_with(&self.cfg)
+    }
+
+    /// [`Scene::verify`] with the renders made with `cfg`.
+    fn verify_with(&self, cfg: &RenderConfig) -> usize {
+        (0..CANDIDATES)
+            .into_par_iter()
+            .map(|i| self.renders_with(i, cfg).iter().map(|r| self.score(r)).sum::<usize>())
+            .sum()
     }
 
     /// The scoring alone of the query's 20 renders, in parallel on the current rayon pool.
@@ -154,8 +164,22 @@ fn summary(scene: &Scene, renders: &[Render], one: &rayon::ThreadPool, all: &ray
     let one_render = min_ms(4 * SUMMARY_RUNS, || {
         black_box(scene.score(&renders[3]));
     });
+    // The merge before issue 21 (nearest point of any scan, holes left open), in the same run.
+    let before = RenderConfig { merge: MergeRule::Nearest, fill_holes: OcclusionTest::Never, ..scene.cfg.clone() };
+    let b1 = min_ms(SUMMARY_RUNS, || {
+        one.install(|| black_box(scene.verify_with(&before)));
+    });
+    let bn = min_ms(SUMMARY_RUNS, || {
+        all.install(|| black_box(scene.verify_with(&before)));
+    });
     println!("  whole query (render + score), 1 thread:       {q1:8.1} ms per query");
     println!("  whole query (render + score), {n} threads:      {qn:8.1} ms per query");
+    println!(
+        "  the same with the merge before issue 21 (nearest, no hole filling): {b1:.1} ms on 1 thread, {bn:.1} ms on \
+         {n} (default / before: {:.2}x, {:.2}x)",
+        q1 / b1,
+        qn / bn
+    );
     println!("  scoring only (20 renders given), 1 thread:    {s1:8.1} ms per query");
     println!("  scoring only (20 renders given), {n} threads:   {sn:8.1} ms per query");
     println!("  score_candidate of one render, 1 thread:      {one_render:8.1} ms");
