@@ -144,8 +144,11 @@ fn every_stage_runs_and_eval_writes_its_files() {
     let mut lines = errors.lines();
     assert_eq!(lines.next(), Some("method,query,rank,db_image,position_error_m,orientation_error_deg"));
     let rows: Vec<&str> = lines.collect();
-    // 15 table rows + the oracle, one line per test query each.
-    assert_eq!(rows.len(), 16 * tests.len(), "errors.csv:\n{errors}");
+    // 15 table rows + the oracle + the candidate recall (its nearest candidate), one line per test
+    // query each.
+    assert_eq!(rows.len(), 17 * tests.len(), "errors.csv:\n{errors}");
+    let recall = rows.iter().filter(|l| l.starts_with("Candidate recall,")).count();
+    assert_eq!(recall, tests.len(), "errors.csv:\n{errors}");
 
     let sub = std::fs::read_to_string(b.out.join("submission.txt")).unwrap();
     let sub_lines: Vec<&str> = sub.lines().collect();
