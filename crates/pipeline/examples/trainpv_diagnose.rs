@@ -105,15 +105,7 @@ fn run(set: &TrainSet, cfg: &TrainConfig, label: &str) -> anyhow::Result<()> {
     println!("  -- {label}");
     let t0 = std::time::Instant::now();
     let mut progress = |e: rp_trainpv::EpochReport| {
-        println!(
-            "     epoch {:>3}  train {:.4}  val {}  val top-1 {}{}  ({:.0} s)",
-            e.epoch,
-            e.train_loss,
-            e.val_loss.map_or("-".into(), |v| format!("{v:.4}")),
-            e.val_top1.map_or("-".into(), |v| format!("{v:.3}")),
-            if e.is_best { " *" } else { "" },
-            t0.elapsed().as_secs_f64()
-        );
+        println!("     {}", rp_pipeline::trainpv::epoch_line(&e, t0.elapsed().as_secs_f64()));
     };
     rp_trainpv::train(set, &TrainSet::default(), cfg, &mut progress)?;
     Ok(())

@@ -311,6 +311,18 @@ fn load_example(ictx: &ItemCtx<'_>, q: &str, variant: &str) -> anyhow::Result<Op
     Ok(Some(QueryExample { candidates }))
 }
 
+/// One epoch as rp-train prints it: losses, validation top-1, `*` for a kept epoch, time so far.
+pub fn epoch_line(e: &rp_trainpv::EpochReport, elapsed_s: f64) -> String {
+    format!(
+        "epoch {:>3}  train loss {:.4}  val loss {}  val top-1 {}{}  ({elapsed_s:.1} s)",
+        e.epoch,
+        e.train_loss,
+        e.val_loss.map_or("-".into(), |v| format!("{v:.4}")),
+        e.val_top1.map_or("-".into(), |v| format!("{v:.3}")),
+        if e.is_best { "  *" } else { "" },
+    )
+}
+
 /// Training curve: loss and validation accuracy per epoch.
 fn curve_png(variant: &str, history: &[rp_trainpv::EpochReport]) -> anyhow::Result<Vec<u8>> {
     use rp_eval::{Panel, Series};
@@ -381,15 +393,7 @@ pub fn train(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
         }
         let t0 = std::time::Instant::now();
         let mut progress = |e: rp_trainpv::EpochReport| {
-            eprintln!(
-                "train {variant}: epoch {:>3}  train loss {:.4}  val loss {}  val top-1 {}{}  ({:.1} s)",
-                e.epoch,
-                e.train_loss,
-                e.val_loss.map_or("-".into(), |v| format!("{v:.4}")),
-                e.val_top1.map_or("-".into(), |v| format!("{v:.3}")),
-                if e.is_best { "  *" } else { "" },
-                t0.elapsed().as_secs_f64()
-            );
+            eprintln!("train {variant}: {}", epoch_line(&e, t0.elapsed().as_secs_f64()));
         };
         let model = rp_trainpv::train(&set, &TrainSet { queries: Vec::new() }, &cfg, &mut progress)?;
         let bytes = model.to_safetensors_bytes()?;
