@@ -66,6 +66,17 @@ pub enum MergeRule {
     BestView,
 }
 
+impl OcclusionTest {
+    /// Whether the test (or the step using this setting) runs for a render of `scans` scans.
+    pub fn applies(self, scans: usize) -> bool {
+        match self {
+            OcclusionTest::Never => false,
+            OcclusionTest::MultiScan => scans > 1,
+            OcclusionTest::Always => true,
+        }
+    }
+}
+
 /// The arithmetic of the projection pass (see [`RenderConfig::projection`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -827,33 +838,20 @@ pub fn render(
     };
     let per_scan = scans.len() > 1 && cfg.merge != MergeRule::Nearest;
     let (mut zb, own) = rasterize_scans(scans, camera_from_world, k, &opts, per_scan)?;
-    let occlude = match cfg.occlusion {
-        OcclusionTest::Never => false,
-        OcclusionTest::MultiScan => scans.len() > 1,
-        OcclusionTest::Always => true,
-    };
-    let fill = match cfg.fill_holes {
-        OcclusionTest::Never => false,
-        OcclusionTest::MultiScan => scans.len() > 1,
-        OcclusionTest::Always => true,
-    };
-    if occlude || fill {
-        let (occluders, splat_ids) = occluder_depth(scans, camera_from_world, k, &opts, cfg, &zb, fill);
-        if occlude {
-            drop_occluded(&mut zb, &occluders, cfg);
-        }
-        if per_scan {
-            choose_merged(&mut zb, &own, scans, cfg);
-        }
-        if fill {
-            for ((key, &d), &id) in zb.keys.iter_mut().zip(&occluders).zip(&splat_ids) {
-                if *key == EMPTY_KEY && id != u32::MAX && d.is_finite() && d > 0.0 {
-                    *key = ((d.to_bits() as u64) << 32) | id as u64;
-                }
+    let (occlude, fill) = (cfg.occlusion.applies(scans.len()), cfg.fill_holes.applies(scans.len()));
+    let splats = (occlude || fill).then(|| occluder_depth(scans, camera_from_world, k, &opts, cfg, &zb, fill));
+    if let Some((occluders, _)) = splats.as_ref().filter(|_| occlude) {
+        drop_occluded(&mut zb, occluders, cfg);
+    }
+    if per_scan {
+        choose_merged(&mut zb, &own, scans, cfg);
+    }
+    if let Some((occluders, splat_ids)) = splats.as_ref().filter(|_| fill) {
+        for ((key, &d), &id) in zb.keys.iter_mut().zip(occluders).zip(splat_ids) {
+            if *key == EMPTY_KEY && id != u32::MAX && d.is_finite() && d > 0.0 {
+                *key = ((d.to_bits() as u64) << 32) | id as u64;
             }
         }
-    } else if per_scan {
-        choose_merged(&mut zb, &own, scans, cfg);
     }
     Ok(resolve(&zb, scans, camera_from_world))
 }

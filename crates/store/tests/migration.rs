@@ -27,11 +27,17 @@ fn scan_row(name: &str, projection: &str, f: Option<f64>) -> ScanRow {
 }
 
 fn commit(store: &Store, fp: &str, row: ScanRow) {
-    let run = store.begin_run("import", 1, "c", "{}", 1).unwrap();
+    let item = format!("scan/{}", row.name);
+    commit_record(store, "import", &item, fp, row.into());
+}
+
+/// Commits one item of `stage` holding one record.
+fn commit_record(store: &Store, stage: &str, item: &str, fp: &str, record: rp_store::records::AnyRecord) {
+    let run = store.begin_run(stage, 1, "c", "{}", 1).unwrap();
     store
         .commit_item(&ItemCommit {
-            stage: "import".into(),
-            item: format!("scan/{}", row.name),
+            stage: stage.into(),
+            item: item.into(),
             fingerprint: fp.into(),
             run_id: run,
             config_hash: "c".into(),
@@ -40,7 +46,7 @@ fn commit(store: &Store, fp: &str, row: ScanRow) {
             compute_ms: 0,
             artifacts: vec![],
             inputs: vec![],
-            records: vec![row.into()],
+            records: vec![record],
             reason: "new item".into(),
         })
         .unwrap();
@@ -86,7 +92,6 @@ fn a_version_2_index_gains_the_render_sources_table() {
         c.execute("UPDATE meta SET value = '2' WHERE key = 'schema_version'", []).unwrap();
     }
     let store = Store::open(dir.path(), &StoreOptions::default()).unwrap();
-    let run = store.begin_run("render", 1, "c", "{}", 1).unwrap();
     let row = RenderSourceRow {
         query: "q".into(),
         rank: 0,
@@ -95,22 +100,7 @@ fn a_version_2_index_gains_the_render_sources_table() {
         pixels: 7,
         fraction: 0.5,
     };
-    store
-        .commit_item(&ItemCommit {
-            stage: "render".into(),
-            item: "q/00".into(),
-            fingerprint: "r".into(),
-            run_id: run,
-            config_hash: "c".into(),
-            code_version: 1,
-            status: ItemStatus::Ok,
-            compute_ms: 0,
-            artifacts: vec![],
-            inputs: vec![],
-            records: vec![row.clone().into()],
-            reason: "new item".into(),
-        })
-        .unwrap();
+    commit_record(&store, "render", "q/00", "r", row.clone().into());
     assert_eq!(store.current_records::<RenderSourceRow>("render").unwrap(), vec![row]);
     assert_eq!(store.current_records::<ScanRow>("import").unwrap(), vec![scan_row("old", "panoramic", None)]);
 }
