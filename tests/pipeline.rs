@@ -725,10 +725,16 @@ fn missing_inputs_show_na_and_no_training_queries_still_train_and_evaluate() {
         }
         assert!(row("DensePV", section).iter().all(|c| c.parse::<f64>().is_ok()), "{table}");
     }
-    for (label, what) in [("TrainPV (random)", "TrainPV"), ("TrainPV (DPE)", "TrainPV")] {
+    for (label, what) in [
+        ("TrainPV (random)", "TrainPV"),
+        ("TrainPV (DPE)", "TrainPV"),
+        ("TrainPNV+S (random)", "TrainPNV+S"),
+        ("TrainPNV+S (DPE)", "TrainPNV+S"),
+    ] {
         assert_eq!(row(label, "trained"), ["n/a"; 4], "{what}:\n{table}");
     }
     assert!(table.contains("\nn/a: no test query has predicted normals"), "{table}");
+    assert!(table.contains("TrainPNV+S have no score"), "{table}");
     assert!(table.contains("\nn/a: no test query has semantic labels"), "{table}");
     assert!(table.contains("\ntied top-1 picks (equal scores; the lower localiser rank wins): "), "{table}");
     let csv = std::fs::read_to_string(out.join("table.csv")).unwrap();

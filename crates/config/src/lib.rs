@@ -333,7 +333,9 @@ pub const HAND_METHODS: [&str; 7] = ["DensePV", "PSC", "DensePV+S", "DenseNV", "
 /// The localiser's own ranking.
 pub const DENSE_PE: &str = "DensePE";
 /// The trained methods (single-scan renders only).
-pub const TRAINED_METHODS: [&str; 2] = ["TrainPV (random)", "TrainPV (DPE)"];
+/// TrainPNV+S (not in the paper): TrainPV's network with normal agreement and the semantic masks
+/// as extra input channels.
+pub const TRAINED_METHODS: [&str; 4] = ["TrainPV (random)", "TrainPV (DPE)", "TrainPNV+S (random)", "TrainPNV+S (DPE)"];
 
 /// Method ids (`Method@mode`, and `DensePE`) of the table with these render modes.
 pub fn table_methods(single: bool, graph: bool, trained: bool) -> Vec<String> {

@@ -120,18 +120,20 @@ pub fn top1(scores: &[ScoreRow]) -> BTreeMap<(String, String), Top1> {
 }
 
 /// Methods that need predicted query normals.
-const NEED_NORMALS: [&str; 4] = ["DenseNV", "DenseNV+S", "DensePNV", "DensePNV+S"];
+const NEED_NORMALS: [&str; 6] =
+    ["DenseNV", "DenseNV+S", "DensePNV", "DensePNV+S", rp_config::TRAINED_METHODS[2], rp_config::TRAINED_METHODS[3]];
 /// Methods that need query labels (the semantic mask or the labels themselves).
-const NEED_LABELS: [&str; 4] = ["PSC", "DensePV+S", "DenseNV+S", "DensePNV+S"];
+const NEED_LABELS: [&str; 6] =
+    ["PSC", "DensePV+S", "DenseNV+S", "DensePNV+S", rp_config::TRAINED_METHODS[2], rp_config::TRAINED_METHODS[3]];
 
 /// Why a method of the table has no score for any candidate: the input the test queries lack,
 /// else a generic reason.
 fn missing_reason(method: &str, any_normals: bool, any_labels: bool) -> String {
     if NEED_NORMALS.contains(&method) && !any_normals {
-        "no test query has predicted normals: DenseNV, DensePNV and their +S variants have no score".into()
+        "no test query has predicted normals: DenseNV, DensePNV, their +S variants and TrainPNV+S have no score".into()
     } else if NEED_LABELS.contains(&method) && !any_labels {
-        "no test query has semantic labels: PSC and the +S variants have no score".into()
-    } else if method.starts_with("TrainPV") {
+        "no test query has semantic labels: PSC and the +S variants (TrainPNV+S too) have no score".into()
+    } else if method.starts_with("TrainPV") || method.starts_with("TrainPNV") {
         "TrainPV has no score for any candidate (no model trained: rp-train needs 2 training queries with candidates)"
             .into()
     } else {
@@ -197,8 +199,7 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
     let ecfg = &ctx.cfg.eval;
     let mut rows_spec = table_rows(ctx.cfg.render.single_scan, ctx.cfg.render.scan_graph);
     if trained {
-        rows_spec.push((crate::trainpv::METHOD_RANDOM, MODE_SINGLE, "trained"));
-        rows_spec.push((crate::trainpv::METHOD_DPE, MODE_SINGLE, "trained"));
+        rows_spec.extend(rp_config::TRAINED_METHODS.iter().map(|m| (*m, MODE_SINGLE, "trained")));
     }
     let r = crate::exec(ctx, &spec, &items, |_, ictx| {
         let mut scores = Vec::new();

@@ -4,9 +4,9 @@
 
 use rayon::prelude::*;
 use rp_core::Grid;
-use rp_runner::{Outcome, Output, WorkItem};
+use rp_runner::{ItemCtx, Outcome, Output, WorkItem};
 use rp_score::{QueryDescriptors, QueryView, RenderView};
-use rp_store::records::ScoreRow;
+use rp_store::records::{QueryRow, ScoreRow};
 
 use crate::catalog::Catalog;
 use crate::codec::{decode_normals_u8, load_grid, mask_bools};
@@ -31,6 +31,62 @@ type CandidateScores = (Vec<ScoreRow>, Vec<(String, rp_score::SimilarityMaps)>);
 /// Name of the localiser's own ranking.
 pub const DENSE_PE: &str = "DensePE";
 
+/// A query's photo and what the methods compare besides it (labels, normals, semantic mask),
+/// from the stages the config takes them from. Shared by `score` and TrainPV's stages.
+pub(crate) struct QueryData {
+    pub width: usize,
+    pub height: usize,
+    pub gray: Vec<f32>,
+    pub labels: Option<Grid<u16>>,
+    pub normals: Option<Grid<f32>>,
+    /// The semantic mask (`[semantics] mask_variant`): false = a pixel of an ignored superclass.
+    pub keep: Option<Vec<bool>>,
+}
+
+impl QueryData {
+    /// Declares the inputs [`QueryData::load`] reads: the imported query, its semantic mask when
+    /// it has labels, its predicted maps when they come from rp-predict.
+    pub fn declare<T>(w: WorkItem<T>, cfg: &rp_config::PipelineConfig, row: &QueryRow, q: &str) -> WorkItem<T> {
+        let mut w = w.input(stage::IMPORT, query_key(q));
+        let labels_from = query_labels_stage(cfg, row);
+        if labels_from.is_some() {
+            w = w.input(stage::SEMANTICS, query_key(q));
+        }
+        if labels_from == Some(stage::PREDICT) || query_normals_stage(cfg, row) == Some(stage::PREDICT) {
+            w = w.input(stage::PREDICT, query_key(q));
+        }
+        w
+    }
+
+    /// Loads the query's grey photo, labels, normals and semantic mask.
+    pub fn load(ictx: &ItemCtx<'_>, cfg: &rp_config::PipelineConfig, row: &QueryRow, q: &str) -> anyhow::Result<Self> {
+        let qk = query_key(q);
+        let rgb: Grid<u8> = load_grid(ictx, stage::IMPORT, &qk, "rgb")?;
+        let labels_from = query_labels_stage(cfg, row);
+        let labels: Option<Grid<u16>> = labels_from.map(|from| load_grid(ictx, from, &qk, "labels")).transpose()?;
+        let normals: Option<Grid<f32>> =
+            query_normals_stage(cfg, row).map(|from| load_grid(ictx, from, &qk, "normals")).transpose()?;
+        let variant = cfg.semantics.mask_variant;
+        let keep: Option<Vec<bool>> = labels_from
+            .is_some()
+            .then(|| load_grid::<u8>(ictx, stage::SEMANTICS, &qk, mask_name(variant)).map(|m| mask_bools(&m)))
+            .transpose()?;
+        Ok(Self { width: rgb.width, height: rgb.height, gray: rp_score::rgb_to_gray(&rgb), labels, normals, keep })
+    }
+
+    /// The view the scores take.
+    pub fn view(&self) -> QueryView<'_> {
+        QueryView {
+            width: self.width,
+            height: self.height,
+            gray: &self.gray,
+            normals: self.normals.as_ref(),
+            labels: self.labels.as_ref(),
+            keep: self.keep.as_deref(),
+        }
+    }
+}
+
 /// Runs the scoring stage.
 pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
     check_upstream(ctx, stage::SCORE)?;
@@ -40,17 +96,8 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
     let mut items = Vec::new();
     for (q, cands) in &cat.candidates {
         let info = cat.queries.get(q).ok_or_else(|| anyhow::anyhow!("candidates name unknown query {q}"))?;
-        let mut w = WorkItem::new(q.clone(), q.clone())
-            .input(stage::IMPORT, query_key(q))
-            .input(stage::IMPORT, candidates_key(q));
-        let labels_from = query_labels_stage(ctx.cfg, &info.row);
-        if labels_from.is_some() {
-            w = w.input(stage::SEMANTICS, query_key(q));
-        }
-        // Predicted maps (the import item is declared above already).
-        if labels_from == Some(stage::PREDICT) || query_normals_stage(ctx.cfg, &info.row) == Some(stage::PREDICT) {
-            w = w.input(stage::PREDICT, query_key(q));
-        }
+        let w = WorkItem::new(q.clone(), q.clone()).input(stage::IMPORT, candidates_key(q));
+        let mut w = QueryData::declare(w, ctx.cfg, &info.row, q);
         for c in cands {
             w = w.input(stage::RENDER, render_key(q, c.row.rank));
         }
@@ -63,28 +110,9 @@ pub fn run(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
     let dsift = &ctx.cfg.features;
     let scfg = &ctx.cfg.score;
     let level = ctx.cfg.semantics.psc_level;
-    let variant = ctx.cfg.semantics.mask_variant;
     let r = crate::exec(ctx, &spec, &items, |q, ictx| {
-        let info = &cat.queries[q];
-        let qk = query_key(q);
-        let rgb: Grid<u8> = load_grid(ictx, stage::IMPORT, &qk, "rgb")?;
-        let gray = rp_score::rgb_to_gray(&rgb);
-        let labels_from = query_labels_stage(ctx.cfg, &info.row);
-        let labels: Option<Grid<u16>> = labels_from.map(|from| load_grid(ictx, from, &qk, "labels")).transpose()?;
-        let normals: Option<Grid<f32>> =
-            query_normals_stage(ctx.cfg, &info.row).map(|from| load_grid(ictx, from, &qk, "normals")).transpose()?;
-        let keep: Option<Vec<bool>> = labels_from
-            .is_some()
-            .then(|| load_grid::<u8>(ictx, stage::SEMANTICS, &qk, mask_name(variant)).map(|m| mask_bools(&m)))
-            .transpose()?;
-        let qv = QueryView {
-            width: rgb.width,
-            height: rgb.height,
-            gray: &gray,
-            normals: normals.as_ref(),
-            labels: labels.as_ref(),
-            keep: keep.as_deref(),
-        };
+        let qd = QueryData::load(ictx, ctx.cfg, &cat.queries[q].row, q)?;
+        let qv = qd.view();
         let once = if scfg.query_descriptors == QueryDescriptors::PerQuery {
             rp_score::query_descriptors_once(&qv, dsift)?
         } else {

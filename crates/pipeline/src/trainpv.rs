@@ -10,7 +10,13 @@
 //! their existing single-scan renders.
 //!
 //! The similarity map of a candidate is the cosine of RootSIFT descriptors on the descriptor grid
-//! (`rp_score::score_candidate` with `keep_maps`), valid where the render has a descriptor. The
+//! (`rp_score::score_candidate` with `keep_maps`), valid where the render has a descriptor.
+//! **TrainPNV+S** (not in the paper) trains the same network on the same candidates (random and
+//! DPE) with three more input channels read at the frame centres: `S_N` (the cosine of the
+//! query's and the render's normals, 0 where undefined), the query's semantic mask (1 kept, 0 an
+//! ignored superclass) and the labels' agreement (PSC's test: 1 where both are labelled and agree
+//! at `[semantics] psc_level`, else 0). A query without normals or labels has no such channels:
+//! TrainPNV+S leaves it out of training and gives its candidates no score. The
 //! reprojection error r (eq. 7) uses up to `reprojection_points` scene points: valid pixels of the
 //! ground-truth render (same scan) back-projected, an evenly strided subset. Points behind the
 //! candidate camera have no projection; each counts as the image diagonal in pixels (a "completely
@@ -25,7 +31,7 @@ use rand::{Rng, SeedableRng};
 use rp_core::{Grid, Intrinsics, Iso3};
 use rp_geom::PreparedScan;
 use rp_runner::{ItemCtx, Outcome, Output, WorkItem};
-use rp_score::{QueryView, RenderView};
+use rp_score::RenderView;
 use rp_store::Array;
 use rp_store::records::{EpochRow, ScoreRow};
 use rp_trainpv::{Candidate, QueryExample, SimilarityMap, TrainSet, TrainedModel};
@@ -33,19 +39,29 @@ use rp_trainpv::{Candidate, QueryExample, SimilarityMap, TrainSet, TrainedModel}
 use crate::catalog::Catalog;
 use crate::codec::{decode_normals_u8, load_grid};
 use crate::geometry::{MODE_SINGLE, ScanCache, render_key};
-use crate::import::{query_key, scan_key};
+use crate::import::scan_key;
+use crate::score::QueryData;
 use crate::{Ctx, check_upstream, stage, stage_spec};
 
-pub const TRAINSET_CODE_VERSION: u32 = 1;
-pub const TRAIN_CODE_VERSION: u32 = 1;
-pub const TRAINSCORE_CODE_VERSION: u32 = 1;
+/// 2: the extra channels of TrainPNV+S (`{set}.extra`).
+pub const TRAINSET_CODE_VERSION: u32 = 2;
+/// 2: the TrainPNV+S variants.
+pub const TRAIN_CODE_VERSION: u32 = 2;
+/// 2: TrainPNV+S rows.
+pub const TRAINSCORE_CODE_VERSION: u32 = 2;
 
 /// Variants (item keys of `train`) and their method names in the scores table.
 pub const RANDOM: &str = "random";
 pub const DPE: &str = "dpe";
-pub const VARIANTS: [&str; 2] = [RANDOM, DPE];
-pub const METHOD_RANDOM: &str = "TrainPV (random)";
-pub const METHOD_DPE: &str = "TrainPV (DPE)";
+pub const PNVS_RANDOM: &str = "pnvs_random";
+pub const PNVS_DPE: &str = "pnvs_dpe";
+pub const VARIANTS: [&str; 4] = [RANDOM, DPE, PNVS_RANDOM, PNVS_DPE];
+pub const METHOD_RANDOM: &str = rp_config::TRAINED_METHODS[0];
+pub const METHOD_DPE: &str = rp_config::TRAINED_METHODS[1];
+pub const METHOD_PNVS_RANDOM: &str = rp_config::TRAINED_METHODS[2];
+pub const METHOD_PNVS_DPE: &str = rp_config::TRAINED_METHODS[3];
+/// Extra input channels of TrainPNV+S: normal agreement, semantic mask, label agreement.
+pub const EXTRA_CHANNELS: usize = 3;
 /// Validation fraction used when `[trainpv.train] validation_fraction` is 0.
 pub const DEFAULT_VALIDATION_FRACTION: f64 = 0.2;
 /// A candidate within this distance of the ground truth is a right place (for the scan choice).
@@ -53,7 +69,22 @@ const RIGHT_PLACE_M: f64 = 1.0;
 
 /// Method name of a variant.
 pub fn method_of(variant: &str) -> &'static str {
-    if variant == RANDOM { METHOD_RANDOM } else { METHOD_DPE }
+    match variant {
+        RANDOM => METHOD_RANDOM,
+        DPE => METHOD_DPE,
+        PNVS_RANDOM => METHOD_PNVS_RANDOM,
+        _ => METHOD_PNVS_DPE,
+    }
+}
+
+/// The training set a variant trains on (`random` or `dpe`) and whether it sees the extra channels.
+pub fn set_of(variant: &str) -> (&'static str, bool) {
+    match variant {
+        RANDOM => (RANDOM, false),
+        DPE => (DPE, false),
+        PNVS_RANDOM => (RANDOM, true),
+        _ => (DPE, true),
+    }
 }
 
 struct SetItem {
@@ -138,28 +169,52 @@ fn sample_points(depth: &Grid<f32>, k: &Intrinsics, cam_from_world: &Iso3, n: us
     out
 }
 
-/// The cosine map of one render against the query (valid where the render has a descriptor).
-#[allow(clippy::too_many_arguments)]
-fn cosine_map(
+/// The map of one render against the query: the cosine of the descriptors (valid where the render
+/// has a descriptor) with TrainPNV+S's extra channels when the query has normals and labels.
+fn candidate_map(
     cfg: &rp_config::PipelineConfig,
-    gray: &[f32],
-    k: &Intrinsics,
-    rgray: &[f32],
-    valid: &[bool],
-    rn: &Grid<f32>,
-    rl: &Grid<u16>,
+    qd: &QueryData,
+    r: &LoadedRender,
     table: &rp_semantics::SuperclassTable,
 ) -> anyhow::Result<SimilarityMap> {
-    let qv = QueryView { width: k.width, height: k.height, gray, normals: None, labels: None, keep: None };
+    let (rgray, valid, rn, rl) = r;
     let rv = RenderView { gray: rgray, valid, normals: rn, labels: rl };
     let mut scfg = cfg.score.clone();
     scfg.keep_maps = true;
     scfg.query_descriptors = rp_score::QueryDescriptors::PerCandidate;
-    let (_, maps) = rp_score::score_candidate(&qv, &rv, None, &cfg.features, &scfg, table, cfg.semantics.psc_level)?;
+    let level = cfg.semantics.psc_level;
+    let (_, maps) = rp_score::score_candidate(&qd.view(), &rv, None, &cfg.features, &scfg, table, level)?;
     let m = maps.context("score_candidate kept no maps")?;
     let mask: Vec<bool> = m.descriptor.data.iter().map(|v| v.is_finite()).collect();
     let values: Vec<f32> = m.cosine.data.iter().map(|v| if v.is_finite() { *v } else { 0.0 }).collect();
-    Ok(SimilarityMap::new(m.cosine.height, m.cosine.width, values, Some(mask))?)
+    let map = SimilarityMap::new(m.cosine.height, m.cosine.width, values, Some(mask))?;
+    let (Some(_), Some(ql), Some(keep)) = (&qd.normals, &qd.labels, &qd.keep) else { return Ok(map) };
+    let n = m.cosine.data.len();
+    let (mut sn, mut kept, mut agree) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);
+    for k in 0..n {
+        let (cx, cy) = m.grid.centre(k);
+        if cx >= qd.width || cy >= qd.height {
+            continue;
+        }
+        let i = cy * qd.width + cx;
+        let s = m.normal.data[i];
+        sn[k] = if s.is_finite() { s } else { 0.0 };
+        kept[k] = f32::from(u8::from(keep[i]));
+        let (a, b) = (ql.data[i], rl.data[i]);
+        agree[k] = f32::from(u8::from(
+            valid[i] && a != 0 && b != 0 && (a == b || rp_semantics::labels_agree(b, a, table, level)),
+        ));
+    }
+    Ok(map.with_extra(vec![sn, kept, agree])?)
+}
+
+/// The map a model takes: with the extra channels for a model that has them (`None` when the map
+/// has none), without for a 1-channel model.
+fn map_for(model: &TrainedModel, map: &SimilarityMap) -> Option<SimilarityMap> {
+    if model.input_channels() == 1 {
+        return Some(SimilarityMap { extra: Vec::new(), ..map.clone() });
+    }
+    (map.channels() == model.input_channels()).then(|| map.clone())
 }
 
 /// A stored render as scoring needs it: grey image, valid mask, normals, labels.
@@ -180,15 +235,24 @@ fn load_render(ictx: &ItemCtx<'_>, rk: &str) -> anyhow::Result<Option<LoadedRend
     Ok(Some((rp_score::rgb_to_gray(&rrgb), valid, rn, rl)))
 }
 
-fn maps_output(out: Output, variant: &str, maps: &[SimilarityMap], r: &[f64]) -> Output {
+/// A training set's arrays: `{set}.maps` and `{set}.valid` (`n × h × w`), `{set}.r` (`n`) and,
+/// when every map has TrainPNV+S's channels, `{set}.extra` (`n × 3 × h × w`).
+fn maps_output(out: Output, set: &str, maps: &[SimilarityMap], r: &[f64]) -> Output {
     let Some(first) = maps.first() else { return out };
     let (h, w) = (first.height, first.width);
     let values: Vec<f32> = maps.iter().flat_map(|m| m.values.iter().copied()).collect();
     let valid: Vec<u8> =
         maps.iter().flat_map(|m| m.valid.as_ref().unwrap().iter().map(|&b| u8::from(b)).collect::<Vec<_>>()).collect();
-    out.array(&format!("{variant}.maps"), &Array::new(vec![maps.len(), h, w], values).expect("shape"))
-        .array(&format!("{variant}.valid"), &Array::new(vec![maps.len(), h, w], valid).expect("shape"))
-        .array(&format!("{variant}.r"), &Array::new(vec![r.len()], r.to_vec()).expect("shape"))
+    let mut out = out
+        .array(&format!("{set}.maps"), &Array::new(vec![maps.len(), h, w], values).expect("shape"))
+        .array(&format!("{set}.valid"), &Array::new(vec![maps.len(), h, w], valid).expect("shape"))
+        .array(&format!("{set}.r"), &Array::new(vec![r.len()], r.to_vec()).expect("shape"));
+    if maps.iter().all(|m| m.extra.len() == EXTRA_CHANNELS) {
+        let extra: Vec<f32> = maps.iter().flat_map(|m| m.extra.iter().flatten().copied()).collect();
+        out = out
+            .array(&format!("{set}.extra"), &Array::new(vec![maps.len(), EXTRA_CHANNELS, h, w], extra).expect("shape"));
+    }
+    out
 }
 
 /// Runs the training-set stage.
@@ -227,9 +291,9 @@ pub fn trainset(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
                     }
                 };
             let ranks: Vec<i64> = cands.iter().map(|c| c.row.rank).collect();
-            let mut w =
-                WorkItem::new(q.clone(), SetItem { query: q.clone(), scan: scan.clone(), gt, ranks: ranks.clone() })
-                    .input(stage::IMPORT, query_key(q));
+            let w =
+                WorkItem::new(q.clone(), SetItem { query: q.clone(), scan: scan.clone(), gt, ranks: ranks.clone() });
+            let mut w = QueryData::declare(w, ctx.cfg, &info.row, q);
             // A query without candidates has no candidate list in the store: its (DPE) set is
             // empty and its (random) set is made all the same.
             if cat.candidates.contains_key(q) {
@@ -252,8 +316,7 @@ pub fn trainset(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
     let r = crate::exec(ctx, &spec, &items, |it, ictx| {
         let info = &cat.queries[&it.query];
         let k = info.intrinsics;
-        let rgb: Grid<u8> = load_grid(ictx, stage::IMPORT, &query_key(&it.query), "rgb")?;
-        let gray = rp_score::rgb_to_gray(&rgb);
+        let qd = QueryData::load(ictx, pcfg, &info.row, &it.query)?;
         let prepared: Arc<PreparedScan> = cache.get(ictx, &cat, &it.scan, true, rcfg)?;
         let gt_render = rp_geom::render(&[prepared.as_ref()], &it.gt, &k, rcfg)?;
         let points = sample_points(&gt_render.depth, &k, &it.gt, tcfg.reprojection_points);
@@ -265,9 +328,8 @@ pub fn trainset(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
         for _ in 0..tcfg.random_candidates {
             let pose = perturb(&it.gt, &mut rng, tcfg.random_max_translation_m, tcfg.random_max_rotation_deg);
             let rd = rp_geom::render(&[prepared.as_ref()], &pose, &k, rcfg)?;
-            let rgray = rp_score::rgb_to_gray(&rd.rgb);
-            let valid = rd.valid.data.clone();
-            rmaps.push(cosine_map(pcfg, &gray, &k, &rgray, &valid, &rd.normals, &rd.labels, &table)?);
+            let loaded = (rp_score::rgb_to_gray(&rd.rgb), rd.valid.data, rd.normals, rd.labels);
+            rmaps.push(candidate_map(pcfg, &qd, &loaded, &table)?);
             rr.push(reprojection_error(&points, &k, &it.gt, &pose));
         }
         let (mut dmaps, mut dr) = (Vec::new(), Vec::new());
@@ -275,8 +337,8 @@ pub fn trainset(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
         for rank in &it.ranks {
             let Some(c) = cands.iter().find(|c| c.row.rank == *rank) else { continue };
             let Some(pose) = c.camera_from_world else { continue };
-            let Some((rgray, valid, rn, rl)) = load_render(ictx, &render_key(&it.query, *rank))? else { continue };
-            dmaps.push(cosine_map(pcfg, &gray, &k, &rgray, &valid, &rn, &rl, &table)?);
+            let Some(loaded) = load_render(ictx, &render_key(&it.query, *rank))? else { continue };
+            dmaps.push(candidate_map(pcfg, &qd, &loaded, &table)?);
             dr.push(reprojection_error(&points, &k, &it.gt, &pose));
         }
         let out = maps_output(Output::new(), RANDOM, &rmaps, &rr);
@@ -286,17 +348,32 @@ pub fn trainset(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
     Ok(r)
 }
 
+/// A query's training example for `variant`: `None` when its set is empty, or when the variant
+/// sees the extra channels and the query has none.
 fn load_example(ictx: &ItemCtx<'_>, q: &str, variant: &str) -> anyhow::Result<Option<QueryExample>> {
+    let (set, with_extra) = set_of(variant);
     let fp = ictx.input_fingerprint(stage::TRAINSET, q)?;
     let arts = ictx.store.artifacts(fp)?;
-    if !arts.iter().any(|a| a.name == format!("{variant}.r")) {
+    let has = |name: &str| arts.iter().any(|a| a.name == format!("{set}.{name}"));
+    if !has("r") || (with_extra && !has("extra")) {
         return Ok(None);
     }
-    let maps = ictx.load::<f32>(stage::TRAINSET, q, &format!("{variant}.maps"))?;
-    let valid = ictx.load::<u8>(stage::TRAINSET, q, &format!("{variant}.valid"))?;
-    let r = ictx.load::<f64>(stage::TRAINSET, q, &format!("{variant}.r"))?;
-    anyhow::ensure!(maps.shape.len() == 3, "{variant}.maps of {q} is not n × h × w");
+    let maps = ictx.load::<f32>(stage::TRAINSET, q, &format!("{set}.maps"))?;
+    let valid = ictx.load::<u8>(stage::TRAINSET, q, &format!("{set}.valid"))?;
+    let r = ictx.load::<f64>(stage::TRAINSET, q, &format!("{set}.r"))?;
+    let extra = if with_extra { Some(ictx.load::<f32>(stage::TRAINSET, q, &format!("{set}.extra"))?) } else { None };
+    anyhow::ensure!(maps.shape.len() == 3, "{set}.maps of {q} is not n × h × w");
     let (n, h, w) = (maps.shape[0], maps.shape[1], maps.shape[2]);
+    anyhow::ensure!(
+        valid.shape == maps.shape && r.shape == [n],
+        "{set}.valid or {set}.r of {q} does not match {set}.maps ({n} × {h} × {w})"
+    );
+    if let Some(e) = &extra {
+        anyhow::ensure!(
+            e.shape == [n, EXTRA_CHANNELS, h, w],
+            "{set}.extra of {q} is not {n} × {EXTRA_CHANNELS} × {h} × {w}"
+        );
+    }
     let mut candidates = Vec::with_capacity(n);
     for i in 0..n {
         let s = i * h * w..(i + 1) * h * w;
@@ -306,6 +383,12 @@ fn load_example(ictx: &ItemCtx<'_>, q: &str, variant: &str) -> anyhow::Result<Op
             maps.data[s.clone()].to_vec(),
             Some(valid.data[s].iter().map(|&b| b != 0).collect()),
         )?;
+        let map = match &extra {
+            Some(e) => map.with_extra(
+                (0..EXTRA_CHANNELS).map(|c| e.data[(i * EXTRA_CHANNELS + c) * h * w..][..h * w].to_vec()).collect(),
+            )?,
+            None => map,
+        };
         candidates.push(Candidate { map, reprojection_error_px: r.data[i] });
     }
     Ok(Some(QueryExample { candidates }))
@@ -350,7 +433,7 @@ fn curve_png(variant: &str, history: &[rp_trainpv::EpochReport]) -> anyhow::Resu
     Ok(rp_eval::panels_plot(&[loss, acc], (1200, 500))?)
 }
 
-/// Runs the training stage (items `random` and `dpe`).
+/// Runs the training stage (items: [`VARIANTS`]).
 pub fn train(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
     // Disabled, the stage runs with no items and reads nothing upstream.
     if ctx.cfg.trainpv.enabled {
@@ -446,7 +529,7 @@ pub fn trainscore(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
             if info.row.split != "test" {
                 continue;
             }
-            let mut w = WorkItem::new(q.clone(), q.clone()).input(stage::IMPORT, query_key(q));
+            let mut w = QueryData::declare(WorkItem::new(q.clone(), q.clone()), ctx.cfg, &info.row, q);
             for v in &trained {
                 w = w.input(stage::TRAIN, *v);
             }
@@ -460,10 +543,7 @@ pub fn trainscore(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
     let pcfg = ctx.cfg;
     let models: std::sync::Mutex<BTreeMap<String, Arc<TrainedModel>>> = Default::default();
     let r = crate::exec(ctx, &spec, &items, |q, ictx| {
-        let info = &cat.queries[q];
-        let k = info.intrinsics;
-        let rgb: Grid<u8> = load_grid(ictx, stage::IMPORT, &query_key(q), "rgb")?;
-        let gray = rp_score::rgb_to_gray(&rgb);
+        let qd = QueryData::load(ictx, pcfg, &cat.queries[q].row, q)?;
         let mut loaded = Vec::new();
         for v in &trained {
             let fp = ictx.input_fingerprint(stage::TRAIN, v)?.to_string();
@@ -483,12 +563,12 @@ pub fn trainscore(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
         for c in &cat.candidates[q] {
             let render = load_render(ictx, &render_key(q, c.row.rank))?;
             let map = match &render {
-                Some((rgray, valid, rn, rl)) => Some(cosine_map(pcfg, &gray, &k, rgray, valid, rn, rl, &table)?),
+                Some(r) => Some(candidate_map(pcfg, &qd, r, &table)?),
                 None => None,
             };
             for (method, m) in &loaded {
-                let value = match &map {
-                    Some(map) => Some(f64::from(m.score(std::slice::from_ref(map))?[0])),
+                let value = match map.as_ref().and_then(|map| map_for(m, map)) {
+                    Some(map) => Some(f64::from(m.score(std::slice::from_ref(&map))?[0])),
                     None => None,
                 };
                 let valid_fraction = map.as_ref().map_or(0.0, |m| {

@@ -46,7 +46,7 @@ fn trainpv_stages_on_the_tiny_preset() {
         }
         for c in cands {
             n_test += 1;
-            for method in [rp_pipeline::trainpv::METHOD_RANDOM, rp_pipeline::trainpv::METHOD_DPE] {
+            for method in rp_config::TRAINED_METHODS {
                 let row = scores.iter().find(|s| s.query == *q && s.rank == c.row.rank && s.method == method);
                 let row = row.unwrap_or_else(|| panic!("no {method} score for {q} rank {}", c.row.rank));
                 if c.camera_from_world.is_some() {
@@ -58,7 +58,17 @@ fn trainpv_stages_on_the_tiny_preset() {
     assert!(n_test > 0);
     let table = store.load_head::<u8>(stage::EVAL, rp_pipeline::eval::ITEM, "table.txt").unwrap();
     let table = String::from_utf8(table.data).unwrap();
-    assert!(table.contains("-- trained --") && table.contains("TrainPV (random)") && table.contains("TrainPV (DPE)"));
+    assert!(table.contains("-- trained --"), "{table}");
+    for m in rp_config::TRAINED_METHODS {
+        assert!(table.contains(m), "no {m} row:\n{table}");
+    }
+    // TrainPNV+S sees the cosine map and three more channels; TrainPV the cosine map only.
+    for v in rp_pipeline::trainpv::VARIANTS {
+        let model = store.load_head::<u8>(stage::TRAIN, v, "model").unwrap();
+        let m = rp_trainpv::TrainedModel::from_safetensors_bytes(&model.data).unwrap();
+        let want = if rp_pipeline::trainpv::set_of(v).1 { 1 + rp_pipeline::trainpv::EXTRA_CHANNELS } else { 1 };
+        assert_eq!(m.input_channels(), want, "{v}");
+    }
 
     for s in stage::ALL {
         let r = run_stage(&ctx, s).unwrap();

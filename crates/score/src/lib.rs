@@ -196,6 +196,9 @@ pub struct SimilarityMaps {
     pub cosine: Grid<f32>,
     /// `S_N` per pixel, NaN where invalid.
     pub normal: Grid<f32>,
+    /// Where the descriptor grid's frames are centred in the image ([`rp_dsift::DescriptorGrid::centre`]),
+    /// to read per-pixel maps (normals, semantic masks) at the frames of `descriptor` and `cosine`.
+    pub grid: rp_dsift::DescriptorGrid,
 }
 
 /// Problems with the inputs of a comparison.
@@ -534,6 +537,7 @@ fn aggregate(
             channels: 1,
             data: normals.map_or_else(|| vec![f32::NAN; n], |na| na.sn.clone()),
         },
+        grid,
     });
     (scores, maps)
 }

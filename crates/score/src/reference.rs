@@ -236,6 +236,7 @@ pub fn score_candidate_reference(
         descriptor: Grid { width: gx, height: gy, channels: 1, data: sd },
         cosine: Grid { width: gx, height: gy, channels: 1, data: cosine },
         normal: Grid { width: w, height: h, channels: 1, data: sn_map },
+        grid: rp_dsift::DescriptorGrid { num_x: rd.num_x, num_y: rd.num_y, x0: rd.x0, y0: rd.y0, step: rd.step },
     });
     Ok((scores, maps))
 }

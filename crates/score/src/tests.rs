@@ -352,6 +352,7 @@ fn assert_same_bits(a: &(Vec<Score>, Option<SimilarityMaps>), b: &(Vec<Score>, O
     match (&a.1, &b.1) {
         (None, None) => {}
         (Some(p), Some(q)) => {
+            assert_eq!(p.grid, q.grid, "{what}: descriptor grids differ");
             for (g, h) in [(&p.descriptor, &q.descriptor), (&p.cosine, &q.cosine), (&p.normal, &q.normal)] {
                 assert_eq!((g.width, g.height, g.channels), (h.width, h.height, h.channels), "{what}");
                 assert!(g.data.iter().zip(&h.data).all(|(x, y)| x.to_bits() == y.to_bits()), "{what}: maps differ");

@@ -181,6 +181,7 @@ impl TrainConfig {
     /// The network part of the config.
     pub fn net_spec(&self) -> NetSpec {
         NetSpec {
+            input_channels: 1,
             channels: self.channels,
             kernel_size: self.kernel_size,
             layers: self.layers,
@@ -191,9 +192,13 @@ impl TrainConfig {
     }
 }
 
-/// Architecture of the score-regression CNN (a subset of `TrainConfig`).
+/// Architecture of the score-regression CNN (a subset of `TrainConfig`, and the number of input
+/// channels, which the maps give: 1 for TrainPV's cosine map, more when a map carries extra
+/// channels, see [`SimilarityMap::extra`](crate::SimilarityMap::extra)).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct NetSpec {
+    /// Channels of the network's input (the first layer's `cin`), ≥ 1.
+    pub input_channels: usize,
     pub channels: usize,
     pub kernel_size: usize,
     pub layers: usize,
@@ -205,5 +210,12 @@ pub struct NetSpec {
 impl Default for NetSpec {
     fn default() -> Self {
         TrainConfig::default().net_spec()
+    }
+}
+
+impl NetSpec {
+    /// This spec with `c` input channels.
+    pub fn with_input_channels(self, c: usize) -> Self {
+        Self { input_channels: c, ..self }
     }
 }

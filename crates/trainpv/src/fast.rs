@@ -43,9 +43,10 @@ pub struct FastNet {
     layers: Vec<FastLayer>,
 }
 
-/// One network input: a map whose invalid pixels are already 0 (see
-/// [`SimilarityMap::masked_values`](crate::SimilarityMap::masked_values)) and an optional validity
-/// mask (1 = valid, 0 = invalid) used by [`InvalidPixels::MaskedAverage`].
+/// One network input: a map of the net's input channels (`cin × height × width`, channel after
+/// channel) whose invalid pixels are already 0 in every channel (see
+/// [`SimilarityMap::masked_input`](crate::SimilarityMap::masked_input)) and an optional validity
+/// mask (`height × width`, 1 = valid, 0 = invalid) used by [`InvalidPixels::MaskedAverage`].
 #[derive(Clone, Copy, Debug)]
 pub struct MapInput<'a> {
     pub height: usize,
@@ -55,10 +56,14 @@ pub struct MapInput<'a> {
 }
 
 impl MapInput<'_> {
-    fn check(&self) -> Result<()> {
+    fn check(&self, channels: usize) -> Result<()> {
         let n = self.height * self.width;
-        if n == 0 || self.values.len() != n {
-            return Err(shape_err("fast-path map", format!("{n} values, h, w >= 1"), self.values.len()));
+        if n == 0 || self.values.len() != channels * n {
+            return Err(shape_err(
+                "fast-path map",
+                format!("{} values ({channels} channels of {}x{}, h, w >= 1)", channels * n, self.height, self.width),
+                self.values.len(),
+            ));
         }
         if let Some(v) = self.valid
             && v.len() != n
@@ -311,6 +316,11 @@ impl FastNet {
         self.spec
     }
 
+    /// Channels of the input (the first layer's `cin`).
+    pub fn input_channels(&self) -> usize {
+        self.spec.input_channels
+    }
+
     /// The layers.
     pub fn layers(&self) -> &[FastLayer] {
         &self.layers
@@ -377,7 +387,7 @@ impl FastNet {
 
     /// Score of one map.
     pub fn score(&self, x: &MapInput) -> Result<f32> {
-        x.check()?;
+        x.check(self.input_channels())?;
         Ok(self.forward_acts(x).score)
     }
 
@@ -463,7 +473,7 @@ impl FastNet {
                 return Err(shape_err(&format!("query {qi} maps vs target"), q.target.len(), q.maps.len()));
             }
             for m in q.maps {
-                m.check()?;
+                m.check(self.input_channels())?;
                 flat.push((qi, m));
             }
         }

@@ -15,7 +15,8 @@ use crate::similarity::SimilarityMap;
 ///
 /// Layer `i` is a `kernel_size × kernel_size` convolution, stride 1, padding
 /// `kernel_size / 2`, with bias, followed by a ReLU (the last one optionally
-/// without). Channels: 1 → C → … → C → 1. The 1-channel output is average
+/// without). Channels: `input_channels` (1 for TrainPV's cosine map) → C → … → C → 1. The
+/// 1-channel output is average
 /// pooled to one score per map. Tensors are named `conv{i}.weight`
 /// (`out × in × k × k`) and `conv{i}.bias` (`out`).
 pub struct ScoreNet {
@@ -43,10 +44,10 @@ pub fn bias_name(i: usize) -> String {
 }
 
 fn check_spec(spec: &NetSpec) -> Result<()> {
-    if spec.layers == 0 || spec.channels == 0 || spec.kernel_size % 2 == 0 {
+    if spec.layers == 0 || spec.channels == 0 || spec.kernel_size % 2 == 0 || spec.input_channels == 0 {
         return Err(TrainPvError::Config(format!(
-            "bad network spec: layers {} channels {} kernel {} (need >=1, >=1, odd)",
-            spec.layers, spec.channels, spec.kernel_size
+            "bad network spec: layers {} channels {} kernel {} input channels {} (need >=1, >=1, odd, >=1)",
+            spec.layers, spec.channels, spec.kernel_size, spec.input_channels
         )));
     }
     Ok(())
@@ -56,7 +57,7 @@ fn check_spec(spec: &NetSpec) -> Result<()> {
 pub fn layer_channels(spec: &NetSpec) -> Vec<(usize, usize)> {
     (0..spec.layers)
         .map(|i| {
-            let cin = if i == 0 { 1 } else { spec.channels };
+            let cin = if i == 0 { spec.input_channels } else { spec.channels };
             let cout = if i + 1 == spec.layers { 1 } else { spec.channels };
             (cin, cout)
         })
@@ -188,32 +189,34 @@ impl ScoreNet {
         Ok(())
     }
 
-    /// Scores of `maps` (`N × 1 × H × W`) → `N`, without a validity mask.
+    /// Scores of `maps` (`N × C × H × W`, `C` = the spec's input channels) → `N`, without a
+    /// validity mask.
     pub fn forward(&self, maps: &Tensor) -> Result<Tensor> {
         self.forward_masked(maps, None)
     }
 
-    /// Scores of `maps` (`N × 1 × H × W`) → `N`.
+    /// Scores of `maps` (`N × C × H × W`, `C` = the spec's input channels) → `N`.
     ///
-    /// `valid` (same shape, 1 = valid, 0 = invalid render pixel) zeroes the
-    /// similarity of invalid pixels before the first convolution; with
-    /// [`InvalidPixels::MaskedAverage`] the final average also runs over valid
-    /// pixels only (a map with no valid pixel then scores 0).
+    /// `valid` (`N × 1 × H × W`, 1 = valid, 0 = invalid render pixel) zeroes every channel of
+    /// invalid pixels before the first convolution; with [`InvalidPixels::MaskedAverage`] the
+    /// final average also runs over valid pixels only (a map with no valid pixel then scores 0).
     pub fn forward_masked(&self, maps: &Tensor, valid: Option<&Tensor>) -> Result<Tensor> {
         let dims = maps.dims();
-        if dims.len() != 4 || dims[1] != 1 || dims[0] == 0 || dims[2] == 0 || dims[3] == 0 {
-            return Err(shape_err("similarity maps tensor", "N x 1 x H x W, all >= 1", format!("{dims:?}")));
+        let c = self.spec.input_channels;
+        if dims.len() != 4 || dims[1] != c || dims[0] == 0 || dims[2] == 0 || dims[3] == 0 {
+            return Err(shape_err("similarity maps tensor", format!("N x {c} x H x W, all >= 1"), format!("{dims:?}")));
         }
         let maps = maps.to_dtype(self.dtype)?;
+        let mask_dims = [dims[0], 1, dims[2], dims[3]];
         let valid = match valid {
-            Some(v) if v.dims() != dims => {
-                return Err(shape_err("valid mask tensor", format!("{dims:?}"), format!("{:?}", v.dims())));
+            Some(v) if v.dims() != mask_dims => {
+                return Err(shape_err("valid mask tensor", format!("{mask_dims:?}"), format!("{:?}", v.dims())));
             }
             Some(v) => Some(v.to_dtype(self.dtype)?),
             None => None,
         };
         let mut x = match &valid {
-            Some(v) => (&maps * v)?,
+            Some(v) => maps.broadcast_mul(v)?,
             None => maps,
         };
         let pad = self.spec.kernel_size / 2;
@@ -238,24 +241,29 @@ impl ScoreNet {
     }
 }
 
-/// Stacks same-sized maps into an `N × 1 × H × W` tensor of `dtype`, with a
-/// mask tensor when any map has a validity mask (maps without one count as all-valid).
+/// Stacks same-sized maps with the same channel count `C` into an `N × C × H × W` tensor of
+/// `dtype` (the maps' raw values; [`ScoreNet::forward_masked`] zeroes invalid pixels), with an
+/// `N × 1 × H × W` mask tensor when any map has a validity mask (maps without one count as
+/// all-valid).
 pub fn maps_to_tensors(maps: &[&SimilarityMap], dtype: DType) -> Result<(Tensor, Option<Tensor>)> {
     let first = maps.first().ok_or_else(|| TrainPvError::Invalid("no similarity maps given".into()))?;
-    let (h, w) = (first.height, first.width);
-    let mut values = Vec::with_capacity(maps.len() * h * w);
+    let (h, w, c) = (first.height, first.width, first.channels());
+    let mut values = Vec::with_capacity(maps.len() * c * h * w);
     let any_mask = maps.iter().any(|m| m.valid.is_some());
     let mut mask = Vec::new();
     for (i, m) in maps.iter().enumerate() {
         m.check()?;
-        if (m.height, m.width) != (h, w) {
+        if (m.height, m.width, m.channels()) != (h, w, c) {
             return Err(shape_err(
-                &format!("similarity map {i} (maps of one batch share a size)"),
-                format!("{h}x{w}"),
-                format!("{}x{}", m.height, m.width),
+                &format!("similarity map {i} (maps of one batch share a size and channel count)"),
+                format!("{c}x{h}x{w}"),
+                format!("{}x{}x{}", m.channels(), m.height, m.width),
             ));
         }
         values.extend_from_slice(&m.values);
+        for e in &m.extra {
+            values.extend_from_slice(e);
+        }
         if any_mask {
             match &m.valid {
                 Some(v) => mask.extend(v.iter().map(|&b| if b { 1f32 } else { 0f32 })),
@@ -264,7 +272,7 @@ pub fn maps_to_tensors(maps: &[&SimilarityMap], dtype: DType) -> Result<(Tensor,
         }
     }
     let n = maps.len();
-    let t = Tensor::from_vec(values, (n, 1, h, w), &Device::Cpu)?.to_dtype(dtype)?;
+    let t = Tensor::from_vec(values, (n, c, h, w), &Device::Cpu)?.to_dtype(dtype)?;
     let m = if any_mask { Some(Tensor::from_vec(mask, (n, 1, h, w), &Device::Cpu)?.to_dtype(dtype)?) } else { None };
     Ok((t, m))
 }

@@ -2,25 +2,42 @@
 
 use crate::error::{Result, TrainPvError, shape_err};
 
-/// A 1-channel similarity map `S_D` (row-major `height × width`) with an
-/// optional validity mask (`true` = the render has a point there).
+/// A similarity map `S_D` (row-major `height × width`) with an optional validity mask (`true` =
+/// the render has a point there) and optional extra input channels of the same size (TrainPNV+S:
+/// normal agreement and semantic masks beside the cosine map). The mask applies to every
+/// channel: the network sees 0 in each channel of an invalid pixel.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SimilarityMap {
     pub height: usize,
     pub width: usize,
     pub values: Vec<f32>,
     pub valid: Option<Vec<bool>>,
+    /// Further input channels, each `height × width` (empty for TrainPV's 1-channel input).
+    pub extra: Vec<Vec<f32>>,
 }
 
 impl SimilarityMap {
-    /// Builds a map, checking lengths and finiteness.
+    /// Builds a 1-channel map, checking lengths and finiteness.
     pub fn new(height: usize, width: usize, values: Vec<f32>, valid: Option<Vec<bool>>) -> Result<Self> {
-        let map = Self { height, width, values, valid };
+        let map = Self { height, width, values, valid, extra: Vec::new() };
         map.check()?;
         Ok(map)
     }
 
-    /// Checks lengths (`values` and `valid` = `height * width`, both > 0) and finiteness.
+    /// This map with `extra` input channels after the similarity (checked as the map is).
+    pub fn with_extra(mut self, extra: Vec<Vec<f32>>) -> Result<Self> {
+        self.extra = extra;
+        self.check()?;
+        Ok(self)
+    }
+
+    /// Input channels: the similarity and the extra ones.
+    pub fn channels(&self) -> usize {
+        1 + self.extra.len()
+    }
+
+    /// Checks lengths (`values`, `valid` and every extra channel = `height * width`, > 0) and
+    /// finiteness.
     pub fn check(&self) -> Result<()> {
         let n = self.height * self.width;
         if n == 0 {
@@ -41,14 +58,27 @@ impl SimilarityMap {
         if let Some(i) = self.values.iter().position(|v| !v.is_finite()) {
             return Err(TrainPvError::Invalid(format!("similarity map value {i} is not finite ({})", self.values[i])));
         }
+        for (c, e) in self.extra.iter().enumerate() {
+            if e.len() != n {
+                return Err(shape_err(&format!("similarity map extra channel {}", c + 1), n, e.len()));
+            }
+            if let Some(i) = e.iter().position(|v| !v.is_finite()) {
+                return Err(TrainPvError::Invalid(format!(
+                    "similarity map extra channel {} value {i} is not finite ({})",
+                    c + 1,
+                    e[i]
+                )));
+            }
+        }
         Ok(())
     }
 
     /// Average-pooled by `factor` (≥ 1): output pixel `(Y, X)` covers input rows
     /// `Y·factor .. (Y+1)·factor` and columns likewise (clipped at the border, so the output is
-    /// `⌈h/factor⌉ × ⌈w/factor⌉`); its value is the mean of [`SimilarityMap::masked_values`] over the
-    /// pixels of the block (invalid pixels count as 0, as in the network's input), and it is valid
-    /// when any pixel of the block is. `factor` 1 returns a copy.
+    /// `⌈h/factor⌉ × ⌈w/factor⌉`); its value in each channel is the mean of that channel's masked
+    /// values ([`SimilarityMap::masked_values`]) over the pixels of the block (invalid pixels count
+    /// as 0, as in the network's input), and it is valid when any pixel of the block is. `factor`
+    /// 1 returns a copy.
     pub fn avg_pooled(&self, factor: usize) -> Result<Self> {
         self.check()?;
         if factor == 0 {
@@ -59,32 +89,55 @@ impl SimilarityMap {
         }
         let (h, w) = (self.height, self.width);
         let (ph, pw) = (h.div_ceil(factor), w.div_ceil(factor));
-        let v = self.masked_values();
-        let mut values = vec![0f32; ph * pw];
-        let mut valid = self.valid.as_ref().map(|_| vec![false; ph * pw]);
-        for by in 0..ph {
-            for bx in 0..pw {
-                let (y0, y1) = (by * factor, ((by + 1) * factor).min(h));
-                let (x0, x1) = (bx * factor, ((bx + 1) * factor).min(w));
-                let mut s = 0f64;
-                for y in y0..y1 {
-                    s += v[y * w + x0..y * w + x1].iter().map(|&a| f64::from(a)).sum::<f64>();
+        let pool = |v: &[f32]| -> Vec<f32> {
+            let mut values = vec![0f32; ph * pw];
+            for by in 0..ph {
+                for bx in 0..pw {
+                    let (y0, y1) = (by * factor, ((by + 1) * factor).min(h));
+                    let (x0, x1) = (bx * factor, ((bx + 1) * factor).min(w));
+                    let mut s = 0f64;
+                    for y in y0..y1 {
+                        s += v[y * w + x0..y * w + x1].iter().map(|&a| f64::from(a)).sum::<f64>();
+                    }
+                    values[by * pw + bx] = (s / ((y1 - y0) * (x1 - x0)) as f64) as f32;
                 }
-                values[by * pw + bx] = (s / ((y1 - y0) * (x1 - x0)) as f64) as f32;
-                if let (Some(out), Some(inp)) = (valid.as_mut(), self.valid.as_ref()) {
+            }
+            values
+        };
+        let valid = self.valid.as_ref().map(|inp| {
+            let mut out = vec![false; ph * pw];
+            for by in 0..ph {
+                for bx in 0..pw {
+                    let (y0, y1) = (by * factor, ((by + 1) * factor).min(h));
+                    let (x0, x1) = (bx * factor, ((bx + 1) * factor).min(w));
                     out[by * pw + bx] = (y0..y1).any(|y| inp[y * w + x0..y * w + x1].iter().any(|&b| b));
                 }
             }
-        }
-        Self::new(ph, pw, values, valid)
+            out
+        });
+        let extra = (0..self.extra.len()).map(|c| pool(&self.masked_channel(c + 1))).collect();
+        Self::new(ph, pw, pool(&self.masked_values()), valid)?.with_extra(extra)
     }
 
-    /// The values with invalid pixels set to 0, i.e. what the network sees.
-    pub fn masked_values(&self) -> Vec<f32> {
+    /// Channel `c` (0 = the similarity, 1.. = the extra channels) with invalid pixels set to 0.
+    pub fn masked_channel(&self, c: usize) -> Vec<f32> {
+        let values = if c == 0 { &self.values } else { &self.extra[c - 1] };
         match &self.valid {
-            None => self.values.clone(),
-            Some(valid) => self.values.iter().zip(valid).map(|(&v, &ok)| if ok { v } else { 0.0 }).collect(),
+            None => values.clone(),
+            Some(valid) => values.iter().zip(valid).map(|(&v, &ok)| if ok { v } else { 0.0 }).collect(),
         }
+    }
+
+    /// Every channel with invalid pixels set to 0, channel after channel (`channels × h × w`):
+    /// the network's input.
+    pub fn masked_input(&self) -> Vec<f32> {
+        (0..self.channels()).flat_map(|c| self.masked_channel(c)).collect()
+    }
+
+    /// The similarity with invalid pixels set to 0, i.e. what the network sees in its first
+    /// channel.
+    pub fn masked_values(&self) -> Vec<f32> {
+        self.masked_channel(0)
     }
 }
 
@@ -159,5 +212,24 @@ mod pool_tests {
         assert!(plain.avg_pooled(0).is_err());
         let one = plain.avg_pooled(5).unwrap();
         assert_eq!((one.height, one.width, one.values[0]), (1, 1, 5.0));
+    }
+
+    #[test]
+    fn extra_channels_are_masked_and_pooled_like_the_similarity() {
+        let valid = vec![true, false, true, true];
+        let m = SimilarityMap::new(2, 2, vec![1.0, 2.0, 3.0, 4.0], Some(valid))
+            .unwrap()
+            .with_extra(vec![vec![10.0, 20.0, 30.0, 40.0], vec![-1.0, -1.0, -1.0, -1.0]])
+            .unwrap();
+        assert_eq!(m.channels(), 3);
+        assert_eq!(m.masked_input(), vec![1.0, 0.0, 3.0, 4.0, 10.0, 0.0, 30.0, 40.0, -1.0, 0.0, -1.0, -1.0]);
+        let p = m.avg_pooled(2).unwrap();
+        assert_eq!(p.values, vec![2.0]);
+        assert_eq!(p.extra, vec![vec![20.0], vec![-0.75]]);
+        // A channel of the wrong size or with a NaN is refused, naming the channel.
+        let e = m.clone().with_extra(vec![vec![0.0; 3]]).unwrap_err().to_string();
+        assert!(e.contains("extra channel 1"), "{e}");
+        let e = m.with_extra(vec![vec![0.0; 4], vec![0.0, f32::NAN, 0.0, 0.0]]).unwrap_err().to_string();
+        assert!(e.contains("extra channel 2 value 1"), "{e}");
     }
 }

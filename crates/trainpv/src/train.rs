@@ -31,8 +31,16 @@ pub struct ModelMetadata {
     pub format: String,
     pub format_version: u32,
     pub config: TrainConfig,
+    /// Channels of the network's input (1: TrainPV's cosine map; models written before extra
+    /// channels existed have none recorded and read as 1).
+    #[serde(default = "one")]
+    pub input_channels: usize,
     pub best_epoch: usize,
     pub history: Vec<EpochReport>,
+}
+
+fn one() -> usize {
+    1
 }
 
 /// Salts of the validation-split and shuffle RNG streams, so that they differ
@@ -75,6 +83,7 @@ pub struct EpochReport {
 }
 
 /// A trained scorer: the kept (best) network, the config it was trained with and its history.
+/// Its input channel count is the maps': [`TrainedModel::input_channels`].
 #[derive(Debug)]
 pub struct TrainedModel {
     pub config: TrainConfig,
@@ -118,7 +127,12 @@ fn network_input(map: &SimilarityMap, cfg: &TrainConfig) -> Result<SimilarityMap
     map.avg_pooled(cfg.map_pool)
 }
 
-fn prepare(set: &TrainSet, cfg: &TrainConfig, what: &str) -> Result<Vec<Prepared>> {
+/// Input channels of a set's maps (those of its first candidate; `None` for an empty set).
+fn set_channels(set: &TrainSet) -> Option<usize> {
+    set.queries.iter().flat_map(|q| q.candidates.first()).map(|c| c.map.channels()).next()
+}
+
+fn prepare(set: &TrainSet, cfg: &TrainConfig, channels: usize, what: &str) -> Result<Vec<Prepared>> {
     set.queries
         .iter()
         .enumerate()
@@ -129,6 +143,13 @@ fn prepare(set: &TrainSet, cfg: &TrainConfig, what: &str) -> Result<Vec<Prepared
             let ctx = |e: TrainPvError| TrainPvError::Invalid(format!("{what} query {qi}: {e}"));
             let maps =
                 q.candidates.iter().map(|c| network_input(&c.map, cfg)).collect::<Result<Vec<_>>>().map_err(ctx)?;
+            if let Some((i, m)) = maps.iter().enumerate().find(|(_, m)| m.channels() != channels) {
+                return Err(ctx(shape_err(
+                    &format!("similarity map {i} channels (every map of a set has the model's)"),
+                    channels,
+                    m.channels(),
+                )));
+            }
             let (height, width) = (maps[0].height, maps[0].width);
             if let Some((i, m)) = maps.iter().enumerate().find(|(_, m)| (m.height, m.width) != (height, width)) {
                 return Err(ctx(shape_err(
@@ -151,7 +172,7 @@ fn prepare(set: &TrainSet, cfg: &TrainConfig, what: &str) -> Result<Vec<Prepared
             Ok(Prepared {
                 height,
                 width,
-                values: maps.iter().map(|m| m.masked_values()).collect(),
+                values: maps.iter().map(|m| m.masked_input()).collect(),
                 valid: maps
                     .iter()
                     .map(|m| m.valid.as_ref().map(|v| v.iter().map(|&b| if b { 1f32 } else { 0f32 }).collect()))
@@ -187,10 +208,11 @@ fn query_scores(fast: Option<&FastNet>, candle: Option<&ScoreNet>, q: &Prepared)
 }
 
 impl Learner {
-    fn new(cfg: &TrainConfig) -> Result<Self> {
+    fn new(cfg: &TrainConfig, channels: usize) -> Result<Self> {
+        let spec = cfg.net_spec().with_input_channels(channels);
         Ok(match cfg.backend {
             Backend::Candle => {
-                let net = ScoreNet::new_seeded(cfg.net_spec(), cfg.seed, DType::F32)?;
+                let net = ScoreNet::new_seeded(spec, cfg.seed, DType::F32)?;
                 let opt = AdamW::new(
                     net.vars(),
                     ParamsAdamW {
@@ -204,7 +226,7 @@ impl Learner {
                 Self::Candle { net, opt }
             }
             Backend::Fast => {
-                let net = FastNet::new_seeded(cfg.net_spec(), cfg.seed)?;
+                let net = FastNet::new_seeded(spec, cfg.seed)?;
                 let opt = Adam::new(
                     net.num_params(),
                     cfg.learning_rate,
@@ -339,8 +361,9 @@ pub fn train(
     if data.queries.is_empty() {
         return Err(TrainPvError::Invalid("training set has no queries".into()));
     }
+    let channels = set_channels(data).ok_or_else(|| TrainPvError::Invalid("training set has no candidates".into()))?;
     let (train_set, val_set) = if !val.queries.is_empty() || cfg.validation_fraction == 0.0 {
-        (prepare(data, cfg, "training")?, prepare(val, cfg, "validation")?)
+        (prepare(data, cfg, channels, "training")?, prepare(val, cfg, channels, "validation")?)
     } else {
         let n = data.queries.len();
         if n < 2 {
@@ -354,10 +377,10 @@ pub fn train(
         vi.sort_unstable();
         ti.sort_unstable();
         let pick = |ids: &[usize]| TrainSet { queries: ids.iter().map(|&i| data.queries[i].clone()).collect() };
-        (prepare(&pick(&ti), cfg, "training")?, prepare(&pick(&vi), cfg, "validation")?)
+        (prepare(&pick(&ti), cfg, channels, "training")?, prepare(&pick(&vi), cfg, channels, "validation")?)
     };
 
-    let mut learner = Learner::new(cfg)?;
+    let mut learner = Learner::new(cfg, channels)?;
     let mut history = Vec::with_capacity(cfg.epochs);
     let mut best: Option<(f64, f64)> = None;
     let mut best_epoch = 0;
@@ -400,12 +423,23 @@ pub fn score(model: &TrainedModel, maps: &[SimilarityMap]) -> Result<Vec<f32>> {
 }
 
 impl TrainedModel {
-    /// A model with freshly initialised (untrained) weights from `cfg.seed`.
+    /// A model with freshly initialised (untrained) weights from `cfg.seed`, for 1-channel maps.
     pub fn untrained(cfg: &TrainConfig) -> Result<Self> {
+        Self::untrained_with_channels(cfg, 1)
+    }
+
+    /// A model with freshly initialised (untrained) weights from `cfg.seed`, for maps of
+    /// `channels` input channels.
+    pub fn untrained_with_channels(cfg: &TrainConfig, channels: usize) -> Result<Self> {
         cfg.validate()?;
-        let net = ScoreNet::new_seeded(cfg.net_spec(), cfg.seed, DType::F32)?;
+        let net = ScoreNet::new_seeded(cfg.net_spec().with_input_channels(channels), cfg.seed, DType::F32)?;
         let fast = FastNet::from_score_net(&net)?;
         Ok(Self { config: cfg.clone(), best_epoch: 0, history: Vec::new(), net, fast })
+    }
+
+    /// Channels of the maps this model scores ([`SimilarityMap::channels`]).
+    pub fn input_channels(&self) -> usize {
+        self.fast.input_channels()
     }
 
     /// The network as a candle [`ScoreNet`] (the reference implementation).
@@ -431,6 +465,13 @@ impl TrainedModel {
     /// The fast backend scores the maps in parallel (results in input order, bit-identical on any
     /// thread count).
     pub fn score(&self, maps: &[SimilarityMap]) -> Result<Vec<f32>> {
+        if let Some((i, m)) = maps.iter().enumerate().find(|(_, m)| m.channels() != self.input_channels()) {
+            return Err(shape_err(
+                &format!("similarity map {i} channels (the model's input)"),
+                self.input_channels(),
+                m.channels(),
+            ));
+        }
         match self.config.backend {
             Backend::Fast => maps
                 .par_iter()
@@ -438,7 +479,7 @@ impl TrainedModel {
                     let m = network_input(m, &self.config)?;
                     let valid: Option<Vec<f32>> =
                         m.valid.as_ref().map(|v| v.iter().map(|&b| if b { 1f32 } else { 0f32 }).collect());
-                    let values = m.masked_values();
+                    let values = m.masked_input();
                     self.fast.score(&MapInput {
                         height: m.height,
                         width: m.width,
@@ -461,7 +502,7 @@ impl TrainedModel {
 
     /// Mean loss and top-1 accuracy on `set` (None when `set` is empty), with `config.backend`.
     pub fn evaluate(&self, set: &TrainSet) -> Result<Option<(f64, f64)>> {
-        let prepared = prepare(set, &self.config, "evaluation")?;
+        let prepared = prepare(set, &self.config, self.input_channels(), "evaluation")?;
         match self.config.backend {
             Backend::Fast => evaluate_with(&prepared, &|q| query_scores(Some(&self.fast), None, q)),
             Backend::Candle => evaluate_with(&prepared, &|q| query_scores(None, Some(&self.net), q)),
@@ -485,6 +526,7 @@ impl TrainedModel {
             format: MODEL_FORMAT_NAME.to_string(),
             format_version: MODEL_FORMAT_VERSION,
             config: self.config.clone(),
+            input_channels: self.input_channels(),
             best_epoch: self.best_epoch,
             history: self.history.clone(),
         };
@@ -512,10 +554,11 @@ impl TrainedModel {
                 "format_version {version:?}, this code reads {MODEL_FORMAT_VERSION}"
             )));
         }
-        let ModelMetadata { config, best_epoch, history, .. } = serde_json::from_value(meta)?;
+        let ModelMetadata { config, input_channels, best_epoch, history, .. } = serde_json::from_value(meta)?;
         config.validate()?;
         let tensors = candle_core::safetensors::load_buffer(bytes, &Device::Cpu)?;
-        let net = ScoreNet::from_tensors(config.net_spec(), &tensors, "serialized model", DType::F32)?;
+        let spec = config.net_spec().with_input_channels(input_channels);
+        let net = ScoreNet::from_tensors(spec, &tensors, "serialized model", DType::F32)?;
         let fast = FastNet::from_score_net(&net)?;
         Ok(Self { config, best_epoch, history, net, fast })
     }

@@ -16,9 +16,16 @@ use rp_trainpv::{
 const MAX_REL: f64 = 1e-4;
 
 fn random_map(h: usize, w: usize, masked: bool, rng: &mut ChaCha8Rng) -> SimilarityMap {
+    random_map_with(h, w, 1, masked, rng)
+}
+
+/// A map of `channels` input channels (the extra ones in [-1, 1], as normal agreement and 0/1
+/// masks are).
+fn random_map_with(h: usize, w: usize, channels: usize, masked: bool, rng: &mut ChaCha8Rng) -> SimilarityMap {
     let v = (0..h * w).map(|_| rng.random_range(-0.2..1.0)).collect();
     let valid = masked.then(|| (0..h * w).map(|_| rng.random::<f32>() > 0.25).collect());
-    SimilarityMap::new(h, w, v, valid).unwrap()
+    let extra = (1..channels).map(|_| (0..h * w).map(|_| rng.random_range(-1.0..1.0)).collect()).collect();
+    SimilarityMap::new(h, w, v, valid).unwrap().with_extra(extra).unwrap()
 }
 
 /// A seeded net whose weights are then perturbed by U(±0.5·bound) noise, so the test is not tied to
@@ -40,7 +47,7 @@ fn random_net(spec: NetSpec, seed: u64) -> ScoreNet {
 }
 
 fn inputs(maps: &[SimilarityMap]) -> (Vec<Vec<f32>>, Vec<Option<Vec<f32>>>) {
-    let vals = maps.iter().map(|m| m.masked_values()).collect();
+    let vals = maps.iter().map(|m| m.masked_input()).collect();
     let masks =
         maps.iter().map(|m| m.valid.as_ref().map(|v| v.iter().map(|&b| if b { 1.0 } else { 0.0 }).collect())).collect();
     (vals, masks)
@@ -68,12 +75,21 @@ fn forward_scores_agree_with_candle() {
         (NetSpec { channels: 7, layers: 2, kernel_size: 3, ..NetSpec::default() }, 6, 3, true),
         (NetSpec { layers: 1, ..NetSpec::default() }, 2, 1, false),
         (NetSpec { invalid_pixels: InvalidPixels::MaskedAverage, ..NetSpec::default() }, 89, 120, true),
+        (NetSpec::default().with_input_channels(4), 13, 17, true),
+        (
+            NetSpec { invalid_pixels: InvalidPixels::MaskedAverage, layers: 1, ..NetSpec::default() }
+                .with_input_channels(3),
+            7,
+            9,
+            true,
+        ),
     ];
     for (ci, (spec, h, w, masked)) in cases.into_iter().enumerate() {
         for seed in 0..3u64 {
             let net = random_net(spec, seed + 10 * ci as u64);
             let fast = FastNet::from_score_net(&net).unwrap();
-            let maps: Vec<SimilarityMap> = (0..3).map(|_| random_map(h, w, masked, &mut rng)).collect();
+            let maps: Vec<SimilarityMap> =
+                (0..3).map(|_| random_map_with(h, w, spec.input_channels, masked, &mut rng)).collect();
             let refs: Vec<&SimilarityMap> = maps.iter().collect();
             let (t, mask) = maps_to_tensors(&refs, DType::F32).unwrap();
             let want: Vec<f32> = net.forward_masked(&t, mask.as_ref()).unwrap().to_vec1().unwrap();
@@ -105,6 +121,7 @@ fn gradients_agree_with_candle() {
         (NetSpec::default(), 14, 19),
         (NetSpec { invalid_pixels: InvalidPixels::MaskedAverage, ..NetSpec::default() }, 11, 23),
         (NetSpec { relu_after_last: false, channels: 16, ..NetSpec::default() }, 17, 8),
+        (NetSpec::default().with_input_channels(4), 12, 9),
     ]
     .into_iter()
     .enumerate()
@@ -115,7 +132,7 @@ fn gradients_agree_with_candle() {
         let queries: Vec<(Vec<SimilarityMap>, Vec<f64>)> = [4usize, 3]
             .iter()
             .map(|&n| {
-                let maps = (0..n).map(|_| random_map(h, w, true, &mut rng)).collect();
+                let maps = (0..n).map(|_| random_map_with(h, w, spec.input_channels, true, &mut rng)).collect();
                 let r: Vec<f64> = (0..n).map(|_| rng.random_range(1.0..20.0)).collect();
                 (maps, target_distribution(&r, 1e-6).unwrap())
             })

@@ -98,3 +98,50 @@ fn bad_inputs_are_errors_not_panics() {
     let parsed: TrainConfig = serde_json::from_str(r#"{"epochs": 3}"#).unwrap();
     assert_eq!(parsed, TrainConfig { epochs: 3, ..TrainConfig::default() });
 }
+
+/// A 2-channel model learns from its extra channel what the cosine map does not hold, and keeps
+/// its channel count through serialisation; a 1-channel model on the same cosine maps cannot
+/// beat chance by much; a map of the wrong channel count is refused.
+#[test]
+fn extra_input_channels_are_learned_and_serialised() {
+    let train_set = common::extra_channel_set(40, 11);
+    let val_set = common::extra_channel_set(20, 12);
+    // The pipeline's guard against a final ReLU dead from the start.
+    let cfg = TrainConfig { last_bias_init: Some(0.01), ..quick_config() };
+    let model = train(&train_set, &val_set, &cfg, &mut |_| {}).unwrap();
+    assert_eq!(model.input_channels(), 2);
+    let (_, top1) = model.evaluate(&val_set).unwrap().unwrap();
+    let chance = 1.0 / N_CAND as f64;
+    assert!(top1 >= 0.8, "2-channel val top-1 {top1}");
+    let strip = |s: &TrainSet| TrainSet {
+        queries: s
+            .queries
+            .iter()
+            .map(|q| rp_trainpv::QueryExample {
+                candidates: q
+                    .candidates
+                    .iter()
+                    .map(|c| rp_trainpv::Candidate {
+                        map: rp_trainpv::SimilarityMap { extra: Vec::new(), ..c.map.clone() },
+                        ..c.clone()
+                    })
+                    .collect(),
+            })
+            .collect(),
+    };
+    let plain = train(&strip(&train_set), &strip(&val_set), &cfg, &mut |_| {}).unwrap();
+    let (_, top1_plain) = plain.evaluate(&strip(&val_set)).unwrap().unwrap();
+    eprintln!("val top-1: 2 channels {top1:.3}, cosine only {top1_plain:.3}, chance {chance:.3}");
+    assert!(top1_plain < 0.5, "cosine-only val top-1 {top1_plain}");
+    let back = TrainedModel::from_safetensors_bytes(&model.to_safetensors_bytes().unwrap()).unwrap();
+    assert_eq!(back.input_channels(), 2);
+    let maps: Vec<_> = val_set.queries[0].candidates.iter().map(|c| c.map.clone()).collect();
+    assert_eq!(back.score(&maps).unwrap(), model.score(&maps).unwrap());
+    let e = model.score(&[strip(&val_set).queries[0].candidates[0].map.clone()]).unwrap_err().to_string();
+    assert!(e.contains("channels"), "{e}");
+    // A set mixing channel counts is refused, naming the map.
+    let mut mixed = train_set.clone();
+    mixed.queries[3].candidates[2].map.extra.clear();
+    let e = train(&mixed, &TrainSet::default(), &cfg, &mut |_| {}).unwrap_err().to_string();
+    assert!(e.contains("training query 3") && e.contains("similarity map 2 channels"), "{e}");
+}

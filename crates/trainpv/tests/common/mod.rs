@@ -46,3 +46,28 @@ pub fn synthetic_set(n_queries: usize, seed: u64) -> TrainSet {
     }
     TrainSet { queries }
 }
+
+/// Queries whose cosine maps carry no signal (the same noise distribution for every candidate)
+/// and whose second channel does: the right candidate's is mostly 1 (normals agree), the wrong
+/// ones' mostly 0. Only a network that sees the extra channel can rank them.
+#[allow(dead_code)] // training.rs only
+pub fn extra_channel_set(n_queries: usize, seed: u64) -> TrainSet {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut queries = Vec::new();
+    for _ in 0..n_queries {
+        let right = rng.random_range(0..N_CAND);
+        let candidates = (0..N_CAND)
+            .map(|i| {
+                let v: Vec<f32> = (0..H * W).map(|_| rng.random_range(0.0..1.0)).collect();
+                let p = if i == right { 0.8 } else { 0.2 };
+                let agree: Vec<f32> = (0..H * W).map(|_| f32::from(u8::from(rng.random::<f64>() < p))).collect();
+                let valid: Vec<bool> = (0..H * W).map(|_| rng.random::<f32>() > 0.05).collect();
+                let map = SimilarityMap::new(H, W, v, Some(valid)).unwrap().with_extra(vec![agree]).unwrap();
+                let r_px = if i == right { rng.random_range(0.5..2.0) } else { rng.random_range(5.0..40.0) };
+                Candidate { map, reprojection_error_px: r_px }
+            })
+            .collect();
+        queries.push(QueryExample { candidates });
+    }
+    TrainSet { queries }
+}
