@@ -4,7 +4,11 @@
 //! alone (the 20 renders made beforehand) and one render's scoring.
 //!
 //! Before the criterion runs, a summary prints the minimum over a few runs of each per-query
-//! figure in ms (minima are the robust statistic on a shared, loaded machine).
+//! figure in ms (minima are the robust statistic on a shared, loaded machine), and each figure as
+//! a ratio to an anchor measured in the same run: one streaming pass over the points of every
+//! scan a query's renders read (the memory-bound floor of rendering: each point's world
+//! coordinates read once and projected with the candidate camera), so figures from machines of
+//! different speed compare.
 
 use criterion::Criterion;
 use nalgebra::{Point3, Vector3};
@@ -124,10 +128,42 @@ impl Scene {
             .sum()
     }
 
+    /// The anchor: for every candidate, one streaming pass over the points of each scan its two
+    /// renders read (own scan; own + other), each point projected with the candidate camera and
+    /// counted when it lands in the image; candidates in parallel on the current rayon pool.
+    fn stream_passes(&self) -> usize {
+        (0..CANDIDATES)
+            .into_par_iter()
+            .map(|i| {
+                let p = &self.poses[i];
+                [&self.own, &self.own, &self.other].iter().map(|s| stream_pass(s, p, &self.k)).sum::<usize>()
+            })
+            .sum()
+    }
+
     /// The scoring alone of the query's 20 renders, in parallel on the current rayon pool.
     fn score_all(&self, renders: &[Render]) -> usize {
         renders.par_iter().map(|r| self.score(r)).sum()
     }
+}
+
+/// Points of `scan` in front of the camera `cam_from_world` and inside the image: one pass over
+/// the world coordinates (structure of arrays), f32 arithmetic as the renderer's splat pass.
+fn stream_pass(scan: &PreparedScan, cam_from_world: &Iso3, k: &Intrinsics) -> usize {
+    let m = cam_from_world.to_homogeneous().map(|v| v as f32);
+    let [xs, ys, zs] = scan.coordinates_world();
+    let (fx, fy, cx, cy) = (k.fx as f32, k.fy as f32, k.cx as f32, k.cy as f32);
+    let (w, h) = (k.width as f32, k.height as f32);
+    let mut n = 0usize;
+    for ((&x, &y), &z) in xs.iter().zip(ys).zip(zs) {
+        let pz = m[(2, 0)] * x + m[(2, 1)] * y + m[(2, 2)] * z + m[(2, 3)];
+        let px = m[(0, 0)] * x + m[(0, 1)] * y + m[(0, 2)] * z + m[(0, 3)];
+        let py = m[(1, 0)] * x + m[(1, 1)] * y + m[(1, 2)] * z + m[(1, 3)];
+        let u = fx * px / pz + cx;
+        let v = fy * py / pz + cy;
+        n += usize::from(pz > 0.1 && u >= 0.0 && u < w && v >= 0.0 && v < h);
+    }
+    n
 }
 
 fn pool(threads: usize) -> rayon::ThreadPool {
@@ -172,16 +208,32 @@ fn summary(scene: &Scene, renders: &[Render], one: &rayon::ThreadPool, all: &ray
     let bn = min_ms(SUMMARY_RUNS, || {
         all.install(|| black_box(scene.verify_with(&before)));
     });
-    println!("  whole query (render + score), 1 thread:       {q1:8.1} ms per query");
-    println!("  whole query (render + score), {n} threads:      {qn:8.1} ms per query");
+    let a1 = min_ms(SUMMARY_RUNS, || {
+        one.install(|| black_box(scene.stream_passes()));
+    });
+    let an = min_ms(SUMMARY_RUNS, || {
+        all.install(|| black_box(scene.stream_passes()));
+    });
+    println!(
+        "  anchor: one streaming pass over the points of each scan the 20 renders read ({} points), 1 thread: \
+         {a1:.1} ms, {n} threads: {an:.1} ms",
+        CANDIDATES * (2 * scene.own.len() + scene.other.len())
+    );
+    println!("  whole query (render + score), 1 thread:       {q1:8.1} ms per query  ({:.1}x the anchor)", q1 / a1);
+    println!("  whole query (render + score), {n} threads:      {qn:8.1} ms per query  ({:.1}x the anchor)", qn / an);
     println!(
         "  the same with the merge before issue 21 (nearest, no hole filling): {b1:.1} ms on 1 thread, {bn:.1} ms on \
          {n} (default / before: {:.2}x, {:.2}x)",
         q1 / b1,
         qn / bn
     );
-    println!("  scoring only (20 renders given), 1 thread:    {s1:8.1} ms per query");
-    println!("  scoring only (20 renders given), {n} threads:   {sn:8.1} ms per query");
+    println!("  scoring only (20 renders given), 1 thread:    {s1:8.1} ms per query  ({:.1}x the anchor)", s1 / a1);
+    println!("  scoring only (20 renders given), {n} threads:   {sn:8.1} ms per query  ({:.1}x the anchor)", sn / an);
+    println!(
+        "  rendering (whole query - scoring), 1 thread:  {:8.1} ms per query  ({:.1}x the anchor)",
+        q1 - s1,
+        (q1 - s1) / a1
+    );
     println!("  score_candidate of one render, 1 thread:      {one_render:8.1} ms");
 }
 
