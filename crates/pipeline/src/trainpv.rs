@@ -45,8 +45,8 @@ use crate::{Ctx, check_upstream, stage, stage_spec};
 
 /// 2: the extra channels of TrainPNV+S (`{set}.extra`).
 pub const TRAINSET_CODE_VERSION: u32 = 2;
-/// 2: the TrainPNV+S variants.
-pub const TRAIN_CODE_VERSION: u32 = 2;
+/// 2: the TrainPNV+S variants. 3: curve titles name the method ("TrainPNV+S (DPE)").
+pub const TRAIN_CODE_VERSION: u32 = 3;
 /// 2: TrainPNV+S rows.
 pub const TRAINSCORE_CODE_VERSION: u32 = 2;
 
@@ -413,7 +413,7 @@ fn curve_png(variant: &str, history: &[rp_trainpv::EpochReport]) -> anyhow::Resu
         history.iter().filter_map(|e| f(e).map(|v| (e.epoch as f64, v))).collect()
     };
     let loss = Panel {
-        title: format!("TrainPV ({variant}): loss"),
+        title: format!("{}: loss", method_of(variant)),
         x_label: "epoch".into(),
         y_label: "cross-entropy".into(),
         series: vec![
@@ -423,7 +423,7 @@ fn curve_png(variant: &str, history: &[rp_trainpv::EpochReport]) -> anyhow::Resu
         ..Default::default()
     };
     let acc = Panel {
-        title: format!("TrainPV ({variant}): validation top-1"),
+        title: format!("{}: validation top-1", method_of(variant)),
         x_label: "epoch".into(),
         y_label: "top-1 accuracy".into(),
         series: vec![Series::new("validation", pts(&|e| e.val_top1))],
