@@ -1,7 +1,7 @@
 //! Why a TrainPV training set does (or does not) learn: statistics of the stored training sets
 //! (`trainset` items) and short training runs with one setting changed at a time.
 //!
-//! For each variant (`random`, `dpe`) it prints the map size after pooling, the valid share and
+//! For a variant (`random`, `dpe`, `pnvs_random`, `pnvs_dpe`) it prints the map size after pooling, the valid share and
 //! the cosine values over valid pixels, the reprojection errors (the smallest per query and the
 //! others' ratio to it, which set how peaked the target `softmax(−r / min r)` is: its entropy),
 //! and the untrained network's score spread across a query's candidates; then the epoch table of
@@ -17,28 +17,15 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use rp_pipeline::stage;
-use rp_trainpv::{Candidate, QueryExample, SimilarityMap, TrainConfig, TrainSet, TrainedModel};
+use rp_trainpv::{SimilarityMap, TrainConfig, TrainSet, TrainedModel};
 
 fn load_set(store: &rp_store::Store, variant: &str) -> anyhow::Result<TrainSet> {
     let mut set = TrainSet::default();
     for h in store.heads(stage::TRAINSET)? {
-        let arts = store.artifacts(&h.fingerprint)?;
-        if !arts.iter().any(|a| a.name == format!("{variant}.r")) {
-            continue;
-        }
-        let maps = store.load::<f32>(&h.fingerprint, &format!("{variant}.maps"))?;
-        let valid = store.load::<u8>(&h.fingerprint, &format!("{variant}.valid"))?;
-        let r = store.load::<f64>(&h.fingerprint, &format!("{variant}.r"))?;
-        let (n, hh, w) = (maps.shape[0], maps.shape[1], maps.shape[2]);
-        let mut candidates = Vec::new();
-        for i in 0..n {
-            let s = i * hh * w..(i + 1) * hh * w;
-            let valid = valid.data[s.clone()].iter().map(|&b| b != 0).collect();
-            let map = SimilarityMap::new(hh, w, maps.data[s].to_vec(), Some(valid))?;
-            candidates.push(Candidate { map, reprojection_error_px: r.data[i] });
-        }
-        if !candidates.is_empty() {
-            set.queries.push(QueryExample { candidates });
+        if let Some(ex) = rp_pipeline::trainpv::stored_example(store, &h.fingerprint, variant)?
+            && !ex.candidates.is_empty()
+        {
+            set.queries.push(ex);
         }
     }
     Ok(set)
@@ -61,7 +48,7 @@ fn describe(set: &TrainSet, cfg: &TrainConfig) -> anyhow::Result<()> {
     let pooled = first.avg_pooled(cfg.map_pool)?;
     let (mut valid_share, mut cos, mut min_r, mut ratio, mut entropy, mut spread, mut level) =
         (vec![], vec![], vec![], vec![], vec![], vec![], vec![]);
-    let untrained = TrainedModel::untrained(cfg)?;
+    let untrained = TrainedModel::untrained_with_channels(cfg, first.channels())?;
     for q in &set.queries {
         for c in &q.candidates {
             let v = c.map.valid.as_ref().unwrap();

@@ -348,20 +348,21 @@ pub fn trainset(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
     Ok(r)
 }
 
-/// A query's training example for `variant`: `None` when its set is empty, or when the variant
-/// sees the extra channels and the query has none.
-fn load_example(ictx: &ItemCtx<'_>, q: &str, variant: &str) -> anyhow::Result<Option<QueryExample>> {
+/// A query's training example for `variant` from its `trainset` item (`fp`): `None` when its set
+/// is empty, or when the variant sees the extra channels and the query has none. Shared by the
+/// train stage and `examples/trainpv_diagnose.rs`.
+pub fn stored_example(store: &rp_store::Store, fp: &str, variant: &str) -> anyhow::Result<Option<QueryExample>> {
     let (set, with_extra) = set_of(variant);
-    let fp = ictx.input_fingerprint(stage::TRAINSET, q)?;
-    let arts = ictx.store.artifacts(fp)?;
+    let q = store.item(fp)?.map_or_else(|| fp.to_string(), |i| i.item);
+    let arts = store.artifacts(fp)?;
     let has = |name: &str| arts.iter().any(|a| a.name == format!("{set}.{name}"));
     if !has("r") || (with_extra && !has("extra")) {
         return Ok(None);
     }
-    let maps = ictx.load::<f32>(stage::TRAINSET, q, &format!("{set}.maps"))?;
-    let valid = ictx.load::<u8>(stage::TRAINSET, q, &format!("{set}.valid"))?;
-    let r = ictx.load::<f64>(stage::TRAINSET, q, &format!("{set}.r"))?;
-    let extra = if with_extra { Some(ictx.load::<f32>(stage::TRAINSET, q, &format!("{set}.extra"))?) } else { None };
+    let maps = store.load::<f32>(fp, &format!("{set}.maps"))?;
+    let valid = store.load::<u8>(fp, &format!("{set}.valid"))?;
+    let r = store.load::<f64>(fp, &format!("{set}.r"))?;
+    let extra = if with_extra { Some(store.load::<f32>(fp, &format!("{set}.extra"))?) } else { None };
     anyhow::ensure!(maps.shape.len() == 3, "{set}.maps of {q} is not n × h × w");
     let (n, h, w) = (maps.shape[0], maps.shape[1], maps.shape[2]);
     anyhow::ensure!(
@@ -465,7 +466,7 @@ pub fn train(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
         let variant = ictx.key;
         let mut set = TrainSet { queries: Vec::new() };
         for q in queries {
-            if let Some(ex) = load_example(ictx, q, variant)?
+            if let Some(ex) = stored_example(ictx.store, ictx.input_fingerprint(stage::TRAINSET, q)?, variant)?
                 && !ex.candidates.is_empty()
             {
                 set.queries.push(ex);
