@@ -251,6 +251,34 @@ fn damaged_dataset_imports_nothing() {
     replace(&cands, (lines.join("\n") + "\n").as_bytes());
     import_fails(&d, &cands, &[&format!("line {}", at + 1), "F9_999_no_such_image"]);
 
+    // Files far larger than they can be (issue 22): a symlink to /dev/zero instead of a scan's
+    // points, an image or a text file, and a points file with a valid header but far too much
+    // data, are refused naming the file, without being read whole (no memory blow-up, no hang).
+    let zero = |name: &str, file: &str, needles: &[&str]| {
+        let d = dir.path().join(name);
+        linked_copy(original, &d);
+        let f = d.join(file);
+        std::fs::remove_file(&f).unwrap();
+        std::os::unix::fs::symlink("/dev/zero", &f).unwrap();
+        import_fails(&d, &f, needles);
+    };
+    let points = manifest["scans"][1]["xyz"].as_str().or(manifest["scans"][1]["range"].as_str()).unwrap().to_string();
+    let big = points.ends_with(".npy");
+    zero("zero-points", &points, &["more than the", "(not a regular file)"]);
+    zero("zero-rgb", &db(1, "rgb"), &["cannot decode image"]);
+    zero("zero-manifest", "dataset.json", &["line 1 is longer than 65536 bytes"]);
+    zero("zero-candidates", "candidates.txt", &["line 1 is longer than 65536 bytes"]);
+    if big {
+        let d = dir.path().join("big-points");
+        linked_copy(original, &d);
+        let f = d.join(&points);
+        let mut bytes = std::fs::read(&f).unwrap();
+        let n = bytes.len();
+        bytes.resize(n * 3, 0);
+        replace(&f, &bytes);
+        import_fails(&d, &f, &["bytes, more than the", "float32 values"]);
+    }
+
     // The original was not damaged through the links.
     let again = stage("rp-import", Path::new(CONFIG), &dir.path().join("cache"), &["--dataset", &s(original)]);
     again.assert_ok();

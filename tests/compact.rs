@@ -142,4 +142,51 @@ fn one_copy_import_scores_as_a_copying_import_and_refuses_changed_files() {
     // importing again picks the change up
     ok(env!("CARGO_BIN_EXE_rp-import"), &[&c2[..], &["--dataset", data.to_str().unwrap()]].concat());
     ok(env!("CARGO_BIN_EXE_rp-normals"), &c2);
+
+    // Issue 22. Each case runs rp-semantics with another [semantics] setting, so that it reads
+    // the scans and database images again.
+    let semantics = |file: &str, from: &str, to: &str| {
+        let text = std::fs::read_to_string(&refer).unwrap().replace(from, to);
+        let cfg = common::write_config(t.path(), file, &text);
+        run(env!("CARGO_BIN_EXE_rp-semantics"), &["--config", cfg.to_str().unwrap(), c[2], c[3]])
+    };
+    // A scan's points change: blamed on the scan, not on a database image of it (whose content
+    // includes its scan's points when they are resampled from it).
+    let points = data.join(ds.manifest().scans[0].points_file());
+    let mut bytes = std::fs::read(&points).unwrap();
+    let last = bytes.len() - 2;
+    bytes[last] ^= 0x01;
+    std::fs::write(&points, &bytes).unwrap();
+    let (success, text) = semantics("sem-b.toml", "mask_variant = \"C\"", "mask_variant = \"B\"");
+    assert!(!success, "{text}");
+    assert!(
+        text.contains(&format!("the files of scan {name} in ")) && text.contains("changed since it was imported"),
+        "{text}"
+    );
+    bytes[last] ^= 0x01;
+    std::fs::write(&points, &bytes).unwrap();
+    // A database image's file deleted: the same hint as a changed one.
+    let db = ds.manifest().db_images.iter().find(|d| d.labels.is_some()).unwrap();
+    let labels = data.join(db.labels.as_ref().unwrap());
+    let kept = std::fs::read(&labels).unwrap();
+    std::fs::remove_file(&labels).unwrap();
+    let (success, text) = semantics("sem-a.toml", "mask_variant = \"C\"", "mask_variant = \"A\"");
+    assert!(!success, "{text}");
+    assert!(
+        text.contains(&format!("the files of database image {} in ", db.name))
+            && text.contains("changed since it was imported")
+            && text.contains("rerun rp-import"),
+        "{text}"
+    );
+    std::fs::write(&labels, kept).unwrap();
+    // The dataset folder moved: the same hint.
+    std::fs::rename(&data, t.path().join("tiny-moved")).unwrap();
+    let (success, text) = semantics("sem-class.toml", "psc_level = \"superclass\"", "psc_level = \"class\"");
+    assert!(!success, "{text}");
+    assert!(
+        text.contains(&format!("the dataset {}", data.display()))
+            && text.contains("changed since it was imported (moved or deleted?")
+            && text.contains("rerun rp-import"),
+        "{text}"
+    );
 }

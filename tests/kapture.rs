@@ -362,3 +362,136 @@ fn damaged_kapture_datasets_import_nothing() {
         &["mapping/sensors/records_camera.txt:5:", "expected 3 fields"],
     );
 }
+
+/// The `i`-th (0-based) comma-separated field of a line set to `value`.
+fn set_field(path: &Path, line: usize, i: usize, value: &str) {
+    edit_line(path, line, |l| {
+        let mut f: Vec<String> = l.split(',').map(|x| x.trim().to_string()).collect();
+        f[i] = value.to_string();
+        f.join(", ")
+    });
+}
+
+fn first_depth_map(sensors: &Path) -> PathBuf {
+    let dir = sensors.join("records_data/depth");
+    std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).min().unwrap()
+}
+
+fn zero_device_instead_of(file: &Path) {
+    std::fs::remove_file(file).unwrap();
+    std::os::unix::fs::symlink("/dev/zero", file).unwrap();
+}
+
+/// Issue 22's fault trials: files far larger than they can be, endless text files, implausible
+/// values and missing files are refused at import with the file (and line), reading nothing
+/// whole.
+#[test]
+fn oversized_endless_and_implausible_kapture_inputs_import_nothing() {
+    refused(
+        "depth map that is /dev/zero",
+        |s| zero_device_instead_of(&first_depth_map(s)),
+        &[
+            "mapping/sensors/records_depth.txt:3:",
+            "more than the 4800 bytes a 40 x 30 float32 depth map (sensor \"kinect_depth\") has (not a regular file)",
+        ],
+    );
+    refused(
+        "depth map three times too large",
+        |s| std::fs::write(first_depth_map(s), vec![0u8; 40 * 30 * 4 * 3]).unwrap(),
+        &["mapping/sensors/records_depth.txt:3:", "14400 bytes, more than the 4800 bytes a 40 x 30 float32 depth map"],
+    );
+    for file in ["records_depth.txt", "trajectories.txt", "sensors.txt", "rigs.txt", "records_camera.txt"] {
+        refused(
+            &format!("{file} that is /dev/zero"),
+            |s| zero_device_instead_of(&s.join(file)),
+            &[&format!("mapping/sensors/{file}: line 1 is longer than 65536 bytes")],
+        );
+    }
+    refused(
+        "candidates.txt that is /dev/zero",
+        |s| zero_device_instead_of(&s.join("../../candidates.txt")),
+        &["candidates.txt: line 1 is longer than 65536 bytes"],
+    );
+    // Translations beyond 100 km (trajectories: timestamp, device, qw, qx, qy, qz, tx, ty, tz).
+    refused(
+        "trajectory translation of 1e20 m",
+        |s| set_field(&s.join("trajectories.txt"), 4, 6, "1e20"),
+        &["mapping/sensors/trajectories.txt:4:", "translation (1e20, ", "beyond the 1e5 m"],
+    );
+    refused(
+        "rig translation of 1e308 m",
+        |s| set_field(&s.join("rigs.txt"), 4, 8, "1e308"),
+        &["mapping/sensors/rigs.txt:4:", "is 1e308 m long, beyond the 1e5 m"],
+    );
+    refused(
+        "candidate translation of 1e20 m",
+        |s| {
+            let c = s.join("../../candidates.txt");
+            let text = std::fs::read_to_string(&c).unwrap();
+            let mut lines: Vec<String> = text.lines().map(String::from).collect();
+            let mut f: Vec<String> = lines[1].split_whitespace().map(String::from).collect();
+            f[5] = "-1e20".into();
+            lines[1] = f.join(" ");
+            std::fs::write(&c, lines.join("\n") + "\n").unwrap();
+        },
+        &["candidates.txt:2:", "translation (-1e20, ", "beyond the 1e5 m"],
+    );
+    // Principal points far outside the image (sensors.txt line 3: kinect_depth, PINHOLE w h fx fy cx cy).
+    refused(
+        "principal point at -1e9",
+        |s| set_field(&s.join("sensors.txt"), 3, 8, "-1e9"),
+        &[
+            "mapping/sensors/sensors.txt:3:",
+            "principal point cx = -1000000000 of sensor \"kinect_depth\"",
+            "10 image sizes",
+        ],
+    );
+    refused(
+        "principal point at 1e12",
+        |s| set_field(&s.join("sensors.txt"), 4, 9, "1e12"),
+        &["mapping/sensors/sensors.txt:4:", "principal point cy = 1000000000000 of sensor \"kinect_rgb\""],
+    );
+    // Missing files: how many, the first ones by line, in one error.
+    refused(
+        "three missing files",
+        |s| {
+            let rgb: Vec<PathBuf> = {
+                let mut v: Vec<PathBuf> =
+                    std::fs::read_dir(s.join("records_data/rgb")).unwrap().map(|e| e.unwrap().path()).collect();
+                v.sort();
+                v
+            };
+            std::fs::remove_file(&rgb[0]).unwrap();
+            std::fs::remove_file(&rgb[2]).unwrap();
+            std::fs::remove_file(first_depth_map(s)).unwrap();
+        },
+        &[
+            "mapping/sensors/records_camera.txt:3: 3 records point to missing files: ",
+            "mapping/sensors/records_camera.txt:3 mapping/sensors/records_data/rgb/",
+            "mapping/sensors/records_camera.txt:5 mapping/sensors/records_data/rgb/",
+            "mapping/sensors/records_depth.txt:3 mapping/sensors/records_data/depth/",
+        ],
+    );
+}
+
+/// A depth frame without a single valid depth point imports (an empty scan) with one counted
+/// warning naming the records file and line.
+#[test]
+fn a_depth_frame_without_a_valid_point_is_one_counted_warning() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path().join("k");
+    small_kapture(&root);
+    std::fs::write(first_depth_map(&root.join("mapping/sensors")), vec![0u8; 40 * 30 * 4]).unwrap();
+    let config = config(tmp.path(), "k.toml", "kapture");
+    let cache = tmp.path().join("cache");
+    let args = ["--config", config.to_str().unwrap(), "--cache", cache.to_str().unwrap()];
+    let out = run(env!("CARGO_BIN_EXE_rp-import"), &[&args[..], &["--dataset", root.to_str().unwrap()]].concat());
+    let warnings: Vec<&str> = out.lines().filter(|l| l.contains("warning")).collect();
+    assert_eq!(warnings.len(), 1, "{out}");
+    assert!(
+        warnings[0].starts_with("rp-import: warning: ")
+            && warnings[0].contains("mapping/sensors/records_depth.txt: 1 of 3 depth frames have no valid depth point")
+            && warnings[0].ends_with("lines 3"),
+        "{out}"
+    );
+}

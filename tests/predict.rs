@@ -209,6 +209,16 @@ fn predicted_maps_flow_downstream_and_make_the_semantic_and_normal_methods_score
     std::fs::copy(models_dir().join("seg_wrong_classes.onnx"), dir.join("cfg2/models/seg_tiny.onnx")).unwrap();
     let bad = stage("rp-predict", &cfg2, &cache1, &[]);
     bad.assert_failed();
+    // rp-predict failed on the new model: the stages reading predictions refuse the old ones
+    // (issue 22: rp-semantics used to report them cached).
+    let stale = stage("rp-semantics", &cfg2, &cache1, &[]);
+    stale.assert_failed();
+    assert!(
+        stale.stderr.contains("stage predict is out of date (its config changed: segmentation.model_blake3:")
+            && stale.stderr.contains("run it before semantics"),
+        "{}",
+        stale.stderr
+    );
     let mut text = std::fs::read_to_string(&cfg2).unwrap();
     text = set(&text, "predict.segmentation", "model", "\"moved/seg.onnx\"");
     std::fs::create_dir_all(dir.join("cfg2/moved")).unwrap();
@@ -225,7 +235,7 @@ fn predicted_maps_flow_downstream_and_make_the_semantic_and_normal_methods_score
     other.assert_ok();
     let s = summary(&other.stderr, "predict");
     assert_eq!(s.computed, queries(), "{}", other.stderr);
-    assert!(s.reasons.contains("external input changed"), "{}", other.stderr);
+    assert!(s.reasons.contains("config changed") && s.reasons.contains("model_blake3"), "{}", other.stderr);
 }
 
 #[test]
@@ -341,4 +351,41 @@ fn bad_models_and_photos_fail_with_one_line_naming_the_file_and_write_nothing() 
     }
     // The same checks with the good config pass, and write.
     stage("rp-predict", &good, &cache, &[]).assert_ok();
+}
+
+/// Issue 22: preprocessing settings that cannot work are refused at load, each naming its
+/// section and key (one line, nothing written): a zero input height (was reported as
+/// input_width), a mean or std of other than 3 values (a 4-element one was accepted), a std so
+/// small that the normalised input is not finite (was found only as "-inf" in the output).
+#[test]
+fn impossible_preprocessing_settings_are_refused_naming_the_key() {
+    let dir = common::process_dir("predict-settings");
+    let cache = dir.join("cache");
+    let cases: [(&str, &str, &str, &[&str]); 6] = [
+        ("height", "input_height", "0", &["[predict.segmentation] input_height: the input size must be positive"]),
+        ("width", "input_width", "9000", &["[predict.segmentation] input_width: the input size must be at most 8192"]),
+        ("mean4", "mean", "[0.5, 0.5, 0.5, 0.5]", &["mean", "4 values, expected 3 (one per input channel"]),
+        ("mean1", "mean", "[0.5]", &["mean", "1 value, expected 3"]),
+        ("std4", "std", "[0.5, 0.5, 0.5, 0.5]", &["std", "4 values, expected 3"]),
+        (
+            "tiny std",
+            "std",
+            "[1e-300, 0.5, 0.5]",
+            &["[predict.segmentation] std: 1e-300 (channel 0) makes the normalised input", "not finite"],
+        ),
+    ];
+    for (what, key, value, needles) in cases {
+        let cfg = predict_config(&dir.join(what.replace(' ', "_")), &[("predict.segmentation", key, value)]);
+        for bin in ["rp-predict", "rp-semantics"] {
+            let o = stage(bin, &cfg, &cache, &[]);
+            o.assert_failed();
+            let err = o.stderr.trim_end();
+            assert!(!err.contains('\n'), "{what}: one line: {err}");
+            assert!(err.starts_with(&format!("{bin}: error: {}:", cfg.display())), "{what}: names the config: {err}");
+            for n in needles {
+                assert!(err.contains(n), "{what}: says {n:?}: {err}");
+            }
+        }
+        assert!(!cache.exists(), "{what}: a cache was created");
+    }
 }

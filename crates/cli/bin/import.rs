@@ -44,7 +44,9 @@ fn main() -> ExitCode {
                 Box::new(rp_kapture::KaptureDataset::open(&path, &cfg.dataset.kapture)?)
             }
         };
-        source.validate()?;
+        for w in source.validate()? {
+            eprintln!("rp-import: warning: {w}");
+        }
         warn_about_missing_candidates(source.as_ref(), &path)?;
         let store = match existing {
             Some(s) => s,

@@ -31,9 +31,15 @@ pub fn write_f32(path: &Path, shape: &[usize], data: &[f32]) -> Result<()> {
     std::fs::write(path, encode_f32(shape, data)).map_err(|e| io_err(path, e))
 }
 
-/// Reads a float32 array: `(shape, data)`.
-pub fn read_f32(path: &Path) -> Result<(Vec<usize>, Vec<f32>)> {
-    let bytes = std::fs::read(path).map_err(|e| io_err(path, e))?;
+/// Longest header read (format 2.0 allows 4 GiB; NumPy writes a few hundred bytes).
+const MAX_HEADER: usize = 1 << 16;
+
+/// Reads a float32 array of at most `max_elements` values: `(shape, data)`. A larger file (or a
+/// device such as `/dev/zero`) is refused without being read whole.
+pub fn read_f32_at_most(path: &Path, max_elements: usize) -> Result<(Vec<usize>, Vec<f32>)> {
+    let limit = (MAX_HEADER + 12 + max_elements.saturating_mul(4)) as u64;
+    let what = format!("an .npy file of at most {max_elements} float32 values has");
+    let bytes = rp_io::read_at_most(path, limit, &what).map_err(|e| io_err(path, e))?;
     decode_f32(&bytes).map_err(|message| DatasetError::Npy { path: path.to_path_buf(), message })
 }
 

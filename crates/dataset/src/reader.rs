@@ -46,7 +46,7 @@ impl NativeDataset {
     /// Reads and validates `dataset.json` and `candidates.txt` in `dir`.
     pub fn open(dir: &Path) -> Result<NativeDataset> {
         let path = dir.join(MANIFEST_FILE);
-        let text = std::fs::read_to_string(&path).map_err(|e| io_err(&path, e))?;
+        let text = rp_io::read_text(&path, rp_io::TextLimits::DEFAULT).map_err(|e| io_err(&path, e))?;
         let manifest: Manifest =
             serde_json::from_str(&text).map_err(|source| DatasetError::Json { path: path.clone(), source })?;
         let fmt = |message: String| DatasetError::Format { path: path.clone(), message };
@@ -125,7 +125,7 @@ impl NativeDataset {
         }
         relative(&path, &manifest.candidates)?;
         let cpath = dir.join(&manifest.candidates);
-        let ctext = std::fs::read_to_string(&cpath).map_err(|e| io_err(&cpath, e))?;
+        let ctext = rp_io::read_text(&cpath, rp_io::TextLimits::DEFAULT).map_err(|e| io_err(&cpath, e))?;
         let queries: BTreeSet<&str> = manifest.queries.iter().map(|q| q.name.as_str()).collect();
         let dbs: BTreeSet<&str> = manifest.db_images.iter().map(|d| d.name.as_str()).collect();
         let candidates = parse_candidates(&cpath, &ctext, &queries, &dbs)?;
@@ -165,8 +165,7 @@ impl NativeDataset {
         let xyz = self.scan_points(i)?;
         let xyz = Arc::try_unwrap(xyz).unwrap_or_else(|a| (*a).clone());
         let rgb_path = self.root.join(&e.rgb);
-        let rgb = read_rgb(&rgb_path)?;
-        check_size(&rgb_path, &e.name, e.cols, e.rows, rgb.width, rgb.height)?;
+        let rgb = read_rgb(&rgb_path, Some((&e.name, e.cols, e.rows)))?;
         Ok(Scan {
             name: e.name.clone(),
             floor: e.floor.clone(),
@@ -195,9 +194,7 @@ impl NativeDataset {
         let (w, h) = (e.intrinsics.width, e.intrinsics.height);
         let rgb_path = self.root.join(&e.rgb);
         let rgb = if parts.rgb {
-            let rgb = read_rgb(&rgb_path)?;
-            check_size(&rgb_path, &e.name, w, h, rgb.width, rgb.height)?;
-            rgb
+            read_rgb(&rgb_path, Some((&e.name, w, h)))?
         } else {
             Grid { width: 0, height: 0, channels: 3, data: Vec::new() }
         };
@@ -205,9 +202,7 @@ impl NativeDataset {
             _ if !parts.xyz => Grid { width: 0, height: 0, channels: 3, data: Vec::new() },
             Some(p) => {
                 let xyz_path = self.root.join(p);
-                let xyz = read_grid3(&xyz_path)?;
-                check_size(&xyz_path, &e.name, w, h, xyz.width, xyz.height)?;
-                xyz
+                read_grid3(&xyz_path, (&e.name, w, h))?
             }
             None => {
                 let si = self
@@ -224,12 +219,7 @@ impl NativeDataset {
             }
         };
         let labels = match &e.labels {
-            Some(p) if parts.labels => {
-                let path = self.root.join(p);
-                let l = read_labels(&path)?;
-                check_size(&path, &e.name, w, h, l.width, l.height)?;
-                Some(l)
-            }
+            Some(p) if parts.labels => Some(read_labels(&self.root.join(p), (&e.name, w, h))?),
             _ => None,
         };
         Ok(DbImage {
@@ -248,7 +238,9 @@ impl NativeDataset {
         let e = self.manifest.queries.get(i).ok_or_else(|| self.entry_err("query", i))?;
         let Some(scale) = e.rgb_scale else { return Ok(None) };
         let rgb_path = self.root.join(&e.rgb);
-        let full = read_rgb(&rgb_path)?;
+        // its size is checked after decoding (through its scale); the decoder's memory limit
+        // bounds what a damaged header can ask for
+        let full = read_rgb(&rgb_path, None)?;
         let (w, h) = rp_synth::imresize::imresize_size(full.width, full.height, scale);
         if (w, h) != (e.intrinsics.width, e.intrinsics.height) {
             return Err(DatasetError::Format {
@@ -278,25 +270,15 @@ impl NativeDataset {
             Some(p) if shrink => rp_synth::imresize::imresize(&p.rgb, p.scale),
             // load_query_photo checked that it shrinks to the query's size
             Some(_) => Grid { width: w, height: h, channels: 3, data: Vec::new() },
-            None => read_rgb(&rgb_path)?,
+            None => read_rgb(&rgb_path, Some((&e.name, w, h)))?,
         };
         check_size(&rgb_path, &e.name, w, h, rgb.width, rgb.height)?;
         let labels = match &e.labels {
-            Some(p) => {
-                let path = self.root.join(p);
-                let l = read_labels(&path)?;
-                check_size(&path, &e.name, w, h, l.width, l.height)?;
-                Some(l)
-            }
+            Some(p) => Some(read_labels(&self.root.join(p), (&e.name, w, h))?),
             None => None,
         };
         let normals = match &e.normals {
-            Some(p) => {
-                let path = self.root.join(p);
-                let n = read_grid3(&path)?;
-                check_size(&path, &e.name, w, h, n.width, n.height)?;
-                Some(n)
-            }
+            Some(p) => Some(read_grid3(&self.root.join(p), (&e.name, w, h))?),
             None => None,
         };
         let split = Split::parse(&e.split).ok_or_else(|| self.entry_err("query split", i))?;
@@ -316,13 +298,10 @@ impl NativeDataset {
         let e = self.manifest.scans.get(i).ok_or_else(|| self.entry_err("scan", i))?;
         let path = self.root.join(e.points_file());
         let xyz = if e.range.is_some() {
-            let range = read_gray16(&path)?;
-            check_size(&path, &e.name, e.cols, e.rows, range.width, range.height)?;
+            let range = read_gray16(&path, (&e.name, e.cols, e.rows))?;
             rp_synth::storage::range_mm_to_xyz(&range)
         } else {
-            let xyz = read_grid3(&path)?;
-            check_size(&path, &e.name, e.cols, e.rows, xyz.width, xyz.height)?;
-            xyz
+            read_grid3(&path, (&e.name, e.cols, e.rows))?
         };
         Ok(Arc::new(xyz))
     }
@@ -432,23 +411,36 @@ fn check_size(path: &Path, entity: &str, ew: usize, eh: usize, w: usize, h: usiz
     Ok(())
 }
 
-fn read_grid3(path: &Path) -> Result<Grid<f32>> {
-    let (shape, data) = npy::read_f32(path)?;
+/// What a file must hold: its entity's name and the width and height it must have (checked from
+/// the file's header before the body is read or decoded).
+type Expect<'a> = (&'a str, usize, usize);
+
+fn read_grid3(path: &Path, (entity, w, h): Expect<'_>) -> Result<Grid<f32>> {
+    let (shape, data) = npy::read_f32_at_most(path, w * h * 3)?;
     if shape.len() != 3 || shape[2] != 3 {
         return Err(DatasetError::Npy { path: path.to_path_buf(), message: format!("shape {shape:?} is not H×W×3") });
     }
+    check_size(path, entity, w, h, shape[1], shape[0])?;
     Grid::from_vec(shape[1], shape[0], 3, data)
         .map_err(|e| DatasetError::Npy { path: path.to_path_buf(), message: e.to_string() })
 }
 
-fn decode(path: &Path) -> Result<DynamicImage> {
-    let bytes = std::fs::read(path).map_err(|e| io_err(path, e))?;
-    image::load_from_memory_with_format(&bytes, image::ImageFormat::Png)
-        .map_err(|source| DatasetError::Image { path: path.to_path_buf(), source })
+/// Decodes a PNG streamed from its file; with `expect`, its header's size is checked first.
+fn decode(path: &Path, expect: Option<Expect<'_>>) -> Result<DynamicImage> {
+    use image::ImageDecoder;
+    let f = std::fs::File::open(path).map_err(|e| io_err(path, e))?;
+    let reader = image::ImageReader::with_format(std::io::BufReader::new(f), image::ImageFormat::Png);
+    let image_err = |source| DatasetError::Image { path: path.to_path_buf(), source };
+    let decoder = reader.into_decoder().map_err(image_err)?;
+    if let Some((entity, w, h)) = expect {
+        let (dw, dh) = decoder.dimensions();
+        check_size(path, entity, w, h, dw as usize, dh as usize)?;
+    }
+    DynamicImage::from_decoder(decoder).map_err(image_err)
 }
 
-fn read_rgb(path: &Path) -> Result<Grid<u8>> {
-    match decode(path)? {
+fn read_rgb(path: &Path, expect: Option<Expect<'_>>) -> Result<Grid<u8>> {
+    match decode(path, expect)? {
         DynamicImage::ImageRgb8(img) => {
             let (w, h) = img.dimensions();
             Ok(Grid { width: w as usize, height: h as usize, channels: 3, data: img.into_raw() })
@@ -462,8 +454,8 @@ fn read_rgb(path: &Path) -> Result<Grid<u8>> {
 }
 
 /// A 16-bit grayscale PNG as it is (a millimetre range image).
-fn read_gray16(path: &Path) -> Result<Grid<u16>> {
-    match decode(path)? {
+fn read_gray16(path: &Path, expect: Expect<'_>) -> Result<Grid<u16>> {
+    match decode(path, Some(expect))? {
         DynamicImage::ImageLuma16(img) => {
             let (w, h) = img.dimensions();
             Ok(Grid { width: w as usize, height: h as usize, channels: 1, data: img.into_raw() })
@@ -476,8 +468,8 @@ fn read_gray16(path: &Path) -> Result<Grid<u16>> {
     }
 }
 
-fn read_labels(path: &Path) -> Result<Grid<u16>> {
-    let g = read_gray16(path)?;
+fn read_labels(path: &Path, expect: Expect<'_>) -> Result<Grid<u16>> {
+    let g = read_gray16(path, expect)?;
     if let Some(&value) = g.data.iter().find(|&&v| v > ade20k::NUM_CLASSES) {
         return Err(DatasetError::BadLabel { path: path.to_path_buf(), value, max: ade20k::NUM_CLASSES });
     }

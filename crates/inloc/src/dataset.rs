@@ -251,7 +251,7 @@ impl InlocDataset {
             None => existing(root.join(DEFAULT_TRAIN_LIST)),
         };
         let train_names: BTreeSet<String> = match &train_list {
-            Some(p) => std::fs::read_to_string(p)
+            Some(p) => rp_io::read_text(p, rp_io::TextLimits::DEFAULT)
                 .map_err(|e| io_err(p, e))?
                 .lines()
                 .map(str::trim)
@@ -345,7 +345,7 @@ impl InlocDataset {
         let lists: Vec<ImgListQuery> = if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("mat")) {
             imglist::read_imglist(path, &self.opts.imglist_variable)?
         } else {
-            let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
+            let text = rp_io::read_text(path, rp_io::TextLimits::DEFAULT).map_err(|e| io_err(path, e))?;
             let qs: BTreeSet<&str> = query_keys.keys().map(String::as_str).collect();
             let ds: BTreeSet<&str> = db_keys.keys().copied().collect();
             let parsed = rp_dataset::reader::parse_candidates(path, &text, &qs, &ds)?;
@@ -595,7 +595,8 @@ impl InlocDataset {
         };
         let normals = match &e.normals {
             Some(p) => {
-                let (shape, data) = rp_dataset::npy::read_f32(p)?;
+                // at full resolution at most (the bound is checked before the file is read)
+                let (shape, data) = rp_dataset::npy::read_f32_at_most(p, w * h * 3)?;
                 if shape.len() != 3 || shape[2] != 3 {
                     return Err(layout(p, format!("normal map has shape {shape:?}, expected H×W×3")));
                 }
@@ -662,7 +663,7 @@ fn sized<T>(path: &Path, g: Grid<T>, w: usize, h: usize, entity: &str) -> Result
 
 /// Reads `name qw qx qy qz tx ty tz` lines (camera_from_world) into the queries.
 fn read_poses(path: &Path, keys: &BTreeMap<String, usize>, queries: &mut [QueryEntry]) -> Result<()> {
-    let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
+    let text = rp_io::read_text(path, rp_io::TextLimits::DEFAULT).map_err(|e| io_err(path, e))?;
     for (ln, line) in text.lines().enumerate() {
         let line_no = ln + 1;
         let line = line.trim();

@@ -167,7 +167,7 @@ pub fn alignment_rel_path(floor: &str, scene: &str, id: &str) -> String {
 
 /// Reads `P_after` (lines 8–11, scan → world) from an alignment file and checks it is rigid.
 pub fn read_alignment(path: &Path) -> Result<Iso3> {
-    let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
+    let text = rp_io::read_text(path, rp_io::TextLimits::DEFAULT).map_err(|e| io_err(path, e))?;
     parse_alignment(path, &text)
 }
 
@@ -239,7 +239,7 @@ pub fn alignment_text(scan: &str, world_from_scan: &Iso3) -> String {
 
 /// Reads a grid-shape sidecar: `rows cols [column-major|row-major]`, `#` comments allowed.
 pub fn read_grid_sidecar(path: &Path) -> Result<GridShape> {
-    let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
+    let text = rp_io::read_text(path, rp_io::TextLimits::DEFAULT).map_err(|e| io_err(path, e))?;
     let words: Vec<&str> =
         text.lines().map(|l| l.split('#').next().unwrap_or("")).flat_map(str::split_whitespace).collect();
     let bad = || layout(path, "expected `rows cols [column-major|row-major]`");

@@ -117,6 +117,29 @@ pub struct ValidationReport {
     pub queries: usize,
     pub candidates: usize,
     pub failed_candidates: usize,
+    /// Depth records (records file, line) whose scan has no valid point: no depth finite and
+    /// above 0 (that the colour camera sees, with `uncoloured_points = "drop"`).
+    pub empty_scans: Vec<(PathBuf, usize)>,
+}
+
+impl ValidationReport {
+    /// What a user should hear of, one line each (no line when all is well).
+    pub fn warnings(&self) -> Vec<String> {
+        let Some((file, _)) = self.empty_scans.first() else { return vec![] };
+        let lines: Vec<String> = self.empty_scans.iter().take(5).map(|(_, l)| l.to_string()).collect();
+        let more = if self.empty_scans.len() > 5 {
+            format!(" and {} more", self.empty_scans.len() - 5)
+        } else {
+            String::new()
+        };
+        vec![format!(
+            "{}: {} of {} depth frames have no valid depth point (finite, above 0, seen by the colour camera), so their scans are empty: lines {}{more}",
+            file.display(),
+            self.empty_scans.len(),
+            self.scans,
+            lines.join(", ")
+        )]
+    }
 }
 
 /// An opened kapture dataset: the text files parsed and cross-checked, data files read on demand.
@@ -213,7 +236,7 @@ impl KaptureDataset {
             return Ok(vec![]);
         }
         let p = resolve(root, &opts.train_queries);
-        let text = std::fs::read_to_string(&p).map_err(|e| io_err(&p, e))?;
+        let text = rp_io::read_text(&p, rp_io::TextLimits::DEFAULT).map_err(|e| io_err(&p, e))?;
         Ok(text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')).map(String::from).collect())
     }
 
@@ -373,28 +396,70 @@ impl KaptureDataset {
         })
     }
 
-    /// Reads every data file (depth maps, images) and checks it, keeping nothing.
+    /// Reads every data file (depth maps, images) and checks it, keeping nothing. Records whose
+    /// file is missing are found first and reported together (how many, the first few by line).
     pub fn validate_all(&self) -> Result<ValidationReport> {
+        self.check_files_exist()?;
+        let mut empty_scans = Vec::new();
         for i in 0..self.frames.len() {
-            self.load_scan(i)?;
+            if self.load_scan(i)?.valid_points() == 0 {
+                empty_scans.push(self.frames[i].depth_record.clone());
+            }
             self.load_db_image(i)?;
         }
         for i in 0..self.queries.len() {
             self.load_query(i)?;
         }
+        empty_scans.sort();
         Ok(ValidationReport {
             scans: self.frames.len(),
             db_images: self.frames.len(),
             queries: self.queries.len(),
             candidates: self.candidates.len(),
             failed_candidates: self.candidates.iter().filter(|c| c.camera_from_world.is_none()).count(),
+            empty_scans,
         })
+    }
+
+    /// One error for every record whose data file is missing: the count and the first five,
+    /// each with its records file and line, at the first one's line.
+    fn check_files_exist(&self) -> Result<()> {
+        let mut missing: Vec<(&(PathBuf, usize), &Path)> = Vec::new();
+        for f in &self.frames {
+            for (file, rec) in [(&f.depth_file, &f.depth_record), (&f.colour_file, &f.colour_record)] {
+                if !file.exists() {
+                    missing.push((rec, file));
+                }
+            }
+        }
+        for q in &self.queries {
+            if !q.file.exists() {
+                missing.push((&q.record, &q.file));
+            }
+        }
+        missing.sort();
+        missing.dedup();
+        let Some(((first_file, first_line), _)) = missing.first() else { return Ok(()) };
+        let rel = |p: &Path| p.strip_prefix(&self.root).unwrap_or(p).display().to_string();
+        let shown: Vec<String> =
+            missing.iter().take(5).map(|((f, l), data)| format!("{}:{l} {}", rel(f), rel(data))).collect();
+        let more = if missing.len() > 5 { format!("; and {} more", missing.len() - 5) } else { String::new() };
+        Err(line_err(
+            first_file,
+            *first_line,
+            format!(
+                "{} point{} to missing files: {}{more}",
+                if missing.len() == 1 { "1 record".to_string() } else { format!("{} records", missing.len()) },
+                if missing.len() == 1 { "s" } else { "" },
+                shown.join("; ")
+            ),
+        ))
     }
 
     /// The candidate file: `name qw qx qy qz tx ty tz [db_image [score]]`, whitespace-separated,
     /// `camera_from_world`, `#` comments; lines of one query in rank order.
     fn read_candidates(&self, path: &Path) -> Result<Vec<Candidate>> {
-        let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
+        let text = rp_io::read_text(path, rp_io::TextLimits::DEFAULT).map_err(|e| io_err(path, e))?;
         let centres: Vec<Vector3<f64>> =
             self.db_order.iter().map(|j| camera_centre(&self.frames[*j].colour_from_world)).collect();
         let mut per_query: BTreeMap<&str, Vec<CandidateLine>> = BTreeMap::new();
@@ -428,6 +493,7 @@ impl KaptureDataset {
             let pose = if v.iter().all(|x| x.is_nan()) {
                 None
             } else {
+                text::check_translation([v[4], v[5], v[6]]).map_err(|m| line_err(path, no, m))?;
                 Some(
                     rp_core::pose::iso_from_qt([v[0], v[1], v[2], v[3]], [v[4], v[5], v[6]])
                         .map_err(|e| line_err(path, no, format!("pose is not a rotation: {e}")))?,
@@ -502,16 +568,22 @@ fn nearest(centres: &[Vector3<f64>], c: &Vector3<f64>) -> usize {
     best.1
 }
 
-/// The raw little-endian `f32` depth map of a frame, `height × width` of its depth sensor.
+/// The raw little-endian `f32` depth map of a frame, `height × width` of its depth sensor. A file
+/// of any other size is an error naming the record; a larger one (or a device) is refused
+/// without being read whole.
 fn read_depth(f: &FrameEntry) -> Result<Grid<f32>> {
-    let bytes = std::fs::read(&f.depth_file).map_err(|e| match e.kind() {
+    let k = &f.depth_intrinsics;
+    let want = k.width * k.height * 4;
+    let what = format!("a {} x {} float32 depth map (sensor {:?}) has", k.width, k.height, f.depth_sensor);
+    let bytes = rp_io::read_at_most(&f.depth_file, want as u64, &what).map_err(|e| match e.kind() {
         std::io::ErrorKind::NotFound => {
             line_err(&f.depth_record.0, f.depth_record.1, format!("{}: missing depth map", f.depth_file.display()))
         }
+        std::io::ErrorKind::InvalidData => {
+            line_err(&f.depth_record.0, f.depth_record.1, format!("depth map {}: {e}", f.depth_file.display()))
+        }
         _ => io_err(&f.depth_file, e),
     })?;
-    let k = &f.depth_intrinsics;
-    let want = k.width * k.height * 4;
     if bytes.len() != want {
         return Err(line_err(
             &f.depth_record.0,
@@ -530,32 +602,30 @@ fn read_depth(f: &FrameEntry) -> Result<Grid<f32>> {
     Ok(Grid { width: k.width, height: k.height, channels: 1, data })
 }
 
-/// An 8-bit RGB image of the sensor's size.
+/// An 8-bit RGB image of the sensor's size (the size is read from the file's header and checked
+/// before the image is decoded).
 fn read_image(path: &Path, k: &Intrinsics, record: &(PathBuf, usize)) -> Result<Grid<u8>> {
-    if !path.is_file() {
+    use image::ImageDecoder;
+    if !path.exists() {
         return Err(line_err(&record.0, record.1, format!("{}: missing image", path.display())));
     }
-    let img = image::ImageReader::open(path)
+    let decoder = image::ImageReader::open(path)
         .map_err(|e| io_err(path, e))?
         .with_guessed_format()
         .map_err(|e| io_err(path, e))?
-        .decode()
-        .map_err(|source| KaptureError::Image { path: path.to_path_buf(), source })?
-        .to_rgb8();
-    if (img.width() as usize, img.height() as usize) != (k.width, k.height) {
+        .into_decoder()
+        .map_err(|source| KaptureError::Image { path: path.to_path_buf(), source })?;
+    let (w, h) = decoder.dimensions();
+    if (w as usize, h as usize) != (k.width, k.height) {
         return Err(line_err(
             &record.0,
             record.1,
-            format!(
-                "image {} is {}x{}, its sensor's camera {}x{}",
-                path.display(),
-                img.width(),
-                img.height(),
-                k.width,
-                k.height
-            ),
+            format!("image {} is {w}x{h}, its sensor's camera {}x{}", path.display(), k.width, k.height),
         ));
     }
+    let img = image::DynamicImage::from_decoder(decoder)
+        .map_err(|source| KaptureError::Image { path: path.to_path_buf(), source })?
+        .to_rgb8();
     Ok(Grid { width: k.width, height: k.height, channels: 3, data: img.into_raw() })
 }
 

@@ -22,6 +22,28 @@ pub const READABLE_VERSIONS: [&str; 2] = ["1.0", "1.1"];
 pub const IGNORED_SENSOR_TYPES: [&str; 8] =
     ["gnss", "lidar", "wifi", "bluetooth", "magnetic", "pressure", "accelerometer", "gyroscope"];
 
+/// Largest translation of a pose (trajectories, rigs, candidates), in metres: 100 km. kapture's
+/// poses are metric; a larger value is a unit or parsing mistake, refused at import rather than
+/// failing far downstream.
+pub const MAX_TRANSLATION_M: f64 = 1e5;
+/// How far the principal point may be from the image centre, in image sizes (width for `cx`,
+/// height for `cy`).
+pub const MAX_PRINCIPAL_OFFSET: f64 = 10.0;
+
+/// Refuses a translation longer than [`MAX_TRANSLATION_M`].
+pub fn check_translation(t: [f64; 3]) -> std::result::Result<(), String> {
+    // scaled, so that 1e308 does not overflow to a length of inf
+    let m = t.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+    let n = if m > 0.0 { m * t.iter().map(|x| (x / m).powi(2)).sum::<f64>().sqrt() } else { 0.0 };
+    if n.is_finite() && n <= MAX_TRANSLATION_M {
+        return Ok(());
+    }
+    Err(format!(
+        "translation ({:?}, {:?}, {:?}) is {n:e} m long, beyond the {MAX_TRANSLATION_M:e} m a pose may have (metres expected)",
+        t[0], t[1], t[2]
+    ))
+}
+
 /// One data line: its 1-based number in the file and its trimmed fields.
 #[derive(Clone, Debug)]
 pub struct Line {
@@ -31,7 +53,7 @@ pub struct Line {
 
 /// Reads a kapture text file; `None` if it does not exist.
 pub fn read_table(path: &Path) -> Result<Option<Vec<Line>>> {
-    let text = match std::fs::read_to_string(path) {
+    let text = match rp_io::read_text(path, rp_io::TextLimits::DEFAULT) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
         Err(e) => return Err(io_err(path, e)),
@@ -251,6 +273,7 @@ fn parse_pose(path: &Path, l: &Line, first: usize) -> Result<Iso3> {
     for (j, name) in NAMES.iter().enumerate() {
         v[j] = number(path, l, first + j, name)?;
     }
+    check_translation([v[4], v[5], v[6]]).map_err(|m| line_err(path, l.no, m))?;
     rp_core::pose::iso_from_qt([v[0], v[1], v[2], v[3]], [v[4], v[5], v[6]])
         .map_err(|e| line_err(path, l.no, format!("pose is not a rotation: {e}")))
 }
@@ -349,6 +372,17 @@ fn parse_camera(path: &Path, l: &Line, id: &str) -> Result<Intrinsics> {
         "SIMPLE_PINHOLE" | "SIMPLE_RADIAL" | "RADIAL" | "RADIAL_FISHEYE" => (v[2], v[2], v[3], v[4]),
         _ => (v[2], v[3], v[4], v[5]),
     };
+    for (c, size, what) in [(cx, w, "cx"), (cy, h, "cy")] {
+        if (c - size as f64 / 2.0).abs() > MAX_PRINCIPAL_OFFSET * size as f64 {
+            return Err(line_err(
+                path,
+                l.no,
+                format!(
+                    "principal point {what} = {c} of sensor {id:?} is more than {MAX_PRINCIPAL_OFFSET} image sizes ({size} px) from the image centre"
+                ),
+            ));
+        }
+    }
     let k = Intrinsics { width: w, height: h, fx, fy, cx: cx - 0.5, cy: cy - 0.5 };
     k.validate().map_err(|e| line_err(path, l.no, format!("sensor {id:?}: {e}")))?;
     Ok(k)
@@ -386,6 +420,25 @@ mod tests {
         assert!(err("c, , camera, PINHOLE, 64.5, 48, 50, 50, 32, 24").contains("width 64.5"));
         assert!(err("c, , camera, PINHOLE, 64, 48, x, 50, 32, 24").contains("\"x\" is not a finite number"));
         assert!(err("s, , sonar").starts_with("sensors.txt:3: unknown sensor type \"sonar\""));
+        // Principal points at most 10 image sizes from the centre (issue 22).
+        assert!(parse_sensor(p, &line("c, , camera, PINHOLE, 64, 48, 50, 50, 672, -456")).is_ok());
+        assert_eq!(
+            err("c, , camera, PINHOLE, 64, 48, 50, 50, -1e9, 24"),
+            "sensors.txt:3: principal point cx = -1000000000 of sensor \"c\" is more than 10 image sizes (64 px) from the image centre"
+        );
+        assert!(err("c, , camera, PINHOLE, 64, 48, 50, 50, 32, 1e12").contains("principal point cy = 1000000000000"));
+    }
+
+    #[test]
+    fn translations_beyond_100_km_are_refused() {
+        let p = Path::new("trajectories.txt");
+        let pose = |t: &str| parse_pose(p, &line(&format!("0, cam, 1, 0, 0, 0, {t}")), 2);
+        assert!(pose("1e5, 0, 0").is_ok());
+        assert_eq!(
+            pose("1e20, 0, 0").unwrap_err().to_string(),
+            "trajectories.txt:3: translation (1e20, 0.0, 0.0) is 1e20 m long, beyond the 1e5 m a pose may have (metres expected)"
+        );
+        assert!(pose("0, 1e308, 1e308").unwrap_err().to_string().contains("e308 m long, beyond"));
     }
 
     #[test]

@@ -270,7 +270,11 @@ fn damage_is_one_line_naming_file_and_line() {
     let e = damaged(|r| std::fs::write(s(r, "records_data/d/00001.depth"), [0u8; 100]).unwrap());
     ends(&e, "mapping/sensors/records_depth.txt:4", "has 100 bytes, expected 16 x 12 x 4 = 768");
     let e = damaged(|r| std::fs::remove_file(s(r, "records_data/c/00002.png")).unwrap());
-    ends(&e, "mapping/sensors/records_camera.txt:5", "c/00002.png: missing image");
+    ends(
+        &e,
+        "mapping/sensors/records_camera.txt:5",
+        "1 record points to missing files: mapping/sensors/records_camera.txt:5 mapping/sensors/records_data/c/00002.png",
+    );
     let e = damaged(|r| std::fs::remove_file(s(r, "sensors.txt")).unwrap());
     ends(&e, "mapping/sensors/sensors.txt", "missing file");
     let e = damaged(|r| edit_line(&s(r, "trajectories.txt"), 3, |l| l.replace("0, rig, ", "0, rig, 2, ")));

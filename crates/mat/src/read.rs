@@ -1287,6 +1287,15 @@ mod tests {
     }
 
     #[test]
+    fn a_device_is_refused_without_being_read() {
+        // /dev/zero (a symlink to it in a dataset): its length reads as 0, so the header is
+        // missing; nothing past the header is ever read.
+        let e = MatReader::open("/dev/zero").err().expect("/dev/zero opened as a MAT file");
+        assert!(matches!(e.kind, ErrorKind::Truncated { .. }), "{e}");
+        assert!(e.to_string().contains("/dev/zero"), "{e}");
+    }
+
+    #[test]
     fn reads_matlab_narrowed_storage_and_utf16() {
         // MATLAB stores a double array of small integers as miINT16 (type 3).
         let vals: Vec<u8> = [-300i16, 2, 7].iter().flat_map(|v| v.to_le_bytes()).collect();

@@ -40,6 +40,11 @@ pub struct SourceRef {
     pub content: String,
     /// blake3 (hex) of the `[dataset]` options the reader was opened with.
     pub options: String,
+    /// Of a database image: its scan and the blake3 (hex) of the scan's content bytes, so a
+    /// change found through the database image (whose content includes its scan's files) is
+    /// blamed on the scan when the scan is what changed. Absent in caches imported before.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scan: Option<(String, String)>,
 }
 
 impl SourceRef {
@@ -77,10 +82,14 @@ fn open(cfg: &rp_config::DatasetConfig, r: &SourceRef) -> anyhow::Result<Arc<dyn
     if let Some(s) = open.get(&r.dataset) {
         return Ok(s.clone());
     }
-    let s: Arc<dyn Source> = Arc::from(
-        crate::import::open_source_at(cfg, Path::new(&r.dataset))
-            .with_context(|| format!("reopening the dataset {} that {} was imported from", r.dataset, r.entity))?,
-    );
+    // A moved or deleted dataset folder: the same hint as a changed file.
+    let s: Arc<dyn Source> = Arc::from(crate::import::open_source_at(cfg, Path::new(&r.dataset)).map_err(|e| {
+        anyhow::anyhow!(
+            "the dataset {} that {} was imported from changed since it was imported (moved or deleted? {e:#}); rerun rp-import",
+            r.dataset,
+            r.entity
+        )
+    })?);
     open.insert(r.dataset.clone(), s.clone());
     Ok(s)
 }
@@ -106,8 +115,18 @@ fn verified(
     content: impl Fn(&dyn Source, &str) -> anyhow::Result<Option<(usize, Vec<u8>)>>,
 ) -> anyhow::Result<(Arc<dyn Source>, usize)> {
     let src = open(cfg, r)?;
-    let (i, bytes) = content(src.as_ref(), &r.entity)?.ok_or_else(|| gone(r, kind))?;
+    // A file deleted (or unreadable) since the import is a change like any other.
+    let found = content(src.as_ref(), &r.entity).map_err(|e| changed_because(r, kind, &r.entity, &format!("{e:#}")))?;
+    let (i, bytes) = found.ok_or_else(|| gone(r, kind))?;
     if content_hash(&bytes) != r.content {
+        // A database image's content holds its scan's files: blame the scan if it changed.
+        if let Some((scan, hash)) = &r.scan {
+            let now = src.scan_content(scan).ok().flatten().map(|(_, b)| content_hash(&b));
+            if now.as_ref() != Some(hash) {
+                let why = format!("found reading database image {}", r.entity);
+                return Err(changed_because(r, "scan", scan, &why));
+            }
+        }
         return Err(changed(r, kind));
     }
     Ok((src, i))
@@ -115,6 +134,13 @@ fn verified(
 
 fn changed(r: &SourceRef, kind: &str) -> anyhow::Error {
     anyhow::anyhow!("the files of {kind} {} in {} changed since it was imported; rerun rp-import", r.entity, r.dataset)
+}
+
+fn changed_because(r: &SourceRef, kind: &str, entity: &str, why: &str) -> anyhow::Error {
+    anyhow::anyhow!(
+        "the files of {kind} {entity} in {} changed since it was imported ({why}); rerun rp-import",
+        r.dataset
+    )
 }
 
 fn gone(r: &SourceRef, kind: &str) -> anyhow::Error {

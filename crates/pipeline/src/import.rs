@@ -19,8 +19,9 @@ pub const CODE_VERSION: u32 = 2;
 
 /// A dataset the import stage can read, entity by entity.
 pub trait Source: Send + Sync {
-    /// Checks every file without keeping it; the first problem names the file.
-    fn validate(&self) -> anyhow::Result<()>;
+    /// Checks every file without keeping it; the first problem names the file. Returns the
+    /// warnings a user should see (one line each: data that imports but is suspicious).
+    fn validate(&self) -> anyhow::Result<Vec<String>>;
     /// Names of scans, database images and queries, each with bytes that change whenever the
     /// entity's content does (hashes of its files and its metadata).
     fn scans(&self) -> anyhow::Result<Vec<(String, Vec<u8>)>>;
@@ -61,7 +62,7 @@ pub trait Source: Send + Sync {
 /// stay the same: a cut-out resampled from its scan counts the scan's points file as its content,
 /// so without this every cut-out of a scan would hash the scan's file again (at InLoc size 36
 /// cut-outs × 16 MB per scan, in every stage that reads them).
-fn hash_file(path: &Path) -> anyhow::Result<[u8; 32]> {
+pub(crate) fn hash_file(path: &Path) -> anyhow::Result<[u8; 32]> {
     type Seen = std::sync::Mutex<std::collections::HashMap<std::path::PathBuf, (u64, std::time::SystemTime, [u8; 32])>>;
     static SEEN: std::sync::OnceLock<Seen> = std::sync::OnceLock::new();
     let seen = SEEN.get_or_init(Default::default);
@@ -106,9 +107,9 @@ fn native_db_bytes(ds: &rp_dataset::NativeDataset, e: &rp_dataset::manifest::DbI
 }
 
 impl Source for rp_dataset::NativeDataset {
-    fn validate(&self) -> anyhow::Result<()> {
+    fn validate(&self) -> anyhow::Result<Vec<String>> {
         self.validate_all()?;
-        Ok(())
+        Ok(vec![])
     }
     fn root(&self) -> Option<&Path> {
         Some(rp_dataset::NativeDataset::root(self))
@@ -178,9 +179,9 @@ fn inloc_db_bytes(e: &rp_inloc::CutoutEntry) -> anyhow::Result<Vec<u8>> {
 }
 
 impl Source for rp_inloc::InlocDataset {
-    fn validate(&self) -> anyhow::Result<()> {
+    fn validate(&self) -> anyhow::Result<Vec<String>> {
         self.validate_all()?;
-        Ok(())
+        Ok(vec![])
     }
     fn root(&self) -> Option<&Path> {
         Some(rp_inloc::InlocDataset::root(self))
@@ -262,7 +263,8 @@ pub fn candidates_key(query: &str) -> String {
     format!("cand/{query}")
 }
 
-/// Runs the import stage: validates `source` whole, then imports it.
+/// Runs the import stage: validates `source` whole, then imports it (rp-import prints the
+/// validation's warnings; this does not).
 pub fn run(ctx: &Ctx<'_>, source: &dyn Source) -> anyhow::Result<rp_runner::RunReport> {
     source.validate()?;
     run_validated(ctx, source)
@@ -283,11 +285,14 @@ pub fn run_validated(ctx: &Ctx<'_>, source: &dyn Source) -> anyhow::Result<rp_ru
             entity: name.to_string(),
             content: crate::bulk::content_hash(bytes),
             options: options.clone(),
+            scan: None,
         })
     };
     let mut items = Vec::new();
+    let mut scan_hashes = std::collections::BTreeMap::new();
     for (i, (name, bytes)) in source.scans()?.into_iter().enumerate() {
         let r = reference(&name, &bytes);
+        scan_hashes.insert(name.clone(), crate::bulk::content_hash(&bytes));
         let mut w = WorkItem::new(scan_key(&name), Entity::Scan(i, r.clone())).extra("content", bytes);
         if let Some(r) = &r {
             w = w.extra("source", r.dataset.clone());
@@ -367,7 +372,11 @@ pub fn run_validated(ctx: &Ctx<'_>, source: &dyn Source) -> anyhow::Result<rp_ru
                 let p = pose_cols(&d.camera_from_world);
                 let k = d.intrinsics;
                 let out = match reference {
-                    Some(r) => Output::new().grid(crate::bulk::SOURCE_ARTIFACT, &r.to_grid()),
+                    Some(r) => {
+                        let scan = scan_hashes.get(&d.scan).map(|h| (d.scan.clone(), h.clone()));
+                        let r = crate::bulk::SourceRef { scan, ..r.clone() };
+                        Output::new().grid(crate::bulk::SOURCE_ARTIFACT, &r.to_grid())
+                    }
                     None => {
                         let mut out = Output::new().grid("rgb", &d.rgb).grid("xyz", &d.xyz);
                         if let Some(l) = &d.labels {

@@ -37,9 +37,8 @@ fn frame_meta(kind: &str, f: &FrameEntry, o: &KaptureOptions) -> String {
 }
 
 impl Source for KaptureDataset {
-    fn validate(&self) -> anyhow::Result<()> {
-        self.validate_all()?;
-        Ok(())
+    fn validate(&self) -> anyhow::Result<Vec<String>> {
+        Ok(self.validate_all()?.warnings())
     }
     fn scans(&self) -> anyhow::Result<Vec<(String, Vec<u8>)>> {
         self.frames()

@@ -63,9 +63,11 @@ pub fn db_labels_stage(cfg: &PipelineConfig, row: &DbImageRow) -> Option<&'stati
     pick(predicts_labels(cfg) && cfg.predict.database_images, cfg.predict.replace_dataset, row.has_labels == 1)
 }
 
-/// What the stage's fingerprints hash of the config: the settings of each model in use, without
-/// its path (the file's content hash is an item input instead, so moving a model recomputes
-/// nothing).
+/// What the stage's fingerprints hash of the config: the settings of each model in use with the
+/// blake3 of its file in place of its path (so moving a model recomputes nothing, and pointing
+/// the config at another model makes the predictions out of date for every stage reading them,
+/// even while rp-predict fails on the new model). A model file that cannot be read enters as
+/// `unreadable (…)`, which no run of the stage can have recorded.
 pub fn spec_config(cfg: &PipelineConfig) -> serde_json::Value {
     let settings = |on: bool, m: &ModelConfig| -> serde_json::Value {
         if !on {
@@ -74,6 +76,11 @@ pub fn spec_config(cfg: &PipelineConfig) -> serde_json::Value {
         let mut v = serde_json::to_value(m).unwrap_or_default();
         if let Some(o) = v.as_object_mut() {
             o.remove("model");
+            let hash = match crate::import::hash_file(&cfg.resolve(&m.model)) {
+                Ok(h) => blake3::Hash::from(h).to_hex().to_string(),
+                Err(e) => format!("unreadable ({e:#})"),
+            };
+            o.insert("model_blake3".into(), hash.into());
         }
         v
     };

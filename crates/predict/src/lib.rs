@@ -72,7 +72,9 @@ pub struct ModelConfig {
     /// Pixel values are divided by this before mean/std (255 for models trained on 0..1).
     pub pixel_scale: f64,
     /// Per-channel mean and standard deviation, in input channel order.
+    #[serde(deserialize_with = "per_channel")]
     pub mean: [f64; 3],
+    #[serde(deserialize_with = "per_channel")]
     pub std: [f64; 3],
     pub resize: Resize,
     /// Whether a photo smaller than the input (in width or height) may be upsampled; when false
@@ -127,6 +129,16 @@ impl NormalsFrame {
     }
 }
 
+/// `mean` and `std`: exactly one value per input channel (3), whatever the array's length.
+fn per_channel<'de, D: serde::Deserializer<'de>>(d: D) -> Result<[f64; 3], D::Error> {
+    let v: Vec<f64> = Deserialize::deserialize(d)?;
+    <[f64; 3]>::try_from(v.as_slice()).map_err(|_| {
+        let n = v.len();
+        let s = if n == 1 { "" } else { "s" };
+        serde::de::Error::custom(format!("{n} value{s}, expected 3 (one per input channel, in channel_order)"))
+    })
+}
+
 impl ModelConfig {
     /// Whether a model file is configured.
     pub fn configured(&self) -> bool {
@@ -135,17 +147,41 @@ impl ModelConfig {
 
     /// Range checks; the message starts with the key.
     pub fn validate(&self) -> Result<(), String> {
-        if self.input_width == 0 || self.input_height == 0 {
-            return Err("input_width: the input size must be positive".into());
-        }
-        if self.input_width > 8192 || self.input_height > 8192 {
-            return Err("input_width: the input size must be at most 8192".into());
+        for (key, v) in [("input_width", self.input_width), ("input_height", self.input_height)] {
+            if v == 0 {
+                return Err(format!("{key}: the input size must be positive"));
+            }
+            if v > 8192 {
+                return Err(format!("{key}: the input size must be at most 8192, got {v}"));
+            }
         }
         if !(self.pixel_scale.is_finite() && self.pixel_scale > 0.0) {
             return Err(format!("pixel_scale: must be positive, got {}", self.pixel_scale));
         }
         if let Some(s) = self.std.iter().find(|s| !(s.is_finite() && **s > 0.0)) {
             return Err(format!("std: must be positive, got {s}"));
+        }
+        // The input as `preprocess` computes it (in f32), at the darkest and brightest pixel
+        // (it is monotonic in the pixel value): every value must be finite.
+        let scale = self.pixel_scale as f32;
+        for c in 0..3 {
+            let (mean, std) = (self.mean[c] as f32, self.std[c] as f32);
+            for p in [0.0f32, 255.0] {
+                let centred = p / scale - mean;
+                if !centred.is_finite() {
+                    return Err(format!(
+                        "pixel_scale: {:?} makes pixel value {p} / pixel_scale not finite in float32",
+                        self.pixel_scale
+                    ));
+                }
+                if !(centred / std).is_finite() {
+                    return Err(format!(
+                        "std: {:?} (channel {c}) makes the normalised input (pixel / pixel_scale - mean) / std \
+                         not finite in float32 for pixel value {p}",
+                        self.std[c]
+                    ));
+                }
+            }
         }
         Ok(())
     }
