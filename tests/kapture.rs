@@ -265,6 +265,38 @@ fn kapture_rgbd_frames_score_as_the_same_frames_in_the_native_format() {
     );
     let n: usize = scored.lines().filter_map(|l| l.trim().parse().ok()).next().unwrap_or(0);
     assert!(n >= queries.len(), "DensePV scores: {scored}");
+    // One copy (issue 22): the import holds references, not the frames' points and colours,
+    // and a frame changed after the import is refused by the next stage to read it.
+    let kept = sql(
+        &kc,
+        &t.join("cache-kapture"),
+        "SELECT a.name, COUNT(*) FROM heads h JOIN artifacts a USING(fingerprint) WHERE h.stage = 'import' \
+         AND (h.item LIKE 'scan/%' OR h.item LIKE 'db/%') GROUP BY 1 ORDER BY 1",
+    );
+    assert!(kept.contains("source") && !kept.contains("xyz") && !kept.contains("rgb"), "{kept}");
+    let png = t.join("kapture/mapping/sensors/records_data/rgb").join(format!("{}.png", frames[0].name));
+    let mut img = image::open(&png).unwrap().to_rgb8();
+    img.get_pixel_mut(0, 0).0[0] ^= 0xff;
+    img.save(&png).unwrap();
+    let edited = std::fs::read_to_string(&kc).unwrap().replace("min_neighbors = 6", "min_neighbors = 7");
+    std::fs::write(t.join("edited.toml"), edited).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_rp-normals"))
+        .args([
+            "--config",
+            t.join("edited.toml").to_str().unwrap(),
+            "--cache",
+            t.join("cache-kapture").to_str().unwrap(),
+        ])
+        .current_dir(ROOT)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains(&format!("the files of scan {} in ", frames[0].name))
+            && stderr.contains("changed since it was imported; rerun rp-import"),
+        "{stderr}"
+    );
     eprintln!(
         "kapture: {} frames, {} queries, {} candidates, {n} DensePV scores; same as native",
         frames.len(),
@@ -300,11 +332,22 @@ fn edit_line(path: &Path, line: usize, f: impl FnOnce(&str) -> String) {
 /// rp-import on a damaged copy: exit non-zero, one line `rp-import: error: …` naming the file
 /// and line, no cache folder.
 fn refused(name: &str, damage: impl FnOnce(&Path), needles: &[&str]) {
+    refused_with(name, &[], damage, needles)
+}
+
+/// [`refused`] with `[dataset.kapture]` lines replaced (`(from, to)`).
+fn refused_with(name: &str, options: &[(&str, &str)], damage: impl FnOnce(&Path), needles: &[&str]) {
     let tmp = tempfile::tempdir().unwrap();
     let root = tmp.path().join("k");
     small_kapture(&root);
     damage(&root.join("mapping/sensors"));
     let config = config(tmp.path(), "k.toml", "kapture");
+    let mut text = std::fs::read_to_string(&config).unwrap();
+    for (from, to) in options {
+        assert!(text.contains(from), "{from}");
+        text = text.replacen(from, to, 1);
+    }
+    std::fs::write(&config, text).unwrap();
     let cache = tmp.path().join("cache");
     let out = Command::new(env!("CARGO_BIN_EXE_rp-import"))
         .args([
@@ -494,4 +537,82 @@ fn a_depth_frame_without_a_valid_point_is_one_counted_warning() {
             && warnings[0].ends_with("lines 3"),
         "{out}"
     );
+}
+
+/// A second depth sensor registered to the colour camera (kinect_rgb's intrinsics, on the rig at
+/// its pose), with a depth map per frame, as 7-Scenes in kapture has (`kinect_depth_reg`).
+fn add_registered_depth(sensors: &Path) {
+    let text = std::fs::read_to_string(sensors.join("sensors.txt")).unwrap();
+    let rgb = text.lines().find(|l| l.starts_with("kinect_rgb,")).unwrap();
+    let reg = rgb.replacen("kinect_rgb", "kinect_depth_reg", 1).replacen(", camera,", ", depth,", 1);
+    std::fs::write(sensors.join("sensors.txt"), format!("{text}{reg}\n")).unwrap();
+    let rigs = std::fs::read_to_string(sensors.join("rigs.txt")).unwrap();
+    let rgb = rigs.lines().find(|l| l.starts_with("kinect, kinect_rgb,")).unwrap();
+    let reg = rgb.replacen("kinect_rgb", "kinect_depth_reg", 1);
+    std::fs::write(sensors.join("rigs.txt"), format!("{rigs}{reg}\n")).unwrap();
+    let records = std::fs::read_to_string(sensors.join("records_depth.txt")).unwrap();
+    let mut extra = String::new();
+    for l in records.lines().filter(|l| !l.starts_with('#')) {
+        let f: Vec<&str> = l.split(", ").collect();
+        let path = format!("{}.reg", f[2]);
+        let k = colour_k();
+        std::fs::write(sensors.join("records_data").join(&path), vec![0u8; k.width * k.height * 4]).unwrap();
+        extra.push_str(&format!("{}, kinect_depth_reg, {path}\n", f[0]));
+    }
+    std::fs::write(sensors.join("records_depth.txt"), records + &extra).unwrap();
+}
+
+/// Issue 22: which depth sensor (and colour camera) to pair when a kapture dataset has several.
+#[test]
+fn several_depth_sensors_need_a_choice_that_exists() {
+    refused(
+        "two depth sensors, none chosen",
+        add_registered_depth,
+        &[
+            "mapping/sensors/records_depth.txt: records of 2 depth sensors: kinect_depth (3 records), kinect_depth_reg (3 records); set [dataset.kapture] depth_sensor to the one to pair (or a list in order of preference)",
+        ],
+    );
+    refused_with(
+        "a chosen sensor that does not exist",
+        &[("depth_sensor = []", "depth_sensor = \"kinect_dpeth\"")],
+        add_registered_depth,
+        &[
+            "mapping/sensors/sensors.txt: [dataset.kapture] depth_sensor names \"kinect_dpeth\", which is not a depth sensor here (depth sensors: kinect_depth, kinect_depth_reg)",
+        ],
+    );
+    refused_with(
+        "a camera that is a depth sensor",
+        &[("camera = []", "camera = [\"kinect_depth\"]")],
+        |_| {},
+        &[
+            "[dataset.kapture] camera names \"kinect_depth\", which is not a camera sensor here (camera sensors: kinect_rgb)",
+        ],
+    );
+    // Chosen (a list in order of preference, the first with records wins): the registered
+    // depth maps are read with their own sensor (colour intrinsics, colour pose) like any other.
+    for (choice, cols) in
+        [("[\"kinect_depth_reg\", \"kinect_depth\"]", colour_k().width), ("\"kinect_depth\"", depth_k().width)]
+    {
+        let tmp = tempfile::tempdir().unwrap();
+        let root = tmp.path().join("k");
+        small_kapture(&root);
+        add_registered_depth(&root.join("mapping/sensors"));
+        let cfg = config(tmp.path(), "k.toml", "kapture");
+        let text = std::fs::read_to_string(&cfg).unwrap().replacen(
+            "depth_sensor = []",
+            &format!("depth_sensor = {choice}"),
+            1,
+        );
+        std::fs::write(&cfg, text).unwrap();
+        let cache = tmp.path().join("cache");
+        let args = ["--config", cfg.to_str().unwrap(), "--cache", cache.to_str().unwrap()];
+        run(env!("CARGO_BIN_EXE_rp-import"), &[&args[..], &["--dataset", root.to_str().unwrap()]].concat());
+        let rows = sql(&cfg, &cache, "SELECT DISTINCT cols FROM current_scans");
+        assert!(rows.lines().any(|l| l.trim() == cols.to_string()), "{choice}: {rows}");
+        if cols == colour_k().width {
+            // the registered maps are all zero here: every scan is empty
+            let n = sql(&cfg, &cache, "SELECT SUM(valid_points) FROM current_scans");
+            assert!(n.lines().any(|l| l.trim() == "0"), "{n}");
+        }
+    }
 }

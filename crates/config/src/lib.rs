@@ -283,6 +283,10 @@ impl PipelineConfig {
                 return Err(bad("trainpv", key, format!("must be non-negative, got {v}")));
             }
         }
+        if self.dataset.kapture.max_depth_m.is_nan() || self.dataset.kapture.max_depth_m < 0.0 {
+            let v = self.dataset.kapture.max_depth_m;
+            return Err(bad("dataset.kapture", "max_depth_m", format!("must be 0 (no limit) or positive, got {v}")));
+        }
         if self.trainpv.train.epochs == 0 {
             return Err(bad("trainpv.train", "epochs", "must be at least 1".into()));
         }

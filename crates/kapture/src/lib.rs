@@ -24,6 +24,10 @@ use text::{Part, RECORDS_CAMERA_FILE, RECORDS_DEPTH_FILE, Record};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Naming {
+    /// `Stem` when the file stems of the records of a kind (scans, database images, queries)
+    /// are unique, else `Path` for every record of that kind: frame names repeat across the
+    /// sequences of multi-sequence datasets (7-Scenes' `seq-01/frame-000000`, …).
+    Auto,
     /// The file name without its extension (`mapping/cam/00001.png` → `00001`).
     Stem,
     /// The whole path without the extension, `/` replaced by `_` (`mapping_cam_00001`).
@@ -59,6 +63,34 @@ pub struct KaptureOptions {
     pub names: Naming,
     /// What a depth point outside the colour camera's view gets.
     pub uncoloured_points: Uncoloured,
+    /// The mapping part's depth sensor to pair, or a list in order of preference (the first
+    /// with records); empty: the only depth sensor with records.
+    #[serde(deserialize_with = "one_or_many")]
+    pub depth_sensor: Vec<String>,
+    /// The mapping part's colour camera to pair, as `depth_sensor`.
+    #[serde(deserialize_with = "one_or_many")]
+    pub camera: Vec<String>,
+    /// Folder holding the camera records' image files (relative to the dataset folder, or
+    /// absolute) instead of each part's `sensors/records_data/`; empty: `records_data/`.
+    pub images: String,
+    /// Depths above this many metres are no return (0 = no limit); 7-Scenes in kapture marks
+    /// pixels without a measurement 65.535 m (the sensor's 65535 mm code).
+    pub max_depth_m: f64,
+}
+
+/// A sensor id or a list of them.
+fn one_or_many<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Vec<String>, D::Error> {
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum OneOrMany {
+        One(String),
+        Many(Vec<String>),
+    }
+    Ok(match OneOrMany::deserialize(d)? {
+        OneOrMany::One(s) if s.is_empty() => vec![],
+        OneOrMany::One(s) => vec![s],
+        OneOrMany::Many(v) => v,
+    })
 }
 
 impl Default for KaptureOptions {
@@ -69,8 +101,12 @@ impl Default for KaptureOptions {
             candidates: "candidates.txt".into(),
             train_queries: String::new(),
             floor: "kapture".into(),
-            names: Naming::Stem,
+            names: Naming::Auto,
             uncoloured_points: Uncoloured::Drop,
+            depth_sensor: vec![],
+            camera: vec![],
+            images: String::new(),
+            max_depth_m: 0.0,
         }
     }
 }
@@ -159,8 +195,79 @@ pub struct KaptureDataset {
 fn record_name(path: &str, naming: Naming) -> String {
     let p = Path::new(path);
     match naming {
-        Naming::Stem => p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
+        Naming::Stem | Naming::Auto => p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
         Naming::Path => p.with_extension("").to_string_lossy().replace(['/', '\\'], "_"),
+    }
+}
+
+/// The names of records of one kind: `Auto` is `Stem` when the stems are unique, else `Path`.
+fn record_names<'a>(paths: impl Iterator<Item = &'a str> + Clone, naming: Naming) -> Vec<String> {
+    let naming = match naming {
+        Naming::Auto => {
+            let stems: Vec<String> = paths.clone().map(|p| record_name(p, Naming::Stem)).collect();
+            let unique: BTreeSet<&String> = stems.iter().collect();
+            if unique.len() == stems.len() { Naming::Stem } else { Naming::Path }
+        }
+        n => n,
+    };
+    paths.map(|p| record_name(p, naming)).collect()
+}
+
+/// The sensor of `kind` whose records a part's pairing uses: the first of `wanted` with records
+/// (each named sensor must exist), or with none named, the only one with records.
+fn choose_sensor(
+    part: &Part,
+    records: &[Record],
+    kind: text::SensorKind,
+    wanted: &[String],
+    option: &str,
+) -> Result<Option<String>> {
+    let (kind_name, file) = match kind {
+        text::SensorKind::Depth => ("depth", RECORDS_DEPTH_FILE),
+        _ => ("camera", RECORDS_CAMERA_FILE),
+    };
+    let mut counts: BTreeMap<&str, usize> = BTreeMap::new();
+    for r in records {
+        *counts.entry(r.sensor.as_str()).or_default() += 1;
+    }
+    let found =
+        || -> String { counts.iter().map(|(s, n)| format!("{s} ({n} records)")).collect::<Vec<_>>().join(", ") };
+    if wanted.is_empty() {
+        return match counts.len() {
+            0 => Ok(None),
+            1 => Ok(counts.keys().next().map(|s| s.to_string())),
+            n => Err(KaptureError::File {
+                path: part.file(file),
+                message: format!(
+                    "records of {n} {kind_name} sensors: {}; set [dataset.kapture] {option} to the one to pair (or a list in order of preference)",
+                    found()
+                ),
+            }),
+        };
+    }
+    for w in wanted {
+        if !part.sensors.get(w).is_some_and(|s| s.kind == kind) {
+            let of_kind: Vec<&str> =
+                part.sensors.iter().filter(|(_, s)| s.kind == kind).map(|(id, _)| id.as_str()).collect();
+            return Err(KaptureError::File {
+                path: part.file(text::SENSORS_FILE),
+                message: format!(
+                    "[dataset.kapture] {option} names {w:?}, which is not a {kind_name} sensor here ({kind_name} sensors: {})",
+                    if of_kind.is_empty() { "none".to_string() } else { of_kind.join(", ") }
+                ),
+            });
+        }
+    }
+    match wanted.iter().find(|w| counts.contains_key(w.as_str())) {
+        Some(w) => Ok(Some(w.clone())),
+        None => Err(KaptureError::File {
+            path: part.file(file),
+            message: format!(
+                "none of the sensors [dataset.kapture] {option} names ({}) has records (records of: {})",
+                wanted.join(", "),
+                if counts.is_empty() { "none".to_string() } else { found() }
+            ),
+        }),
     }
 }
 
@@ -168,12 +275,17 @@ fn resolve(root: &Path, p: &str) -> PathBuf {
     if Path::new(p).is_absolute() { PathBuf::from(p) } else { root.join(p) }
 }
 
+/// Where a camera record's image is: under `images` when set, else the part's `records_data/`.
+fn image_path(root: &Path, opts: &KaptureOptions, part: &Part, r: &Record) -> PathBuf {
+    if opts.images.is_empty() { part.data_path(r) } else { resolve(root, &opts.images).join(&r.path) }
+}
+
 impl KaptureDataset {
     /// Parses and cross-checks every text file of `root` (not the data files; see
     /// [`KaptureDataset::validate_all`]).
     pub fn open(root: &Path, opts: &KaptureOptions) -> Result<KaptureDataset> {
         let mapping = Part::open(&root.join(&opts.mapping))?;
-        let frames = Self::pair_frames(&mapping, opts)?;
+        let frames = Self::pair_frames(root, &mapping, opts)?;
         let mut db_order: Vec<usize> = (0..frames.len()).collect();
         db_order.sort_by(|a, b| frames[*a].db_image.cmp(&frames[*b].db_image));
         let query = Part::open(&root.join(&opts.query))?;
@@ -181,8 +293,8 @@ impl KaptureDataset {
         let mut queries = Vec::new();
         let qfile = query.file(RECORDS_CAMERA_FILE);
         let mut seen: BTreeMap<String, usize> = BTreeMap::new();
-        for r in &query.records_camera {
-            let name = record_name(&r.path, opts.names);
+        let names = record_names(query.records_camera.iter().map(|r| r.path.as_str()), opts.names);
+        for (r, name) in query.records_camera.iter().zip(names) {
             if let Some(prev) = seen.insert(name.clone(), r.line) {
                 return Err(line_err(
                     &qfile,
@@ -200,7 +312,7 @@ impl KaptureDataset {
                 name,
                 split,
                 record_path: r.path.clone(),
-                file: query.data_path(r),
+                file: image_path(root, opts, &query, r),
                 sensor: r.sensor.clone(),
                 intrinsics,
                 gt_camera_from_world: query.pose(r.timestamp, &r.sensor),
@@ -241,10 +353,18 @@ impl KaptureDataset {
     }
 
     /// Pairs the depth and colour records of the mapping part by timestamp.
-    fn pair_frames(m: &Part, opts: &KaptureOptions) -> Result<Vec<FrameEntry>> {
+    fn pair_frames(root: &Path, m: &Part, opts: &KaptureOptions) -> Result<Vec<FrameEntry>> {
         let dfile = m.file(RECORDS_DEPTH_FILE);
         let cfile = m.file(RECORDS_CAMERA_FILE);
-        if m.records_depth.is_empty() {
+        // The sensors to pair: the records of the others are left out.
+        let depth_sensor =
+            choose_sensor(m, &m.records_depth, text::SensorKind::Depth, &opts.depth_sensor, "depth_sensor")?;
+        let camera = choose_sensor(m, &m.records_camera, text::SensorKind::Camera, &opts.camera, "camera")?;
+        let records_depth: Vec<Record> =
+            m.records_depth.iter().filter(|r| Some(&r.sensor) == depth_sensor.as_ref()).cloned().collect();
+        let records_camera: Vec<Record> =
+            m.records_camera.iter().filter(|r| Some(&r.sensor) == camera.as_ref()).cloned().collect();
+        if records_depth.is_empty() {
             return Err(KaptureError::File {
                 path: dfile,
                 message: "the mapping part has no depth records (missing or empty)".into(),
@@ -266,13 +386,13 @@ impl KaptureDataset {
             }
             Ok(out)
         };
-        let depth_at = by_ts(&m.records_depth, &dfile, "depth")?;
-        let colour_at = by_ts(&m.records_camera, &cfile, "colour")?;
+        let depth_at = by_ts(&records_depth, &dfile, "depth")?;
+        let colour_at = by_ts(&records_camera, &cfile, "colour")?;
         for (ts, i) in &colour_at {
             if !depth_at.contains_key(ts) {
                 return Err(line_err(
                     &cfile,
-                    m.records_camera[*i].line,
+                    records_camera[*i].line,
                     format!("colour frame at timestamp {ts} has no depth frame in {RECORDS_DEPTH_FILE}"),
                 ));
             }
@@ -288,7 +408,7 @@ impl KaptureDataset {
         };
         let mut frames = Vec::new();
         for (ts, di) in &depth_at {
-            let d = &m.records_depth[*di];
+            let d = &records_depth[*di];
             let Some(ci) = colour_at.get(ts) else {
                 return Err(line_err(
                     &dfile,
@@ -296,22 +416,29 @@ impl KaptureDataset {
                     format!("depth frame at timestamp {ts} has no colour frame in {RECORDS_CAMERA_FILE}"),
                 ));
             };
-            let c = &m.records_camera[*ci];
+            let c = &records_camera[*ci];
             frames.push(FrameEntry {
-                scan: record_name(&d.path, opts.names),
-                db_image: record_name(&c.path, opts.names),
+                scan: d.path.clone(),
+                db_image: c.path.clone(),
                 timestamp: *ts,
                 depth_file: m.data_path(d),
                 depth_sensor: d.sensor.clone(),
                 depth_intrinsics: m.sensors[&d.sensor].intrinsics.expect("depth sensors have intrinsics"),
                 depth_from_world: pose(d, &dfile)?,
-                colour_file: m.data_path(c),
+                colour_file: image_path(root, opts, m, c),
                 colour_sensor: c.sensor.clone(),
                 colour_intrinsics: m.sensors[&c.sensor].intrinsics.expect("camera sensors have intrinsics"),
                 colour_from_world: pose(c, &cfile)?,
                 depth_record: (dfile.clone(), d.line),
                 colour_record: (cfile.clone(), c.line),
             });
+        }
+        // Names from the paths (the fields hold the paths until here).
+        let scans = record_names(frames.iter().map(|f| f.scan.as_str()), opts.names);
+        let dbs = record_names(frames.iter().map(|f| f.db_image.as_str()), opts.names);
+        for ((f, s), d) in frames.iter_mut().zip(scans).zip(dbs) {
+            f.scan = s;
+            f.db_image = d;
         }
         for (kind, get) in [("scan", 0), ("database image", 1)] {
             let mut seen: BTreeMap<&str, &(PathBuf, usize)> = BTreeMap::new();
@@ -360,7 +487,7 @@ impl KaptureDataset {
     /// Scan `i` (sorted by name): the depth grid back-projected, coloured from the colour frame.
     pub fn load_scan(&self, i: usize) -> Result<Scan> {
         let f = self.frames.get(i).ok_or_else(|| self.range_err("scan", i))?;
-        let depth = read_depth(f)?;
+        let depth = self.read_depth(f)?;
         let colour = read_image(&f.colour_file, &f.colour_intrinsics, &f.colour_record)?;
         Ok(depth_frame_scan(f, &depth, &colour, self.opts.uncoloured_points, &self.opts.floor))
     }
@@ -368,7 +495,7 @@ impl KaptureDataset {
     /// Database image `i` (sorted by name): the colour frame with its depth frame's points.
     pub fn load_db_image(&self, i: usize) -> Result<DbImage> {
         let f = self.db_frame(i).ok_or_else(|| self.range_err("database image", i))?;
-        let depth = read_depth(f)?;
+        let depth = self.read_depth(f)?;
         let rgb = read_image(&f.colour_file, &f.colour_intrinsics, &f.colour_record)?;
         Ok(DbImage {
             name: f.db_image.clone(),
@@ -379,6 +506,26 @@ impl KaptureDataset {
             xyz: colour_frame_points(f, &depth),
             labels: None,
         })
+    }
+
+    /// A frame's depth map, depths over `max_depth_m` (when set) made no return.
+    fn read_depth(&self, f: &FrameEntry) -> Result<Grid<f32>> {
+        let mut d = read_depth(f)?;
+        if self.opts.max_depth_m > 0.0 {
+            let max = self.opts.max_depth_m as f32;
+            d.data.iter_mut().filter(|v| **v > max).for_each(|v| *v = f32::NAN);
+        }
+        Ok(d)
+    }
+
+    /// Index of the scan named `name`.
+    pub fn scan_index(&self, name: &str) -> Option<usize> {
+        self.frames.binary_search_by(|f| f.scan.as_str().cmp(name)).ok()
+    }
+
+    /// Index of the database image named `name`.
+    pub fn db_index(&self, name: &str) -> Option<usize> {
+        self.db_order.binary_search_by(|j| self.frames[*j].db_image.as_str().cmp(name)).ok()
     }
 
     /// Query `i` (sorted by name).
@@ -477,12 +624,27 @@ impl KaptureDataset {
                     format!("expected name qw qx qy qz tx ty tz [db_image [score]], found {} fields", f.len()),
                 ));
             }
-            let Some(q) = self
-                .queries
-                .iter()
-                .find(|q| q.name == f[0] || q.record_path == f[0] || file_name(&q.record_path) == Some(f[0]))
-            else {
-                return Err(line_err(path, no, format!("unknown query {:?}", f[0])));
+            // By name or record path, else by file name (which must then be unambiguous: frame
+            // names repeat across sequences).
+            let by_file: Vec<&QueryEntry> =
+                self.queries.iter().filter(|q| file_name(&q.record_path) == Some(f[0])).collect();
+            let q = match self.queries.iter().find(|q| q.name == f[0] || q.record_path == f[0]) {
+                Some(q) => q,
+                None if by_file.len() == 1 => by_file[0],
+                None if by_file.is_empty() => return Err(line_err(path, no, format!("unknown query {:?}", f[0]))),
+                None => {
+                    let some: Vec<&str> = by_file.iter().take(3).map(|q| q.record_path.as_str()).collect();
+                    return Err(line_err(
+                        path,
+                        no,
+                        format!(
+                            "query {:?} is the file name of {} queries ({}, …); name it by its record path",
+                            f[0],
+                            by_file.len(),
+                            some.join(", ")
+                        ),
+                    ));
+                }
             };
             let mut v = [0.0; 7];
             for (j, name) in ["qw", "qx", "qy", "qz", "tx", "ty", "tz"].iter().enumerate() {
@@ -500,15 +662,26 @@ impl KaptureDataset {
                 )
             };
             let db = match f.get(8) {
-                Some(name) => Some(
-                    self.db_order
-                        .iter()
-                        .position(|j| {
-                            let fr = &self.frames[*j];
-                            fr.db_image == *name || fr.colour_file.ends_with(name)
-                        })
-                        .ok_or_else(|| line_err(path, no, format!("unknown database image {name:?}")))?,
-                ),
+                Some(name) => {
+                    let exact = self.db_order.iter().position(|j| self.frames[*j].db_image == *name);
+                    let by_path: Vec<usize> = (0..self.db_order.len())
+                        .filter(|i| self.frames[self.db_order[*i]].colour_file.ends_with(name))
+                        .collect();
+                    match (exact, by_path.len()) {
+                        (Some(i), _) => Some(i),
+                        (None, 1) => Some(by_path[0]),
+                        (None, 0) => return Err(line_err(path, no, format!("unknown database image {name:?}"))),
+                        (None, n) => {
+                            return Err(line_err(
+                                path,
+                                no,
+                                format!(
+                                    "database image {name:?} ends the path of {n} colour records; name it by its record path"
+                                ),
+                            ));
+                        }
+                    }
+                }
                 None => None,
             };
             let score = match f.get(9) {
@@ -709,4 +882,24 @@ pub fn colour_frame_points(f: &FrameEntry, depth: &Grid<f32>) -> Grid<f32> {
 /// Names of the frames' scans, for checks.
 pub fn scan_names(ds: &KaptureDataset) -> BTreeSet<&str> {
     ds.frames.iter().map(|f| f.scan.as_str()).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn auto_names_are_stems_unless_stems_repeat() {
+        let unique = ["seq-01/frame-000000.depth", "seq-01/frame-000001.depth"];
+        assert_eq!(record_names(unique.iter().copied(), Naming::Auto), ["frame-000000", "frame-000001"]);
+        // 7-Scenes: the same frame names in every sequence.
+        let repeated =
+            ["seq-01/frame-000000.color.jpg", "seq-02/frame-000000.color.jpg", "seq-02/frame-000001.color.jpg"];
+        assert_eq!(
+            record_names(repeated.iter().copied(), Naming::Auto),
+            ["seq-01_frame-000000.color", "seq-02_frame-000000.color", "seq-02_frame-000001.color"]
+        );
+        assert_eq!(record_names(repeated.iter().copied(), Naming::Stem)[0], "frame-000000.color");
+        assert_eq!(record_names(unique.iter().copied(), Naming::Path)[1], "seq-01_frame-000001");
+    }
 }

@@ -60,9 +60,14 @@ pub fn content_hash(bytes: &[u8]) -> String {
     blake3::hash(bytes).to_hex().to_string()
 }
 
-/// blake3 (hex) of the reader options of `[dataset]` (everything but `path` and `preset`).
+/// blake3 (hex) of the reader options of `[dataset]` (everything but `path` and `preset`): the
+/// format's own options (for the native format and InLoc, the InLoc options, as before kapture
+/// kept one copy, so their existing references stay valid).
 pub fn options_hash(cfg: &rp_config::DatasetConfig) -> String {
-    let v = serde_json::json!({ "format": cfg.format, "inloc": cfg.inloc });
+    let v = match cfg.format {
+        rp_config::DatasetFormat::Kapture => serde_json::json!({ "format": cfg.format, "kapture": cfg.kapture }),
+        _ => serde_json::json!({ "format": cfg.format, "inloc": cfg.inloc }),
+    };
     content_hash(v.to_string().as_bytes())
 }
 

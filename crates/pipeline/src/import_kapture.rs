@@ -7,14 +7,7 @@ use std::path::Path;
 use rp_core::dataset::{Candidate, DbImage, Query, Scan};
 use rp_kapture::{FrameEntry, KaptureDataset, KaptureOptions};
 
-use crate::import::Source;
-
-fn hash_file(path: &Path) -> anyhow::Result<[u8; 32]> {
-    let mut h = blake3::Hasher::new();
-    let mut f = std::fs::File::open(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-    std::io::copy(&mut f, &mut h).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-    Ok(*h.finalize().as_bytes())
-}
+use crate::import::{Source, hash_file};
 
 /// The entity's metadata (every number in full, the reader options that shape it) and the
 /// hashes of its files.
@@ -26,37 +19,53 @@ fn content(meta: String, files: &[&Path]) -> anyhow::Result<Vec<u8>> {
     Ok(out)
 }
 
-/// Everything but where the dataset folder is (moving it re-imports nothing).
+/// Everything but where the dataset folder is (moving it re-imports nothing). `max_depth_m`
+/// enters only when set, so the bytes of datasets imported before it existed stay the same.
 fn frame_meta(kind: &str, f: &FrameEntry, o: &KaptureOptions) -> String {
     let sensors = (&f.depth_sensor, &f.depth_intrinsics, &f.colour_sensor, &f.colour_intrinsics);
     let poses = (&f.depth_from_world, &f.colour_from_world);
+    let max_depth = if o.max_depth_m > 0.0 { format!(" max_depth={:?}", o.max_depth_m) } else { String::new() };
     format!(
-        "kapture {kind} {} {} {} {sensors:?} {poses:?} floor={:?} uncoloured={:?}",
+        "kapture {kind} {} {} {} {sensors:?} {poses:?} floor={:?} uncoloured={:?}{max_depth}",
         f.scan, f.db_image, f.timestamp, o.floor, o.uncoloured_points
     )
+}
+
+fn scan_bytes(ds: &KaptureDataset, f: &FrameEntry) -> anyhow::Result<Vec<u8>> {
+    content(frame_meta("scan", f, ds.options()), &[&f.depth_file, &f.colour_file])
+}
+
+fn db_bytes(ds: &KaptureDataset, f: &FrameEntry) -> anyhow::Result<Vec<u8>> {
+    content(frame_meta("db", f, ds.options()), &[&f.colour_file, &f.depth_file])
 }
 
 impl Source for KaptureDataset {
     fn validate(&self) -> anyhow::Result<Vec<String>> {
         Ok(self.validate_all()?.warnings())
     }
+    /// One copy: the stages read the frames from the dataset folder (see `crate::bulk`).
+    fn root(&self) -> Option<&Path> {
+        Some(KaptureDataset::root(self))
+    }
     fn scans(&self) -> anyhow::Result<Vec<(String, Vec<u8>)>> {
-        self.frames()
-            .iter()
-            .map(|f| {
-                let bytes = content(frame_meta("scan", f, self.options()), &[&f.depth_file, &f.colour_file])?;
-                Ok((f.scan.clone(), bytes))
-            })
-            .collect()
+        self.frames().iter().map(|f| Ok((f.scan.clone(), scan_bytes(self, f)?))).collect()
     }
     fn db_images(&self) -> anyhow::Result<Vec<(String, Vec<u8>)>> {
         (0..self.frames().len())
             .map(|i| {
                 let f = self.db_frame(i).expect("one database image per frame");
-                let bytes = content(frame_meta("db", f, self.options()), &[&f.colour_file, &f.depth_file])?;
-                Ok((f.db_image.clone(), bytes))
+                Ok((f.db_image.clone(), db_bytes(self, f)?))
             })
             .collect()
+    }
+    fn scan_content(&self, name: &str) -> anyhow::Result<Option<(usize, Vec<u8>)>> {
+        let Some(i) = self.scan_index(name) else { return Ok(None) };
+        Ok(Some((i, scan_bytes(self, &self.frames()[i])?)))
+    }
+    fn db_content(&self, name: &str) -> anyhow::Result<Option<(usize, Vec<u8>)>> {
+        let Some(i) = self.db_index(name) else { return Ok(None) };
+        let f = self.db_frame(i).expect("an index db_index gave");
+        Ok(Some((i, db_bytes(self, f)?)))
     }
     fn queries(&self) -> anyhow::Result<Vec<(String, Vec<u8>)>> {
         KaptureDataset::queries(self)
