@@ -86,8 +86,13 @@ pub fn percent_better(evaluation: &crate::Evaluation, method: &str, reference: &
 
 /// The ceiling of every verification method: per threshold, the percentage of ground-truth queries
 /// for which *any* of their candidates lies within it (no method that picks one of the candidates
-/// can do better). Its per-query entry, for the error listing, is the candidate nearest the ground
-/// truth (as [`oracle`] orders poses: position error, then orientation error, then the lower rank).
+/// can do better). Its per-query entry, for the error listing, is the candidate within the finest
+/// threshold (the first of `thresholds` any candidate meets), nearest the ground truth among those
+/// (position error, then orientation error, then the lower rank, as [`oracle`] orders poses); with
+/// no candidate within any threshold, the nearest. With nested thresholds (each containing the one
+/// before, as the paper's) the entries then reproduce every column: a query counts within a
+/// threshold exactly when its entry is. The candidate nearest in position alone would not: it can
+/// miss the orientation bound that another, slightly farther candidate meets.
 ///
 /// `candidates` maps a query to its candidates with a pose (candidates without one cannot be
 /// within any threshold); a ground-truth query missing from it has none. Queries of `candidates`
@@ -115,13 +120,18 @@ pub fn candidate_recall(
         for (count, &(m, deg)) in within.iter_mut().zip(thresholds) {
             *count += usize::from(errors.iter().any(|e| e.position_error_m <= m && e.orientation_error_deg <= deg));
         }
-        let nearest = errors.into_iter().min_by(|a, b| {
-            a.position_error_m
-                .total_cmp(&b.position_error_m)
+        let finest = |e: &crate::ChosenError| {
+            thresholds.iter().position(|&(m, deg)| e.position_error_m <= m && e.orientation_error_deg <= deg)
+        };
+        let entry = errors.into_iter().min_by(|a, b| {
+            finest(a)
+                .unwrap_or(usize::MAX)
+                .cmp(&finest(b).unwrap_or(usize::MAX))
+                .then(a.position_error_m.total_cmp(&b.position_error_m))
                 .then(a.orientation_error_deg.total_cmp(&b.orientation_error_deg))
                 .then(a.rank.cmp(&b.rank))
         });
-        queries.push(crate::QueryResult { query: query.clone(), chosen: nearest });
+        queries.push(crate::QueryResult { query: query.clone(), chosen: entry });
     }
     let ignored_without_ground_truth = candidates.keys().filter(|q| !gt.contains_key(*q)).count();
     Ok(crate::MethodEvaluation {

@@ -501,9 +501,19 @@ fn candidate_recall_counts_queries_with_any_candidate_within_each_threshold() {
     let r = candidate_recall(&c, &gt, &PAPER_THRESHOLDS, "Candidate recall").unwrap();
     assert_eq!(r.localised_percent, vec![25.0, 50.0, 50.0, 50.0]);
     assert_eq!(r.ignored_without_ground_truth, 1);
-    // The per-query entry is the nearest candidate (position first).
+    // The per-query entry is the candidate within the finest threshold (q1: rank 1, inside from
+    // [0.5, 5] on, not the nearer rank 0, inside from [1, 10] only), else the nearest.
     let ranks: Vec<Option<usize>> = r.queries.iter().map(|q| q.chosen.as_ref().map(|c| c.rank)).collect();
-    assert_eq!(ranks, vec![Some(1), Some(0), Some(0), None]);
+    assert_eq!(ranks, vec![Some(1), Some(1), Some(0), None]);
+    // So the entries reproduce every column of the row (the paper's thresholds are nested).
+    for (i, &(m, deg)) in PAPER_THRESHOLDS.iter().enumerate() {
+        let n = r
+            .queries
+            .iter()
+            .filter(|q| q.chosen.as_ref().is_some_and(|c| c.position_error_m <= m && c.orientation_error_deg <= deg))
+            .count();
+        assert_eq!(100.0 * n as f64 / 4.0, r.localised_percent[i], "threshold {i}");
+    }
     // The recall bounds every method that picks one of the candidates, the oracle included.
     let picks: Vec<MethodChoice> =
         ["q0", "q1", "q2"].iter().map(|q| choice("M", q, Some(c[*q][0].camera_from_world))).collect();

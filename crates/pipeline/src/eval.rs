@@ -17,8 +17,9 @@ use crate::{Ctx, check_upstream, stage, stage_spec};
 
 /// 2: n/a rows and notes (missing inputs, tied top-1 picks, the submission's method), the
 /// tie-break rows of `[score] tie_break`, the submission fallback. 3: the "Candidate recall" row. 4: the note of the queries the scan graph
-/// turns right -> wrong and wrong -> right.
-pub const CODE_VERSION: u32 = 4;
+/// turns right -> wrong and wrong -> right. 5: the candidate recall's per-query entry is the
+/// candidate within the finest threshold (was the nearest in position); TrainPNV+S rows.
+pub const CODE_VERSION: u32 = 5;
 /// Item key of the evaluation.
 pub const ITEM: &str = "table";
 /// Files the evaluation writes (artifact name = file name).
