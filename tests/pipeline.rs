@@ -705,7 +705,8 @@ fn missing_inputs_show_na_and_no_training_queries_still_train_and_evaluate() {
     let err = train(&config);
     assert_eq!(summary(&err, "trainset").items, 0, "{err}");
     let tr = summary(&err, "train");
-    assert_eq!((tr.items, tr.skipped), (2, 2), "no model without training queries: {err}");
+    let n = rp_pipeline::trainpv::VARIANTS.len();
+    assert_eq!((tr.items, tr.skipped), (n, n), "no model without training queries: {err}");
 
     let out = dir.join("out");
     let eval = stage("rp-eval", &config, &cache, &["--out", &out.display().to_string()]);

@@ -1,8 +1,9 @@
 //! Why a TrainPV training set does (or does not) learn: statistics of the stored training sets
 //! (`trainset` items) and short training runs with one setting changed at a time.
 //!
-//! For a variant (`random`, `dpe`, `pnvs_random`, `pnvs_dpe`) it prints the map size after pooling, the valid share and
-//! the cosine values over valid pixels, the reprojection errors (the smallest per query and the
+//! For a variant (`random`, `dpe`, `pnvs_random`, `pnvs_dpe`) it prints each input channel's mean
+//! for the best candidate of a query against the others, the map size after pooling, the valid
+//! share and the cosine values over valid pixels, the reprojection errors (the smallest per query and the
 //! others' ratio to it, which set how peaked the target `softmax(−r / min r)` is: its entropy),
 //! and the untrained network's score spread across a query's candidates; then the epoch table of
 //! `[trainpv.train]` as configured and with each override given as `key=value` (JSON values,
@@ -66,6 +67,29 @@ fn describe(set: &TrainSet, cfg: &TrainConfig) -> anyhow::Result<()> {
         let s: Vec<f64> = untrained.score(&maps)?.into_iter().map(f64::from).collect();
         spread.push(mean_std(&s).1);
         level.extend(s);
+    }
+    // Every channel's mean over the valid pixels of a map: the best candidate (smallest r) of each
+    // query against the others (how much a channel tells them apart in this set).
+    for ch in 0..first.channels() {
+        let (mut best, mut others) = (vec![], vec![]);
+        for q in &set.queries {
+            let r: Vec<f64> = q.candidates.iter().map(|c| c.reprojection_error_px).collect();
+            let b = (0..r.len()).min_by(|&i, &j| r[i].total_cmp(&r[j])).unwrap_or(0);
+            for (i, c) in q.candidates.iter().enumerate() {
+                let v = c.map.valid.as_ref().unwrap();
+                let x = c.map.masked_channel(ch);
+                let n = v.iter().filter(|b| **b).count().max(1) as f64;
+                let mean = x.iter().map(|&a| f64::from(a)).sum::<f64>() / n;
+                if i == b { best.push(mean) } else { others.push(mean) }
+            }
+        }
+        let name =
+            ["cosine", "normal agreement S_N", "semantic mask (kept)", "label agreement"].get(ch).unwrap_or(&"?");
+        println!(
+            "  channel {ch} ({name}) mean over valid pixels: best candidate {:.3}, others {:.3}",
+            mean_std(&best).0,
+            mean_std(&others).0
+        );
     }
     let (cm, cs) = mean_std(&cos);
     println!(
