@@ -200,10 +200,8 @@ fn candidate_map(
         let s = m.normal.data[i];
         sn[k] = if s.is_finite() { s } else { 0.0 };
         kept[k] = f32::from(u8::from(keep[i]));
-        let (a, b) = (ql.data[i], rl.data[i]);
-        agree[k] = f32::from(u8::from(
-            valid[i] && a != 0 && b != 0 && (a == b || rp_semantics::labels_agree(b, a, table, level)),
-        ));
+        let ok = valid[i] && rp_score::pixel_labels_agree(ql.data[i], rl.data[i], table, level) == Some(true);
+        agree[k] = f32::from(u8::from(ok));
     }
     Ok(map.with_extra(vec![sn, kept, agree])?)
 }

@@ -568,16 +568,24 @@ fn label_agreement(
     let mut labelled = 0usize;
     let mut agree = 0usize;
     for ((&rl, &qlab), &v) in render.iter().zip(query).zip(valid) {
-        if !v || rl == 0 || qlab == 0 {
+        if !v {
             continue;
         }
-        labelled += 1;
-        // Equal labels agree at either level.
-        if rl == qlab || labels_agree(rl, qlab, table, level) {
-            agree += 1;
+        if let Some(ok) = pixel_labels_agree(qlab, rl, table, level) {
+            labelled += 1;
+            agree += usize::from(ok);
         }
     }
     (agree, labelled)
+}
+
+/// PSC's test of one pixel: `None` where either label is unknown (0), else whether the query's
+/// and the render's labels agree at `level` (equal labels agree at either level).
+pub fn pixel_labels_agree(query: u16, render: u16, table: &SuperclassTable, level: PscLevel) -> Option<bool> {
+    if query == 0 || render == 0 {
+        return None;
+    }
+    Some(render == query || labels_agree(render, query, table, level))
 }
 
 /// Pixels whose normals are compared side by side.
