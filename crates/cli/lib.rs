@@ -69,12 +69,57 @@ pub fn main_with(name: &str, body: impl FnOnce() -> anyhow::Result<()>) -> ExitC
     }
 }
 
-/// The command line of a stage binary: the common flags and nothing else.
+/// Flags of the stage binaries whose stages can be sharded.
+#[derive(Args, Debug, Clone)]
+pub struct ShardArgs {
+    /// Compute only shard I of N (0-based: I = 0 … N-1, as Slurm's array task ids) of each
+    /// stage's items, into a shard store of its own (the main store is only read); `rp-merge`
+    /// brings the shards back into the main store.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<rp_store::Shard>,
+    /// The shard store's folder [default: CACHE/shards/STAGES/I-of-N].
+    #[arg(long, value_name = "DIR", requires = "shard")]
+    pub shard_store: Option<PathBuf>,
+}
+
+impl ShardArgs {
+    /// Opens the store the stages write: the main store, or with `--shard` the shard store made
+    /// from it (refusing stages that cannot be sharded).
+    pub fn open(
+        &self,
+        common: &Common,
+        cfg: &PipelineConfig,
+        stages: &[&str],
+    ) -> anyhow::Result<(Store, Option<rp_store::Shard>)> {
+        let Some(shard) = self.shard else { return Ok((common.store(cfg)?, None)) };
+        if let Some(s) = stages.iter().find(|s| !rp_pipeline::shardable(s)) {
+            anyhow::bail!(
+                "stage {s} cannot be sharded (its items read every item of the stage before it): run it without --shard{}",
+                if stages.len() > 1 { ", or choose the other stages with --only" } else { "" }
+            );
+        }
+        let label = stages.join("+");
+        let root = self.shard_store.clone().unwrap_or_else(|| {
+            common.cache.join("shards").join(&label).join(format!("{}-of-{}", shard.index, shard.count))
+        });
+        let store = Store::open_shard(&common.cache, &root, shard, &label, &cfg.store)
+            .with_context(|| format!("shard {shard} of {label}"))?;
+        eprintln!("shard {shard} of {label}: shard store {}", root.display());
+        Ok((store, Some(shard)))
+    }
+}
+
+/// The command line of a stage binary: the common flags, sharding and the choice of stages.
 #[derive(clap::Parser, Debug)]
 #[command(version)]
 pub struct StageCli {
     #[command(flatten)]
     pub common: Common,
+    #[command(flatten)]
+    pub shard: ShardArgs,
+    /// Run only these of the binary's stages (repeatable), e.g. `rp-train --only trainset`.
+    #[arg(long, value_name = "STAGE")]
+    pub only: Vec<String>,
 }
 
 /// `main` of a stage binary: parses [`StageCli`] (with `about` as its help text), then runs
@@ -97,14 +142,21 @@ pub fn stage_main_then(
         Err(e) => e.exit(),
     };
     main_with(name, || {
+        if let Some(o) = cli.only.iter().find(|o| !stages.contains(&o.as_str())) {
+            anyhow::bail!("--only {o}: {name} runs the stages {}", stages.join(", "));
+        }
+        let chosen: Vec<&str> =
+            stages.iter().copied().filter(|s| cli.only.is_empty() || cli.only.iter().any(|o| o == s)).collect();
         let cfg = cli.common.config()?;
-        let store = cli.common.store(&cfg)?;
-        let ctx = rp_pipeline::Ctx::new(&store, &cfg, cli.common.config.clone());
-        for &stage in stages {
+        let (store, shard) = cli.shard.open(&cli.common, &cfg, &chosen)?;
+        let mut ctx = rp_pipeline::Ctx::new(&store, &cfg, cli.common.config.clone());
+        ctx.run.shard = shard;
+        for &stage in &chosen {
             let report = rp_pipeline::run_stage(&ctx, stage).with_context(|| format!("stage {stage}"))?;
             rp_pipeline::report(&report);
         }
-        after(&store)
+        // What follows the stages reads the whole stage (e.g. rp-train's epoch table).
+        if shard.is_none() && chosen.len() == stages.len() { after(&store) } else { Ok(()) }
     })
 }
 

@@ -24,6 +24,8 @@ pub fn exe(name: &str) -> &'static str {
         "rp-scangraph" => env!("CARGO_BIN_EXE_rp-scangraph"),
         "rp-render" => env!("CARGO_BIN_EXE_rp-render"),
         "rp-score" => env!("CARGO_BIN_EXE_rp-score"),
+        "rp-train" => env!("CARGO_BIN_EXE_rp-train"),
+        "rp-merge" => env!("CARGO_BIN_EXE_rp-merge"),
         "rp-eval" => env!("CARGO_BIN_EXE_rp-eval"),
         "rp-inspect" => env!("CARGO_BIN_EXE_rp-inspect"),
         "rp-selftest" => env!("CARGO_BIN_EXE_rp-selftest"),

@@ -72,6 +72,11 @@ enum Command {
     },
     /// Verifies every blob of the cache and the index's references.
     Check,
+    /// Prints what the cache holds for its current heads, one sorted line each: heads (with
+    /// fingerprints), their artifacts (blob hashes) and their records, without run ids or times,
+    /// so `diff` of two dumps says whether two caches hold the same results (e.g. a sharded run
+    /// merged against an unsharded one).
+    Dump,
     /// Runs a read-only SQL query against the index.
     Sql { query: String },
 }
@@ -136,6 +141,11 @@ fn main() -> ExitCode {
                 }
                 anyhow::ensure!(problems.is_empty(), "{} problems found", problems.len());
                 println!("cache is consistent");
+            }
+            Command::Dump => {
+                for line in store.dump()? {
+                    println!("{line}");
+                }
             }
             Command::Sql { query } => {
                 let (cols, rows) = store.query_strings(query)?;

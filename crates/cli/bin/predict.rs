@@ -12,6 +12,8 @@ use clap::Parser;
 struct Cli {
     #[command(flatten)]
     common: rightplace::Common,
+    #[command(flatten)]
+    shard: rightplace::ShardArgs,
 }
 
 fn main() -> ExitCode {
@@ -24,8 +26,12 @@ fn main() -> ExitCode {
         }
         // Models first: a missing or bad model fails before the store is opened.
         let models = rp_pipeline::predict::load_models(&cfg)?;
-        let store = cli.common.existing_store(&cfg)?;
-        let ctx = rp_pipeline::Ctx::new(&store, &cfg, cli.common.config.clone());
+        let (store, shard) = match cli.shard.shard {
+            Some(_) => cli.shard.open(&cli.common, &cfg, &[rp_pipeline::stage::PREDICT])?,
+            None => (cli.common.existing_store(&cfg)?, None),
+        };
+        let mut ctx = rp_pipeline::Ctx::new(&store, &cfg, cli.common.config.clone());
+        ctx.run.shard = shard;
         let report = rp_pipeline::predict::run_with(&ctx, &models)?;
         rp_pipeline::report(&report);
         Ok(())

@@ -54,7 +54,7 @@ fn main() -> ExitCode {
             &store,
             &spec,
             &items,
-            &RunOptions { threads: Some(cli.threads), progress: false },
+            &RunOptions { threads: Some(cli.threads), progress: false, shard: None },
             |&i, _| {
                 let v = values(cli.seed, i, cli.floats);
                 let sum: f64 = v.iter().map(|&x| x as f64).sum();

@@ -238,10 +238,12 @@ pub fn render(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
                 );
             }
             let own_skipped = skipped.get(&own_scan).cloned();
+            let group = format!("scan {own_scan}");
             let mut w = WorkItem::new(
                 render_key(q, c.row.rank),
                 RenderItem { cand: c.clone(), own_scan, own_skipped, graph_scans: graph_scans.clone() },
             )
+            .group(group)
             .input(stage::IMPORT, candidates_key(q))
             .input(stage::IMPORT, query_key(q));
             if rcfg.scan_graph {

@@ -55,7 +55,13 @@ pub struct Ctx<'a> {
 impl<'a> Ctx<'a> {
     pub fn new(store: &'a Store, cfg: &'a PipelineConfig, config_path: PathBuf) -> Self {
         let threads = (cfg.run.threads > 0).then_some(cfg.run.threads);
-        Ctx { store, cfg, run: RunOptions { threads, progress: cfg.run.progress }, config_path, plan: None }
+        Ctx {
+            store,
+            cfg,
+            run: RunOptions { threads, progress: cfg.run.progress, shard: None },
+            config_path,
+            plan: None,
+        }
     }
 
     /// Whether bad items are recorded skips (else they fail the stage).
@@ -122,6 +128,42 @@ pub fn stage_spec(cfg: &PipelineConfig, name: &str) -> anyhow::Result<StageSpec>
         other => anyhow::bail!("unknown stage '{other}' (stages: {})", stage::ALL.join(", ")),
     }?;
     Ok(spec)
+}
+
+/// Whether a stage's items are independent, so that its runs can be sharded (`--shard I/N`).
+/// Import reads the dataset as one, train's one item per variant reads every training set,
+/// eval's one item reads every score.
+pub fn shardable(name: &str) -> bool {
+    matches!(
+        name,
+        stage::PREDICT
+            | stage::NORMALS
+            | stage::SEMANTICS
+            | stage::SCANGRAPH
+            | stage::RENDER
+            | stage::SCORE
+            | stage::TRAINSET
+            | stage::TRAINSCORE
+    )
+}
+
+/// Every stage's current identity (code version and config), which merged shard items must have.
+pub fn stage_identities(
+    cfg: &PipelineConfig,
+) -> anyhow::Result<std::collections::BTreeMap<String, rp_store::StageIdentity>> {
+    let mut out = std::collections::BTreeMap::new();
+    for s in stage::ALL {
+        let spec = stage_spec(cfg, s)?;
+        out.insert(
+            s.to_string(),
+            rp_store::StageIdentity {
+                code_version: spec.code_version,
+                config_hash: spec.config_hash,
+                config_json: spec.config_json,
+            },
+        );
+    }
+    Ok(out)
 }
 
 /// The stages a stage reads from directly.

@@ -289,8 +289,10 @@ pub fn trainset(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
                     }
                 };
             let ranks: Vec<i64> = cands.iter().map(|c| c.row.rank).collect();
+            // A scan's queries go to one shard, which prepares the scan once.
             let w =
-                WorkItem::new(q.clone(), SetItem { query: q.clone(), scan: scan.clone(), gt, ranks: ranks.clone() });
+                WorkItem::new(q.clone(), SetItem { query: q.clone(), scan: scan.clone(), gt, ranks: ranks.clone() })
+                    .group(format!("scan {scan}"));
             let mut w = QueryData::declare(w, ctx.cfg, &info.row, q);
             // A query without candidates has no candidate list in the store: its (DPE) set is
             // empty and its (random) set is made all the same.

@@ -17,6 +17,7 @@ use rp_store::{FingerprintBuilder, ItemCommit, ItemStatus, RunCounts, Store, Sto
 use serde::Serialize;
 
 pub use output::{Outcome, Output, grid_from_array};
+pub use rp_store::Shard;
 
 /// Identity of a stage as far as caching is concerned.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -59,12 +60,29 @@ pub struct WorkItem<T> {
     pub inputs: Vec<InputRef>,
     /// Inputs from outside the store (e.g. source file contents' hashes), `(label, bytes)`.
     pub extra: Vec<(String, Vec<u8>)>,
+    /// Items of one group go to the same shard of a sharded run (e.g. a scan's renders, so one
+    /// shard prepares each scan once); `None`: the item is a group of its own.
+    pub group: Option<String>,
+    /// Expected cost, relative to the stage's other items, for balancing shards (default 1).
+    pub cost: f64,
     pub payload: T,
 }
 
 impl<T> WorkItem<T> {
     pub fn new(key: impl Into<String>, payload: T) -> Self {
-        WorkItem { key: key.into(), inputs: Vec::new(), extra: Vec::new(), payload }
+        WorkItem { key: key.into(), inputs: Vec::new(), extra: Vec::new(), group: None, cost: 1.0, payload }
+    }
+
+    /// Puts the item in a shard group (see [`WorkItem::group`]).
+    pub fn group(mut self, group: impl Into<String>) -> Self {
+        self.group = Some(group.into());
+        self
+    }
+
+    /// Sets the item's expected cost (see [`WorkItem::cost`]).
+    pub fn cost(mut self, cost: f64) -> Self {
+        self.cost = cost;
+        self
     }
 
     pub fn input(mut self, stage: &str, item: impl Into<String>) -> Self {
@@ -127,12 +145,26 @@ pub struct RunOptions {
     pub threads: Option<usize>,
     /// Draw a progress bar (only ever on a terminal).
     pub progress: bool,
+    /// Compute only this shard's share of the items (the store must be a shard store).
+    pub shard: Option<Shard>,
 }
 
 impl Default for RunOptions {
     fn default() -> Self {
-        RunOptions { threads: None, progress: true }
+        RunOptions { threads: None, progress: true, shard: None }
     }
+}
+
+/// The keys of the items of `shard`: items grouped by [`WorkItem::group`], groups weighted by
+/// the sum of their items' costs and assigned by [`Shard::assign`].
+pub fn shard_share<T>(items: &[WorkItem<T>], shard: Shard) -> BTreeSet<&str> {
+    let mut groups: BTreeMap<&str, f64> = BTreeMap::new();
+    for i in items {
+        *groups.entry(i.group.as_deref().unwrap_or(&i.key)).or_default() += i.cost;
+    }
+    let list: Vec<(&str, f64)> = groups.into_iter().collect();
+    let mine = shard.assign(&list);
+    items.iter().filter(|i| mine.contains(i.group.as_deref().unwrap_or(&i.key))).map(|i| i.key.as_str()).collect()
 }
 
 /// Why a stage could not run or finish.
@@ -483,7 +515,17 @@ where
 {
     let started = Instant::now();
     reset_peak_rss();
-    let resolved = resolve(store, spec, items)?;
+    let mut resolved = resolve(store, spec, items)?;
+    if let Some(shard) = opts.shard {
+        if store.shard_info().is_none_or(|i| i.shard != shard) {
+            return Err(RunError::Config(format!(
+                "stage {}: a run of shard {shard} needs the shard store of shard {shard} (Store::open_shard)",
+                spec.name
+            )));
+        }
+        let mine = shard_share(items, shard);
+        resolved.retain(|r| mine.contains(r.item.key.as_str()));
+    }
     let threads = opts.threads.unwrap_or_else(rayon::current_num_threads);
     let run_id = store.begin_run(&spec.name, spec.code_version, &spec.config_hash, &spec.config_json, threads)?;
     let mut report = RunReport { stage: spec.name.clone(), run_id, ..Default::default() };
@@ -634,8 +676,16 @@ where
             report.counts.failed = 1;
             return Err(e);
         }
-        let keep: BTreeSet<String> = items.iter().map(|i| i.key.clone()).collect();
-        store.retain_heads(&spec.name, &keep)?;
+        if opts.shard.is_some() {
+            // Items of other shards stay as they are; the merge of all shards drops the heads
+            // of items gone from the stage.
+            let mut keys: Vec<String> = items.iter().map(|i| i.key.clone()).collect();
+            keys.sort();
+            store.record_shard_keys(&spec.name, &keys)?;
+        } else {
+            let keep: BTreeSet<String> = items.iter().map(|i| i.key.clone()).collect();
+            store.retain_heads(&spec.name, &keep)?;
+        }
         Ok(())
     })();
 

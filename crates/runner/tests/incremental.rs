@@ -15,7 +15,7 @@ struct Cfg {
 const N: usize = 6;
 
 fn opts() -> RunOptions {
-    RunOptions { threads: Some(2), progress: false }
+    RunOptions { threads: Some(2), progress: false, shard: None }
 }
 
 fn stage_a(store: &Store, cfg: &Cfg) -> rp_runner::RunReport {
@@ -170,7 +170,7 @@ fn failing_item_fails_the_run_and_keeps_the_rest() {
     let store = Store::open(dir.path(), &StoreOptions::default()).unwrap();
     let spec = StageSpec::new("a", 1, &Cfg { gain: 1.0 }).unwrap();
     let items: Vec<WorkItem<usize>> = (0..N).map(|i| WorkItem::new(format!("i{i}"), i)).collect();
-    let err = run(&store, &spec, &items, &RunOptions { threads: Some(1), progress: false }, |&i, _| {
+    let err = run(&store, &spec, &items, &RunOptions { threads: Some(1), progress: false, shard: None }, |&i, _| {
         anyhow::ensure!(i != 4, "bad input in item {i}");
         Ok(Outcome::Done(Output::new().array("v", &Array::new(vec![1], vec![i as u8]).unwrap())))
     })

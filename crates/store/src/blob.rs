@@ -238,7 +238,7 @@ pub fn write_blob(
 }
 
 /// Creates a uniquely named temporary file in `dir`.
-fn tempfile_in(dir: &Path) -> Result<(PathBuf, File), StoreError> {
+pub(crate) fn tempfile_in(dir: &Path) -> Result<(PathBuf, File), StoreError> {
     use std::sync::atomic::{AtomicU64, Ordering};
     static COUNTER: AtomicU64 = AtomicU64::new(0);
     let n = COUNTER.fetch_add(1, Ordering::Relaxed);

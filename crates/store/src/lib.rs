@@ -14,6 +14,7 @@ pub mod blob;
 pub mod fingerprint;
 pub mod records;
 mod schema;
+pub mod shard;
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -26,6 +27,7 @@ pub use blob::{Array, DType, Element, RawArray};
 pub use fingerprint::{FingerprintBuilder, canonical_json, config_diff, config_hash};
 pub use records::{AnyRecord, Record};
 pub use schema::SCHEMA_VERSION;
+pub use shard::{MergeReport, Shard, ShardInfo, StageIdentity, StageMerge};
 
 /// Name of the index database inside a store folder.
 pub const INDEX_FILE: &str = "index.sqlite";
@@ -204,6 +206,10 @@ pub struct Store {
     options: StoreOptions,
     conn: Mutex<Connection>,
     read_only: bool,
+    /// Set for a shard store ([`shard`]): which shard, of which main store.
+    shard: Option<ShardInfo>,
+    /// A shard store's main store's blobs, read where the shard has no copy.
+    base_blob_dir: Option<PathBuf>,
 }
 
 impl std::fmt::Debug for Store {
@@ -212,7 +218,7 @@ impl std::fmt::Debug for Store {
     }
 }
 
-fn sql(path: &Path) -> impl Fn(rusqlite::Error) -> StoreError + '_ {
+pub(crate) fn sql(path: &Path) -> impl Fn(rusqlite::Error) -> StoreError + '_ {
     move |source| StoreError::Sqlite { path: path.to_path_buf(), source }
 }
 
@@ -256,6 +262,7 @@ impl Store {
                 Err(e) => return Err(e),
             }
         };
+        let shard = shard::read_shard_info(&conn).map_err(sql(&db_path))?;
         Ok(Store {
             root: root.to_path_buf(),
             blob_dir,
@@ -264,6 +271,8 @@ impl Store {
             options: options.clone(),
             conn: Mutex::new(conn),
             read_only: false,
+            base_blob_dir: shard.as_ref().map(|s| s.base.join("blobs")),
+            shard,
         })
     }
 
@@ -285,6 +294,7 @@ impl Store {
         if found > SCHEMA_VERSION {
             return Err(StoreError::NewerFormat { path: db_path, what: "index", found, supported: SCHEMA_VERSION });
         }
+        let shard = shard::read_shard_info(&conn).map_err(sql(&db_path))?;
         Ok(Store {
             root: root.to_path_buf(),
             blob_dir: root.join("blobs"),
@@ -293,6 +303,8 @@ impl Store {
             options: options.clone(),
             conn: Mutex::new(conn),
             read_only: true,
+            base_blob_dir: shard.as_ref().map(|s| s.base.join("blobs")),
+            shard,
         })
     }
 
@@ -322,9 +334,18 @@ impl Store {
         &self.db_path
     }
 
-    /// Path of a blob file.
+    /// Path of a blob file (in a shard store: its own copy, else the main store's).
     pub fn blob_path(&self, hash: &str) -> PathBuf {
-        blob::blob_path(&self.blob_dir, hash)
+        let own = blob::blob_path(&self.blob_dir, hash);
+        if let Some(base) = &self.base_blob_dir {
+            if !own.exists() {
+                let theirs = blob::blob_path(base, hash);
+                if theirs.exists() {
+                    return theirs;
+                }
+            }
+        }
+        own
     }
 
     fn with_conn<T>(&self, f: impl FnOnce(&mut Connection) -> rusqlite::Result<T>) -> Result<T> {
@@ -336,6 +357,13 @@ impl Store {
     pub fn put_blob(&self, raw: &RawArray) -> Result<String> {
         if self.read_only {
             return Err(StoreError::Invalid(format!("{}: store opened read-only", self.root.display())));
+        }
+        if let Some(base) = &self.base_blob_dir {
+            // A shard store does not copy what its main store already holds.
+            let hex = raw.checksum().to_hex().to_string();
+            if blob::blob_path(base, &hex).exists() {
+                return Ok(hex);
+            }
         }
         blob::write_blob(&self.blob_dir, &self.tmp_dir, raw, self.options.zstd_level, self.options.sync_blobs)
     }
@@ -891,6 +919,59 @@ impl Store {
         Ok(problems)
     }
 
+    /// What the store holds for its current heads, as canonical text lines (sorted): each head
+    /// (stage, item, fingerprint, config hash, code version), each of its artifacts (name, blob
+    /// hash, dtype, shape) and each of its typed records (every column). Run ids, times and the
+    /// history of runs are left out, so two stores that hold the same results (one made by an
+    /// unsharded run, the other by sharded runs and merges) give the same lines.
+    pub fn dump(&self) -> Result<Vec<String>> {
+        let mut lines = Vec::new();
+        let heads: Vec<Head> = self.with_conn(|c| {
+            let mut st = c.prepare(
+                "SELECT stage, item, fingerprint, config_hash, code_version, run_id FROM heads ORDER BY stage, item",
+            )?;
+            let rows = st.query_map([], head_from_row)?;
+            rows.collect()
+        })?;
+        let cell = |v: rusqlite::types::ValueRef<'_>| match v {
+            rusqlite::types::ValueRef::Null => "NULL".to_string(),
+            rusqlite::types::ValueRef::Integer(i) => i.to_string(),
+            rusqlite::types::ValueRef::Real(f) => format!("{f:?}"),
+            rusqlite::types::ValueRef::Text(t) => String::from_utf8_lossy(t).to_string(),
+            rusqlite::types::ValueRef::Blob(b) => format!("<{} bytes>", b.len()),
+        };
+        for h in &heads {
+            let status = self.item(&h.fingerprint)?.map(|i| i.status).unwrap_or_else(|| "missing".into());
+            lines.push(format!(
+                "head\t{}\t{}\t{}\t{}\t{}\t{status}",
+                h.stage, h.item, h.fingerprint, h.config_hash, h.code_version
+            ));
+            for a in self.artifacts(&h.fingerprint)? {
+                lines.push(format!(
+                    "artifact\t{}\t{}\t{}\t{}\t{}\t{:?}",
+                    h.stage, h.item, a.name, a.blob, a.dtype, a.shape
+                ));
+            }
+        }
+        for (table, columns, _) in records::all_tables() {
+            let rows: Vec<String> = self.with_conn(|c| {
+                let mut st = c.prepare(&format!(
+                    "SELECT h.stage, h.item, {} FROM {table} t JOIN heads h ON h.fingerprint = t.fingerprint",
+                    columns.iter().map(|c| format!("t.{c}")).collect::<Vec<_>>().join(", ")
+                ))?;
+                let n = columns.len() + 2;
+                let rows = st.query_map([], |r| {
+                    let cells: Vec<String> = (0..n).map(|i| r.get_ref(i).map(cell)).collect::<rusqlite::Result<_>>()?;
+                    Ok(format!("{table}\t{}", cells.join("\t")))
+                })?;
+                rows.collect()
+            })?;
+            lines.extend(rows);
+        }
+        lines.sort();
+        Ok(lines)
+    }
+
     /// Runs a read-only SQL query and returns rows as strings (for the inspection binary).
     pub fn query_strings(&self, statement: &str) -> Result<(Vec<String>, Vec<Vec<String>>)> {
         self.with_conn(|c| {
@@ -1018,10 +1099,11 @@ fn open_index(db_path: &Path, options: &StoreOptions) -> Result<Connection> {
     Ok(conn)
 }
 
-const RUN_SELECT: &str = "SELECT id, stage, code_version, config_hash, config_json, started_at, finished_at, status,
+pub(crate) const RUN_SELECT: &str =
+    "SELECT id, stage, code_version, config_hash, config_json, started_at, finished_at, status,
     items_total, items_computed, items_cached, items_skipped, items_failed, wall_ms, error FROM runs";
 
-fn run_from_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<RunInfo> {
+pub(crate) fn run_from_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<RunInfo> {
     Ok(RunInfo {
         id: r.get(0)?,
         stage: r.get(1)?,
@@ -1041,7 +1123,7 @@ fn run_from_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<RunInfo> {
     })
 }
 
-fn item_from_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<ItemInfo> {
+pub(crate) fn item_from_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<ItemInfo> {
     Ok(ItemInfo {
         fingerprint: r.get(0)?,
         stage: r.get(1)?,
@@ -1054,7 +1136,7 @@ fn item_from_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<ItemInfo> {
     })
 }
 
-fn head_from_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<Head> {
+pub(crate) fn head_from_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<Head> {
     Ok(Head {
         stage: r.get(0)?,
         item: r.get(1)?,
@@ -1065,7 +1147,7 @@ fn head_from_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<Head> {
     })
 }
 
-fn set_head_tx(
+pub(crate) fn set_head_tx(
     c: &Connection,
     stage: &str,
     item: &str,
@@ -1084,7 +1166,7 @@ fn set_head_tx(
 }
 
 #[allow(clippy::too_many_arguments)]
-fn log_event_tx(
+pub(crate) fn log_event_tx(
     c: &Connection,
     run_id: i64,
     stage: &str,
@@ -1103,7 +1185,7 @@ fn log_event_tx(
 
 /// Whether a process with this pid exists (Linux: `/proc/<pid>`). Elsewhere every process is
 /// assumed alive, which only delays marking runs interrupted.
-fn process_alive(pid: i64) -> bool {
+pub(crate) fn process_alive(pid: i64) -> bool {
     if pid == std::process::id() as i64 {
         return true;
     }

@@ -1,0 +1,108 @@
+#!/bin/bash
+# The sharded pipeline through a real (single-node) Slurm, compared with an unsharded run:
+#   1. the preset (default tiny) unsharded, every stage in one process, into cache A;
+#   2. the same through tools/slurm/submit.sh with N shards (default 3) into cache B, with one
+#      render shard killed by scancel while it runs (its dependants are cancelled by Slurm), then
+#      submit.sh run again, which resumes it;
+#   3. `rp-inspect dump` of A and B (every head, fingerprint, blob hash and record) and the eval
+#      outputs (table.csv, errors.csv) must be identical, byte for byte.
+# Needs root (it installs and starts Slurm with up.sh, stops it with down.sh) and release binaries
+# in BIN (default target/release). Usage: tools/slurm/test.sh [PRESET] [N]
+set -euo pipefail
+ROOT=$(cd "$(dirname "$0")/../.." && pwd)
+cd "$ROOT"
+PRESET=${1:-tiny}; N=${2:-3}
+BIN=${BIN:-$ROOT/target/release}
+W=${W:-$(mktemp -d /tmp/rp-slurm-test.XXXXXX)}
+export SLURM_DIR=${SLURM_DIR:-$W/slurm}
+say() { echo "slurm-test: $*"; }
+
+if ! command -v slurmctld >/dev/null; then
+  say "installing slurm (slurmctld slurmd slurm-client munge)"
+  export DEBIAN_FRONTEND=noninteractive
+  apt-get install -y -q --no-install-recommends slurmctld slurmd slurm-client munge >/dev/null 2>&1 ||
+    { apt-get update -q >/dev/null && apt-get install -y -q --no-install-recommends slurmctld slurmd slurm-client munge >/dev/null; }
+fi
+trap 'tools/slurm/down.sh' EXIT
+tools/slurm/up.sh | tail -3
+export SLURM_CONF=$SLURM_DIR/etc/slurm.conf
+
+"$BIN/rp-synth" --config pipeline.toml --preset "$PRESET" --out "$W/dataset" >/dev/null 2>&1
+
+say "unsharded run ($PRESET) into $W/plain"
+t0=$SECONDS
+"$BIN/rp-import" --config pipeline.toml --cache "$W/plain" --dataset "$W/dataset" 2>>"$W/plain.log"
+for s in predict normals semantics scangraph render score train; do
+  "$BIN/rp-$s" --config pipeline.toml --cache "$W/plain" 2>>"$W/plain.log" >/dev/null
+done
+"$BIN/rp-eval" --config pipeline.toml --cache "$W/plain" --out "$W/plain-out" >/dev/null 2>>"$W/plain.log"
+say "unsharded: $((SECONDS - t0)) s"
+
+say "sharded run, N = $N, through Slurm into $W/sharded"
+SUBMIT=(tools/slurm/submit.sh --config pipeline.toml --cache "$W/sharded" --dataset "$W/dataset" --out "$W/sharded-out"
+        --shards "$N" --bin "$BIN")
+"${SUBMIT[@]}" > "$W/submit1.txt"
+JOBS=$(sed -n 's/^jobs file: //p' "$W/submit1.txt")
+RENDER=$(awk '$1 == "render" {print $2}' "$JOBS")
+# Kill render shard 1 while it runs: once its shard store holds a committed render item of its
+# own run (so the kill lands mid-run, not before or after).
+victim=${RENDER}_1
+store=$W/sharded/shards/render/1-of-$N
+killed=0
+for i in $(seq 6000); do
+  st=$(squeue -h -j "$victim" -o %T 2>/dev/null || true)
+  if [ "$st" = RUNNING ] && [ -f "$store/index.sqlite" ]; then
+    n=$(python3 - "$store/index.sqlite" <<'PY' 2>/dev/null || echo 0
+import json, sqlite3, sys
+c = sqlite3.connect(f"file:{sys.argv[1]}?mode=ro", uri=True, timeout=1)
+base = json.loads(c.execute("SELECT value FROM meta WHERE key='shard'").fetchone()[0])["base_max_run"]
+print(c.execute("SELECT COUNT(*) FROM heads WHERE stage='render' AND run_id > ?", (base,)).fetchone()[0])
+PY
+)
+    if [ "${n:-0}" -ge 1 ]; then
+      scancel "$victim"; killed=1
+      say "scancel $victim while it ran ($n of its render items committed)"
+      break
+    fi
+  fi
+  if [ -n "$st" ] || squeue -h -j "$RENDER" 2>/dev/null | grep -q .; then sleep 0.02; continue; fi
+  # Not queued any more: it finished before it could be killed.
+  break
+done
+[ $killed = 1 ] || { say "FAILED: render shard 1 finished before it could be killed"; exit 1; }
+# Wait for Slurm to settle (dependants of the killed array are cancelled).
+ids=$(awk '{print $2}' "$JOBS" | paste -sd,)
+while squeue -h -j "$ids" 2>/dev/null | grep -q .; do sleep 0.5; done
+rstate=$(scontrol -o show job "$victim" 2>/dev/null | grep -o 'JobState=[A-Z]*' | head -1)
+mstate=$(scontrol -o show job "$(awk '$1 == "merge-render" {print $2}' "$JOBS")" 2>/dev/null | grep -o 'JobState=[A-Z]*' | head -1)
+say "after the kill: render shard 1 $rstate, merge-render $mstate"
+[ "$mstate" = JobState=CANCELLED ] || { say "FAILED: the render merge should have been cancelled"; exit 1; }
+python3 - "$store/index.sqlite" <<'PY'
+import sqlite3, sys
+c = sqlite3.connect(f"file:{sys.argv[1]}?mode=ro", uri=True)
+print("slurm-test: killed shard's last run:", c.execute("SELECT id, stage, status FROM runs ORDER BY id DESC LIMIT 1").fetchone())
+PY
+
+say "submitting again (resume)"
+t0=$SECONDS
+"${SUBMIT[@]}" --wait > "$W/submit2.txt" || { cat "$W/submit2.txt"; exit 1; }
+say "resumed run: $((SECONDS - t0)) s"
+JOBS2=$(sed -n 's/^jobs file: //p' "$W/submit2.txt")
+grep -h "render:" "$(dirname "$JOBS2")"/*/logs/render-1.out | tail -2 | sed 's/^/slurm-test:   render shard 1: /'
+grep -h "^merge" "$(dirname "$JOBS2")"/*/logs/merge-render.out | sed 's/^/slurm-test:   /'
+
+"$BIN/rp-inspect" --config pipeline.toml --cache "$W/plain" dump > "$W/plain.dump"
+"$BIN/rp-inspect" --config pipeline.toml --cache "$W/sharded" dump > "$W/sharded.dump"
+if ! cmp -s "$W/plain.dump" "$W/sharded.dump"; then
+  diff "$W/plain.dump" "$W/sharded.dump" | head -20
+  say "FAILED: the sharded store differs from the unsharded one"; exit 1
+fi
+for f in table.csv errors.csv; do
+  cmp "$W/plain-out/$f" "$W/sharded-out/$f" || { say "FAILED: $f differs"; exit 1; }
+done
+"$BIN/rp-inspect" --config pipeline.toml --cache "$W/sharded" check >/dev/null
+heads=$(grep -c '^head' "$W/plain.dump"); arts=$(grep -c '^artifact' "$W/plain.dump")
+recs=$(grep -vc '^head\|^artifact' "$W/plain.dump")
+say "OK: N = $N shards through Slurm (one killed and resumed) = unsharded, byte for byte:"
+say "  $heads heads, $arts artifact hashes, $recs records (rp-inspect dump), table.csv and errors.csv"
+[ -n "${KEEP_WORK:-}" ] || rm -rf "$W/plain" "$W/sharded" "$W/dataset"
