@@ -11,7 +11,7 @@ BIN      := target/release
 STAGES   := predict normals semantics scangraph render score train
 RP_FLAGS := --config $(CONFIG) --cache $(CACHE)
 
-.PHONY: demo tiny build dataset import stages eval test lint fmt bench clean why
+.PHONY: demo tiny build dataset import stages eval test slurm-test lint fmt bench clean why
 
 demo: build dataset import stages eval
 
@@ -42,6 +42,11 @@ lint:
 
 test: lint
 	cargo test --workspace --no-fail-fast
+
+# The tiny preset through a real single-node Slurm (N = 3, one shard cancelled and resumed) against
+# the unsharded run; needs root (installs and starts Slurm).
+slurm-test: build
+	tools/slurm/test.sh tiny 3
 
 bench:
 	cargo bench -p rp-dsift -p rp-geom -p rp-trainpv -p rp-mat
