@@ -7,7 +7,8 @@
 #   3. `rp-inspect dump` of A and B (every head, fingerprint, blob hash and record) and the eval
 #      outputs (table.csv, errors.csv) must be identical, byte for byte.
 # Needs root (it installs and starts Slurm with up.sh, stops it with down.sh) and release binaries
-# in BIN (default target/release). Usage: tools/slurm/test.sh [PRESET] [N]
+# in BIN (default target/release). Usage: tools/slurm/test.sh [PRESET] [N]; KILL=0 skips the
+# cancelled shard (for timing: the sharded run's wall time and the merges' share are printed).
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/../.." && pwd)
 cd "$ROOT"
@@ -41,35 +42,49 @@ say "unsharded: $((SECONDS - t0)) s"
 say "sharded run, N = $N, through Slurm into $W/sharded"
 SUBMIT=(tools/slurm/submit.sh --config pipeline.toml --cache "$W/sharded" --dataset "$W/dataset" --out "$W/sharded-out"
         --shards "$N" --bin "$BIN")
+if [ "${KILL:-1}" = 0 ]; then
+  t0=$SECONDS
+  "${SUBMIT[@]}" --wait > "$W/submit2.txt" || { cat "$W/submit2.txt"; exit 1; }
+  say "sharded run through Slurm: $((SECONDS - t0)) s"
+else
 "${SUBMIT[@]}" > "$W/submit1.txt"
 JOBS=$(sed -n 's/^jobs file: //p' "$W/submit1.txt")
 RENDER=$(awk '$1 == "render" {print $2}' "$JOBS")
-# Kill render shard 1 while it runs: once its shard store holds a committed render item of its
-# own run (so the kill lands mid-run, not before or after).
+# Kill render shard 1 mid-run. A tiny shard renders in about a second, so the test holds it with
+# SIGSTOP as soon as it runs and lets it go on in small steps until its shard store holds some,
+# not all, of its items committed and its run is still open; then scancel.
 victim=${RENDER}_1
 store=$W/sharded/shards/render/1-of-$N
-killed=0
-for i in $(seq 6000); do
-  st=$(squeue -h -j "$victim" -o %T 2>/dev/null || true)
-  if [ "$st" = RUNNING ] && [ -f "$store/index.sqlite" ]; then
-    n=$(python3 - "$store/index.sqlite" <<'PY' 2>/dev/null || echo 0
+progress() {  # "<committed render items of its own run> <status of its last run>"
+  python3 - "$store/index.sqlite" <<'PY' 2>/dev/null || echo "0 none"
 import json, sqlite3, sys
-c = sqlite3.connect(f"file:{sys.argv[1]}?mode=ro", uri=True, timeout=1)
+c = sqlite3.connect(f"file:{sys.argv[1]}?mode=ro", uri=True, timeout=5)
 base = json.loads(c.execute("SELECT value FROM meta WHERE key='shard'").fetchone()[0])["base_max_run"]
-print(c.execute("SELECT COUNT(*) FROM heads WHERE stage='render' AND run_id > ?", (base,)).fetchone()[0])
+n = c.execute("SELECT COUNT(*) FROM heads WHERE stage='render' AND run_id > ?", (base,)).fetchone()[0]
+r = c.execute("SELECT status FROM runs WHERE id > ? ORDER BY id DESC LIMIT 1", (base,)).fetchone()
+print(n, r[0] if r else "none")
 PY
-)
-    if [ "${n:-0}" -ge 1 ]; then
-      scancel "$victim"; killed=1
-      say "scancel $victim while it ran ($n of its render items committed)"
-      break
-    fi
-  fi
-  if [ -n "$st" ] || squeue -h -j "$RENDER" 2>/dev/null | grep -q .; then sleep 0.02; continue; fi
-  # Not queued any more: it finished before it could be killed.
-  break
+}
+pid=
+for i in $(seq 12000); do
+  pid=$(pgrep -f -- "rp-render .*--shard 1/$N" | head -1 || true)
+  [ -n "$pid" ] && break
+  sleep 0.01
 done
-[ $killed = 1 ] || { say "FAILED: render shard 1 finished before it could be killed"; exit 1; }
+[ -n "$pid" ] || { say "FAILED: render shard 1 never started"; exit 1; }
+kill -STOP "$pid"
+killed=0
+for i in $(seq 2000); do
+  read -r n status < <(progress)
+  if [ "$n" -ge 1 ] && [ "$status" = running ]; then
+    scancel "$victim"; kill -CONT "$pid" 2>/dev/null || true; killed=1
+    say "scancel $victim mid-run: $n of its render items committed, its run still open"
+    break
+  fi
+  [ "$status" = ok ] && break
+  kill -CONT "$pid"; sleep 0.02; kill -STOP "$pid" 2>/dev/null || break
+done
+[ $killed = 1 ] || { kill -CONT "$pid" 2>/dev/null || true; say "FAILED: could not catch render shard 1 mid-run ($n, $status)"; exit 1; }
 # Wait for Slurm to settle (dependants of the killed array are cancelled).
 ids=$(awk '{print $2}' "$JOBS" | paste -sd,)
 while squeue -h -j "$ids" 2>/dev/null | grep -q .; do sleep 0.5; done
@@ -88,8 +103,12 @@ t0=$SECONDS
 "${SUBMIT[@]}" --wait > "$W/submit2.txt" || { cat "$W/submit2.txt"; exit 1; }
 say "resumed run: $((SECONDS - t0)) s"
 JOBS2=$(sed -n 's/^jobs file: //p' "$W/submit2.txt")
-grep -h "render:" "$(dirname "$JOBS2")"/*/logs/render-1.out | tail -2 | sed 's/^/slurm-test:   render shard 1: /'
-grep -h "^merge" "$(dirname "$JOBS2")"/*/logs/merge-render.out | sed 's/^/slurm-test:   /'
+grep -h "^render:" "$(dirname "$JOBS2")/logs/render-1.out" | sed 's/^/slurm-test:   rerun of render shard 1: /' || true
+grep -h "^merge" "$(dirname "$JOBS2")/logs/merge-render.out" | sed 's/^/slurm-test:   /' || true
+fi
+JOBS2=$(sed -n 's/^jobs file: //p' "$W/submit2.txt")
+merge_s=$(cat "$(dirname "$(dirname "$JOBS2")")"/*/logs/merge-*.out | sed -n 's/^merge: done in \([0-9.]*\) s/\1/p' | awk '{s += $1} END {printf "%.2f", s}')
+say "merges: ${merge_s:-0} s in all (rp-merge's own time, both submissions)"
 
 "$BIN/rp-inspect" --config pipeline.toml --cache "$W/plain" dump > "$W/plain.dump"
 "$BIN/rp-inspect" --config pipeline.toml --cache "$W/sharded" dump > "$W/sharded.dump"
