@@ -9,6 +9,12 @@
 //! scan a query's renders read (the memory-bound floor of rendering: each point's world
 //! coordinates read once and projected with the candidate camera), so figures from machines of
 //! different speed compare.
+//!
+//! `RP_VERIFY_PROFILE=<n>` in the environment skips the summary and criterion and verifies the
+//! query `n` times on one thread instead, printing each run's time: the loop to put under a
+//! sampling profiler (`perf record`), without the scene's preparation dominating. It first prints
+//! a digest of the 20 renders and of every score of them, which an optimisation must leave
+//! unchanged.
 
 use criterion::Criterion;
 use nalgebra::{Point3, Vector3};
@@ -97,6 +103,11 @@ impl Scene {
 
     /// Every method on one render (grey conversion included, as the score stage does it).
     fn score(&self, r: &Render) -> usize {
+        self.scores(r).len()
+    }
+
+    /// [`Scene::score`]'s scores.
+    fn scores(&self, r: &Render) -> Vec<rp_score::Score> {
         let q = &self.query;
         let gray = rgb_to_gray(&r.rgb);
         let qv = QueryView {
@@ -111,7 +122,7 @@ impl Scene {
         let dsift = DsiftConfig::default();
         let (scores, _) =
             score_candidate(&qv, &rv, None, &dsift, &ScoreConfig::default(), &q.table, PscLevel::Superclass).unwrap();
-        scores.len()
+        scores
     }
 
     /// The whole verification of the query: render and score every candidate in both modes,
@@ -139,6 +150,31 @@ impl Scene {
                 [&self.own, &self.own, &self.other].iter().map(|s| stream_pass(s, p, &self.k)).sum::<usize>()
             })
             .sum()
+    }
+
+    /// FNV-1a over every render of the query (depth, colour, normals, labels, sources, mask) and
+    /// every score of each (value and valid fraction bits).
+    fn digest(&self) -> u64 {
+        let mut h = 0xcbf2_9ce4_8422_2325u64;
+        let mut eat = |bytes: &[u8]| {
+            for &b in bytes {
+                h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
+            }
+        };
+        for i in 0..CANDIDATES {
+            for r in self.renders(i) {
+                r.depth.data.iter().for_each(|v| eat(&v.to_bits().to_le_bytes()));
+                eat(&r.rgb.data);
+                r.normals.data.iter().for_each(|v| eat(&v.to_bits().to_le_bytes()));
+                r.labels.data.iter().chain(&r.source_scan.data).for_each(|v| eat(&v.to_le_bytes()));
+                r.valid.data.iter().for_each(|&v| eat(&[v as u8]));
+                for s in self.scores(&r) {
+                    eat(&s.value.map_or(u64::MAX, f64::to_bits).to_le_bytes());
+                    eat(&s.valid_fraction.to_bits().to_le_bytes());
+                }
+            }
+        }
+        h
     }
 
     /// The scoring alone of the query's 20 renders, in parallel on the current rayon pool.
@@ -239,6 +275,17 @@ fn summary(scene: &Scene, renders: &[Render], one: &rayon::ThreadPool, all: &ray
 
 fn main() {
     let scene = Scene::new();
+    if let Some(n) = std::env::var("RP_VERIFY_PROFILE").ok().and_then(|v| v.parse::<usize>().ok()) {
+        println!("verify_query_5M digest of the renders and scores: {:016x}", scene.digest());
+        let one = pool(1);
+        for _ in 0..n {
+            let ms = min_ms(1, || {
+                one.install(|| black_box(scene.verify()));
+            });
+            println!("verify_query_5M, 1 thread: {ms:.1} ms");
+        }
+        return;
+    }
     let renders: Vec<Render> = (0..CANDIDATES).flat_map(|i| scene.renders(i)).collect();
     let one = pool(1);
     let all = pool(rayon::current_num_threads());
