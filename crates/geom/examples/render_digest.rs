@@ -7,7 +7,7 @@ use nalgebra::{Point3, UnitQuaternion, Vector3};
 use rp_core::{Grid, Intrinsics, Iso3};
 use rp_geom::synthetic::{BoxRoom, box_room_normals, box_room_rgb, box_room_scan};
 use rp_geom::{
-    BackfaceCulling, DbView, NormalsConfig, OcclusionTest, PreparedScan, Projection, Render, RenderConfig,
+    BackfaceCulling, DbView, MergeRule, NormalsConfig, OcclusionTest, PreparedScan, Projection, Render, RenderConfig,
     ScanGraphConfig, bake_image_normals, bake_scan_normals, db_depth_map, render, scan_overlap_counts,
 };
 
@@ -141,7 +141,16 @@ fn main() {
                 ..base.clone()
             },
         ),
-        ("never", RenderConfig { backface_culling: BackfaceCulling::Never, occlusion: OcclusionTest::Never, ..base }),
+        (
+            "never",
+            RenderConfig { backface_culling: BackfaceCulling::Never, occlusion: OcclusionTest::Never, ..base.clone() },
+        ),
+        // Issue 21's merge rules with hole filling (the splat pass also writes the fill ids).
+        (
+            "own_first_fill",
+            RenderConfig { merge: MergeRule::OwnFirst, fill_holes: OcclusionTest::MultiScan, ..base.clone() },
+        ),
+        ("best_view_fill", RenderConfig { merge: MergeRule::BestView, fill_holes: OcclusionTest::Always, ..base }),
     ];
     let views =
         [poses(24, 11, [-1.0, -1.0, 0.2], [9.0, 8.0, 3.5]), poses(8, 12, [0.5, 0.5, 1.0], [3.5, 3.5, 2.0])].concat();
