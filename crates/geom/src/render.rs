@@ -923,8 +923,12 @@ struct SplatChunk {
     z: [f32; CHUNK],
     r: [f32; CHUNK],
     limit: [f32; CHUNK],
-    /// `[hu, hv, pu, pv]`.
-    px: [[i32; 4]; CHUNK],
+    /// Half-extents of the splat in pixels.
+    hu: [i32; CHUNK],
+    hv: [i32; CHUNK],
+    /// The point's pixel.
+    pu: [i32; CHUNK],
+    pv: [i32; CHUNK],
     /// In the depth range and within `max_half` pixels of the image.
     inside: [bool; CHUNK],
 }
@@ -937,7 +941,10 @@ impl Default for SplatChunk {
             z: [0.0; CHUNK],
             r: [0.0; CHUNK],
             limit: [0.0; CHUNK],
-            px: [[0; 4]; CHUNK],
+            hu: [0; CHUNK],
+            hv: [0; CHUNK],
+            pu: [0; CHUNK],
+            pv: [0; CHUNK],
             inside: [false; CHUNK],
         }
     }
@@ -953,8 +960,27 @@ struct SplatParams {
 
 impl SplatChunk {
     /// Fills the chunk from up to [`CHUNK`] points (`spacing` theirs); false when none is inside.
+    /// With AVX2 where the CPU has it (the same IEEE operations lane by lane, no fused
+    /// multiply-adds: the same bits), baseline SIMD otherwise.
     #[inline(always)]
     fn project(&mut self, pts: [&[f32]; 4], f: &Frustum, sp: &SplatParams) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2.
+            return unsafe { self.project_avx2(pts, f, sp) };
+        }
+        self.project_body(pts, f, sp)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn project_avx2(&mut self, pts: [&[f32]; 4], f: &Frustum, sp: &SplatParams) -> bool {
+        self.project_body(pts, f, sp)
+    }
+
+    /// Branch-free over structure-of-arrays outputs, so that it vectorises.
+    #[inline(always)]
+    fn project_body(&mut self, pts: [&[f32]; 4], f: &Frustum, sp: &SplatParams) -> bool {
         let [xs, ys, zs, spacing] = pts;
         let [r0, r1, r2, r3, r4, r5, r6, r7, r8] = f.r;
         let [t0, t1, t2] = f.t;
@@ -982,7 +1008,7 @@ impl SplatChunk {
             let t_min = (z - r) - (SPLAT_DEPTH_SLACK_REL * (z.abs() + r) + SPLAT_DEPTH_SLACK_M);
             self.limit[j] = occlusion_limit(t_min, sp.tolerance_m, sp.tolerance_rel);
             (self.x[j], self.y[j], self.z[j], self.r[j], self.inside[j]) = (x, y, z, r, inside);
-            self.px[j] = [hu, hv, floor_small(u), floor_small(v)];
+            (self.hu[j], self.hv[j], self.pu[j], self.pv[j]) = (hu, hv, floor_small(u), floor_small(v));
             any |= inside;
         }
         any
@@ -1070,7 +1096,7 @@ fn occluder_depth(
                     }
                     let i = c0 + j;
                     let (x, y, z, r, limit) = (cam.x[j], cam.y[j], cam.z[j], cam.r[j], cam.limit[j]);
-                    let [hu, hv, pu, pv] = cam.px[j].map(i64::from);
+                    let [hu, hv, pu, pv] = [cam.hu[j], cam.hv[j], cam.pu[j], cam.pv[j]].map(i64::from);
                     let (b0, b1) = ((pv - hv).max(0), (pv + hv).min(h - 1));
                     let (a0, a1) = ((pu - hu).max(0), (pu + hu).min(w - 1));
                     if b0 > b1 || a0 > a1 {
