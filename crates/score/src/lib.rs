@@ -273,10 +273,33 @@ impl MaskStats {
         }
         let sum = img.iter().zip(mask).fold(0.0f64, |s, (&v, &m)| s + if m { v as f64 } else { 0.0 });
         let mean = sum / count as f64;
-        let ss = img.iter().zip(mask).fold(0.0f64, |s, (&v, &m)| {
-            let d = v as f64 - mean;
-            s + if m { d * d } else { 0.0 }
-        });
+        let ss = img.iter().zip(mask).fold(0.0f64, |s, (&v, &m)| s + masked_square(v, mean, m));
+        MaskStats::finish(count, mean, ss)
+    }
+
+    /// [`MaskStats::of`] of two images over one mask, each sum running over the pixels in the
+    /// same order with the same operations, so the results are the same bits; the two images'
+    /// sums are interleaved in one pass, which overlaps the latency of their additions (each
+    /// sum is a chain of dependent additions).
+    fn of_pair(a: &[f32], b: &[f32], mask: &[bool]) -> (Option<MaskStats>, Option<MaskStats>) {
+        if a.len() != mask.len() || b.len() != mask.len() {
+            return (MaskStats::of(a, mask), MaskStats::of(b, mask));
+        }
+        let count = mask.iter().filter(|&&m| m).count();
+        if count < 2 {
+            return (None, None);
+        }
+        let add = |s: f64, v: f32, m: bool| s + if m { v as f64 } else { 0.0 };
+        let pixels = || a.iter().zip(b).zip(mask).map(|((&x, &y), &m)| (x, y, m));
+        let (sa, sb) = pixels().fold((0.0f64, 0.0f64), |(sa, sb), (x, y, m)| (add(sa, x, m), add(sb, y, m)));
+        let (ma, mb) = (sa / count as f64, sb / count as f64);
+        let (qa, qb) = pixels()
+            .fold((0.0f64, 0.0f64), |(qa, qb), (x, y, m)| (qa + masked_square(x, ma, m), qb + masked_square(y, mb, m)));
+        (MaskStats::finish(count, ma, qa), MaskStats::finish(count, mb, qb))
+    }
+
+    /// The standard deviation from the sum of squares, and the check that both are usable.
+    fn finish(count: usize, mean: f64, ss: f64) -> Option<MaskStats> {
         let std = (ss / (count - 1) as f64).sqrt();
         (mean.is_finite() && std.is_finite() && std > 0.0).then_some(MaskStats { mean, std })
     }
@@ -286,6 +309,13 @@ impl MaskStats {
         let MaskStats { mean, std } = *self;
         img.iter().zip(mask).map(|(&v, &m)| if m { ((v as f64 - mean) / std) as f32 } else { 0.0 }).collect()
     }
+}
+
+/// `(v − mean)²` for a pixel of the mask, +0.0 outside it (a term that leaves a sum unchanged).
+#[inline(always)]
+fn masked_square(v: f32, mean: f64, m: bool) -> f64 {
+    let d = v as f64 - mean;
+    if m { d * d } else { 0.0 }
 }
 
 /// Descriptors of the query computed once (for [`QueryDescriptors::PerQuery`]): the photo
@@ -339,9 +369,15 @@ pub struct Prepared {
 /// where the normalisation is undefined for either image (no or a single valid pixel, a
 /// constant image over the mask): appearance then has no score.
 pub fn prepare(q: &QueryView<'_>, r: &RenderView<'_>, query_once: bool) -> Option<Prepared> {
-    let render = image_normalization(r.gray, r.valid)?;
-    let query = if query_once { None } else { Some(image_normalization(q.gray, r.valid)?) };
-    Some(Prepared { query, render })
+    if query_once {
+        return Some(Prepared { query: None, render: image_normalization(r.gray, r.valid)? });
+    }
+    // Both images over the render's mask: their statistics in one pass (the same values as
+    // two calls of `image_normalization`).
+    let (rs, qs) = MaskStats::of_pair(r.gray, q.gray, r.valid);
+    let render = rs?.apply(r.gray, r.valid);
+    let query = qs?.apply(q.gray, r.valid);
+    Some(Prepared { query: Some(query), render })
 }
 
 /// What the comparison of the two descriptor sets gives, frame by frame.
@@ -609,8 +645,25 @@ fn normal_agreement(a: &[f32], b: &[f32], valid: &[bool]) -> NormalAgreement {
 /// pixel), clamped to [-1, 1], where the render pixel is valid and both vectors are finite
 /// and longer than 1e-6 (`ok`); NaN elsewhere. Pixels go `NORMAL_LANES` at a time with the
 /// coordinates de-interleaved, so the arithmetic vectorises (each lane's operations are the
-/// scalar ones, so the values are the same).
+/// scalar ones, so the values are the same). With AVX2 where the CPU has it (the same IEEE
+/// operations lane by lane, no fused multiply-adds: the same bits).
 fn normal_agreement_into(a: &[f32], b: &[f32], valid: &[bool], sn: &mut [f32], ok: &mut [bool]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2.
+        return unsafe { normal_agreement_avx2(a, b, valid, sn, ok) };
+    }
+    normal_agreement_body(a, b, valid, sn, ok)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn normal_agreement_avx2(a: &[f32], b: &[f32], valid: &[bool], sn: &mut [f32], ok: &mut [bool]) {
+    normal_agreement_body(a, b, valid, sn, ok)
+}
+
+#[inline(always)]
+fn normal_agreement_body(a: &[f32], b: &[f32], valid: &[bool], sn: &mut [f32], ok: &mut [bool]) {
     const L: usize = NORMAL_LANES;
     let n = valid.len();
     let full = n / L * L;
