@@ -1064,7 +1064,7 @@ fn occluder_depth(
     fill: bool,
 ) -> (Vec<f32>, Vec<u32>) {
     let (tm, tr) = (cfg.occlusion_tolerance_m as f32, cfg.occlusion_tolerance_rel as f32);
-    let tiles = WinnerTiles::new(zb, fill);
+    let tiles = WinnerTiles::new(zb, fill, cfg.occlusion_max_splat_px);
     let mut ids = if fill { vec![u32::MAX; k.width * k.height] } else { Vec::new() };
     // Points up to a largest splat outside the image still cover pixels inside.
     let f = Frustum::with_margin(camera_from_world, k, opts, cfg.occlusion_max_splat_px as f64 + CULL_MARGIN_PX);
@@ -1127,6 +1127,12 @@ fn occluder_depth(
                     let np = nc[0] * x + nc[1] * y + nc[2] * z;
                     let r2 = r * r;
                     for b in b0..=b1 {
+                        // A row whose every pixel the test below skips: skipped as a whole (a
+                        // branch-free scan of its winners first).
+                        let row = &tiles.winner_depth[(b * w + a0) as usize..=(b * w + a1) as usize];
+                        if !row.iter().fold(false, |any, &d| any | !(limit >= d)) {
+                            continue;
+                        }
                         let dy = (b as f32 - cy) / f.fy;
                         for a in a0..=a1 {
                             let pixel = (b * w + a) as usize;
@@ -1201,17 +1207,25 @@ const BLOCK_SPLAT_MIN_DEPTH_M: f64 = 0.1;
 const WINNER_TILE: usize = 8;
 
 /// The z-buffer winners' depths per pixel and the deepest per square tile of the image (−∞ where
-/// a pixel or tile has none).
+/// a pixel or tile has none), with the deepest over every run of 2^kx × 2^ky tiles (a sparse table,
+/// kx, ky up to what a splat's rectangle spans), so the deepest over a splat's tiles takes four
+/// lookups. The depths are never NaN, so the maximum of a set is one value whatever the order or
+/// overlap of the runs it is taken over.
 struct WinnerTiles {
     winner_depth: Vec<f32>,
     tiles_w: usize,
-    max: Vec<f32>,
+    tiles_h: usize,
+    /// Largest kx and ky stored.
+    levels: usize,
+    /// `runs[ky * (levels + 1) + kx][ty * tiles_w + tx]`: the deepest winner of tiles
+    /// `tx..tx + 2^kx` × `ty..ty + 2^ky` (entries whose run leaves the tile grid unused).
+    runs: Vec<Vec<f32>>,
 }
 
 impl WinnerTiles {
     /// `empty_deepest`: an empty pixel counts as a winner at +∞ (every splat there matters, for
-    /// hole filling) instead of −∞ (none does).
-    fn new(zb: &ZBuffer, empty_deepest: bool) -> WinnerTiles {
+    /// hole filling) instead of −∞ (none does). `max_half`: the largest splat half-width, pixels.
+    fn new(zb: &ZBuffer, empty_deepest: bool, max_half: usize) -> WinnerTiles {
         let empty = if empty_deepest { f32::INFINITY } else { f32::NEG_INFINITY };
         let winner_depth: Vec<f32> = zb
             .keys
@@ -1219,7 +1233,8 @@ impl WinnerTiles {
             .map(|&key| if key == EMPTY_KEY { empty } else { f32::from_bits((key >> 32) as u32) })
             .collect();
         let tiles_w = zb.width.div_ceil(WINNER_TILE);
-        let mut max = vec![f32::NEG_INFINITY; tiles_w * zb.height.div_ceil(WINNER_TILE)];
+        let tiles_h = zb.height.div_ceil(WINNER_TILE);
+        let mut max = vec![f32::NEG_INFINITY; tiles_w * tiles_h];
         for (y, row) in winner_depth.chunks_exact(zb.width).enumerate() {
             let tile_row = &mut max[y / WINNER_TILE * tiles_w..(y / WINNER_TILE + 1) * tiles_w];
             for (x, &d) in row.iter().enumerate() {
@@ -1227,16 +1242,62 @@ impl WinnerTiles {
                 *m = m.max(d);
             }
         }
-        WinnerTiles { winner_depth, tiles_w, max }
+        // A splat's rectangle spans at most this many tiles along either axis.
+        let span = (2 * max_half + 1).div_ceil(WINNER_TILE) + 1;
+        let levels = span.min(tiles_w.max(tiles_h)).ilog2() as usize;
+        let n = levels + 1;
+        let mut runs: Vec<Vec<f32>> = Vec::with_capacity(n * n);
+        for ky in 0..n {
+            for kx in 0..n {
+                let level = if ky == 0 && kx == 0 {
+                    std::mem::take(&mut max)
+                } else if ky == 0 {
+                    // Two runs of 2^(kx−1) tiles side by side.
+                    let (prev, half) = (&runs[kx - 1], 1 << (kx - 1));
+                    let mut level = vec![f32::NEG_INFINITY; tiles_w * tiles_h];
+                    for ty in 0..tiles_h {
+                        for tx in 0..tiles_w.saturating_sub(2 * half - 1) {
+                            let i = ty * tiles_w + tx;
+                            level[i] = prev[i].max(prev[i + half]);
+                        }
+                    }
+                    level
+                } else {
+                    // Two runs of 2^(ky−1) tile rows one above the other.
+                    let (prev, half) = (&runs[(ky - 1) * n + kx], 1 << (ky - 1));
+                    let mut level = vec![f32::NEG_INFINITY; tiles_w * tiles_h];
+                    for ty in 0..tiles_h.saturating_sub(2 * half - 1) {
+                        for tx in 0..tiles_w {
+                            let i = ty * tiles_w + tx;
+                            level[i] = prev[i].max(prev[i + half * tiles_w]);
+                        }
+                    }
+                    level
+                };
+                runs.push(level);
+            }
+        }
+        WinnerTiles { winner_depth, tiles_w, tiles_h, levels, runs }
     }
 
     /// The deepest winner of the tiles meeting pixels `a0..=a1` × `b0..=b1` (all in the image).
     fn max_depth(&self, a0: i64, a1: i64, b0: i64, b1: i64) -> f32 {
-        let (a0, a1) = (a0 as usize / WINNER_TILE, a1 as usize / WINNER_TILE);
+        let (tx0, tx1) = (a0 as usize / WINNER_TILE, a1 as usize / WINNER_TILE);
+        let (ty0, ty1) = (b0 as usize / WINNER_TILE, b1 as usize / WINNER_TILE);
+        debug_assert!(tx1 < self.tiles_w && ty1 < self.tiles_h);
+        // Runs of 2^k tiles covering `t0..=t1`: from t0 on by 2^k, and one ending at t1.
+        let starts = |t0: usize, t1: usize| {
+            let k = ((t1 - t0 + 1).ilog2() as usize).min(self.levels);
+            let last = t1 + 1 - (1 << k);
+            (k, (t0..last).step_by(1 << k).chain(std::iter::once(last)))
+        };
+        let (kx, xs) = starts(tx0, tx1);
+        let (ky, ys) = starts(ty0, ty1);
+        let level = &self.runs[ky * (self.levels + 1) + kx];
         let mut m = f32::NEG_INFINITY;
-        for ty in b0 as usize / WINNER_TILE..=b1 as usize / WINNER_TILE {
-            for &t in &self.max[ty * self.tiles_w + a0..=ty * self.tiles_w + a1] {
-                m = m.max(t);
+        for ty in ys {
+            for tx in xs.clone() {
+                m = m.max(level[ty * self.tiles_w + tx]);
             }
         }
         m
