@@ -1130,7 +1130,7 @@ fn occluder_depth(
                         // A row whose every pixel the test below skips: skipped as a whole (a
                         // branch-free scan of its winners first).
                         let row = &tiles.winner_depth[(b * w + a0) as usize..=(b * w + a1) as usize];
-                        if !row.iter().fold(false, |any, &d| any | !(limit >= d)) {
+                        if row.iter().fold(true, |all, &d| all & (limit >= d)) {
                             continue;
                         }
                         let dy = (b as f32 - cy) / f.fy;
