@@ -14,7 +14,7 @@ mod resample;
 
 use serde::{Deserialize, Serialize};
 
-pub use model::{Model, ModelKind};
+pub use model::{Model, ModelKind, NodeTime};
 pub use resample::{OutputView, Placement, labels_from_logits, normals_from_output, placement, preprocess};
 
 /// Number of ADE20K classes a segmentation model must output.

@@ -32,6 +32,16 @@ impl ModelKind {
     }
 }
 
+/// The time one node of the optimised graph took in [`Model::run_raw_timed`].
+#[derive(Clone, Debug)]
+pub struct NodeTime {
+    /// The node's name (ONNX node names, with suffixes tract adds when it splits or fuses nodes).
+    pub node: String,
+    /// The operator tract runs there (after optimisation, e.g. `OptMatMul`, `Conv`).
+    pub op: String,
+    pub time: std::time::Duration,
+}
+
 /// An ONNX model optimised for its configured input size, ready to run on photos.
 pub struct Model {
     path: String,
@@ -149,11 +159,43 @@ impl Model {
     /// The model's raw output for a preprocessed input (`1 × 3 × H × W`); `photo` names it in
     /// errors.
     pub fn run_raw(&self, input: Vec<f32>, photo: &str) -> Result<Vec<f32>, PredictError> {
+        self.run_inner(input, photo, None)
+    }
+
+    /// [`Model::run_raw`] that also times every node of the optimised graph: one entry per node
+    /// in evaluation order (for the speed bench's per-operator profile).
+    pub fn run_raw_timed(&self, input: Vec<f32>, photo: &str) -> Result<(Vec<f32>, Vec<NodeTime>), PredictError> {
+        let mut times = Vec::new();
+        let out = self.run_inner(input, photo, Some(&mut times))?;
+        Ok((out, times))
+    }
+
+    fn run_inner(
+        &self,
+        input: Vec<f32>,
+        photo: &str,
+        times: Option<&mut Vec<NodeTime>>,
+    ) -> Result<Vec<f32>, PredictError> {
         let run_err =
             |message: String| PredictError::Run { path: self.path.clone(), photo: photo.to_string(), message };
         let (iw, ih) = (self.cfg.input_width, self.cfg.input_height);
         let t = Tensor::from_shape(&[1, 3, ih, iw], &input).map_err(|e| run_err(one_line(&e)))?;
-        let out = self.plan.run(tvec!(t.into())).map_err(|e| run_err(one_line(&e)))?;
+        let out = match times {
+            None => self.plan.run(tvec!(t.into())),
+            Some(times) => SimpleState::new(&self.plan).and_then(|mut state| {
+                state.run_plan_with_eval(tvec!(t.into()), |session, op_state, node, inputs| {
+                    let start = std::time::Instant::now();
+                    let r = tract_onnx::tract_core::plan::eval(session, op_state, node, inputs);
+                    times.push(NodeTime {
+                        node: node.name.clone(),
+                        op: node.op().name().to_string(),
+                        time: start.elapsed(),
+                    });
+                    r
+                })
+            }),
+        }
+        .map_err(|e| run_err(one_line(&e)))?;
         let o = out[0].cast_to::<f32>().map_err(|e| run_err(one_line(&e)))?;
         if o.shape() != self.output_shape {
             return Err(run_err(format!("output shape {:?}, expected {:?}", o.shape(), self.output_shape)));

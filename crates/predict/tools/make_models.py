@@ -260,7 +260,12 @@ def write_reference(path, h=32, w=48):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--full-b0", metavar="PATH", help="also write the graph at SegFormer-b0's sizes to PATH")
+    ap.add_argument("--no-fixtures", action="store_true", help="leave tests/models/ alone (with --full-b0)")
     a = ap.parse_args()
+    if a.no_fixtures:
+        if a.full_b0:
+            write_b0(a.full_b0)
+        return
     os.makedirs(OUT, exist_ok=True)
     save(seg_tiny(), "seg_tiny.onnx")
     save(normals_tiny(), "normals_tiny.onnx")
@@ -272,10 +277,14 @@ def main():
         subprocess.run(["zstd", "-19", "-q", "-f", "--rm", mini, "-o", mini + ".zst"], check=True)
         print(mini + ".zst", os.path.getsize(mini + ".zst"), "bytes")
     if a.full_b0:
-        m = segformer([32, 64, 160, 256], [1, 2, 5, 8], [2, 2, 2, 2], [8, 4, 2, 1], 256)
-        onnx.checker.check_model(m)
-        onnx.save(m, a.full_b0)
-        print(a.full_b0, os.path.getsize(a.full_b0), "bytes")
+        write_b0(a.full_b0)
+
+
+def write_b0(path):
+    m = segformer([32, 64, 160, 256], [1, 2, 5, 8], [2, 2, 2, 2], [8, 4, 2, 1], 256)
+    onnx.checker.check_model(m)
+    onnx.save(m, path)
+    print(path, os.path.getsize(path), "bytes")
 
 
 if __name__ == "__main__":
