@@ -96,6 +96,8 @@ def main():
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--reps", type=int, default=3, help="images per measurement")
     ap.add_argument("--profile", type=int, default=3, help="runs of tract's per-node profile (0: none)")
+    ap.add_argument("--also", action="append", default=[], metavar="LABEL=PATH",
+                    help="another predict_bench binary (e.g. built with another tract), timed in the same rounds")
     a = ap.parse_args()
 
     tmp = tempfile.mkdtemp(prefix="rp-speed-")
@@ -106,18 +108,27 @@ def main():
     sess = {1: session(a.model, 1), 2: session(a.model, 2)}
     twins = [session(a.model, 1), session(a.model, 1)]
 
+    others = []
+    for spec in a.also:
+        label, _, path = spec.partition("=")
+        others.append((label, Tract(path, a.model, a.size, a.size)))
+        other_in = os.path.join(tmp, f"input-{len(others)}.f32")
+        others[-1][1].ask(f"input {other_in}")
+        assert np.array_equal(np.fromfile(other_in, "<f4").reshape(x.shape), x), f"{label}: another input"
+
     # Same work: tract's output against onnxruntime's for this input.
-    outp = os.path.join(tmp, "output.f32")
-    tract.ask(f"output {outp}")
     (ref,) = sess[1].run(None, {"pixel_values": x})
-    got = np.fromfile(outp, "<f4").reshape(ref.shape)
-    d = np.abs(got - ref)
     scale = float(np.abs(ref).max())
-    inner = float(d[:, :, 4:, 4:].max())
-    same = float((got.argmax(1) == ref.argmax(1)).mean())
-    print(f"output {ref.shape}: tract - onnxruntime max |diff| {float(d.max()):.3g} everywhere, "
-          f"{inner:.3g} off the top/left 4 rows and columns (logits up to {scale:.3g}); "
-          f"argmax agrees on {100 * same:.2f}% of pixels", flush=True)
+    for i, (label, t) in enumerate([("tract", tract)] + others):
+        outp = os.path.join(tmp, f"output-{i}.f32")
+        t.ask(f"output {outp}")
+        got = np.fromfile(outp, "<f4").reshape(ref.shape)
+        d = np.abs(got - ref)
+        inner = float(d[:, :, 4:, 4:].max())
+        same = float((got.argmax(1) == ref.argmax(1)).mean())
+        print(f"output {ref.shape}, {label} - onnxruntime: max |diff| {float(d.max()):.3g} everywhere, "
+              f"{inner:.3g} off the top/left 4 rows and columns (logits up to {scale:.3g}); "
+              f"argmax agrees on {100 * same:.3f}% of pixels", flush=True)
 
     rows = {}
 
@@ -135,6 +146,10 @@ def main():
                     add(("net", th, "tract"), [min(floats(w[2:]))])
                 w = tract.ask(f"pair net {a.reps}").split()
                 add(("pair", 2, "tract"), float(w[2]))
+                for label, t in others:
+                    for th in (1, 2):
+                        w = t.ask(f"net {th} {a.reps}").split()
+                        add(("net", th, label), [min(floats(w[2:]))])
             else:
                 for th in (1, 2):
                     add(("net", th, "ort"), [min(ort_times(sess[th], x, a.reps))])
@@ -169,6 +184,15 @@ def main():
     print(f"| `Model::labels` (504×378 photo), one image | 1 | {lm:.0f} ({lmed:.0f}) | | |")
     (pm, pmed) = m(("pairlabels", 2, "tract"))
     print(f"| `Model::labels`, two images at once (1 thread each) | 2 | {pm:.0f} ({pmed:.0f}) | | |")
+    if others:
+        print()
+        print("other tract builds, network alone, one image (same rounds):")
+        print("| build | 1 thread | 2 threads | / this build's, 1 thread | 2 threads |")
+        print("|---|---|---|---|---|")
+        for label, _ in others:
+            (o1, _), (o2, _) = m(("net", 1, label)), m(("net", 2, label))
+            t1, t2 = m(("net", 1, "tract"))[0], m(("net", 2, "tract"))[0]
+            print(f"| {label} | {o1:.0f} | {o2:.0f} | {o1 / t1:.2f} | {o2 / t2:.2f} |")
     pre, net, post = (m((k, 1, "tract"))[0] for k in ("pre", "stnet", "post"))
     tot = pre + net + post
     print()
@@ -200,6 +224,8 @@ def main():
         for op, calls, t in ort_profile(a.model, x, a.profile):
             print(f"  {t:8.1f} ms  {calls:4d}  {op}")
     tract.close()
+    for _, t in others:
+        t.close()
 
 
 def ort_profile(model, x, runs):
