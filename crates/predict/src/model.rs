@@ -50,7 +50,7 @@ pub struct Model {
     /// blake3 of the model file's bytes (what fingerprints hash).
     hash: [u8; 32],
     output_shape: [usize; 4],
-    plan: TypedSimplePlan<TypedModel>,
+    plan: Arc<TypedSimplePlan>,
 }
 
 impl std::fmt::Debug for Model {
@@ -182,10 +182,10 @@ impl Model {
         let t = Tensor::from_shape(&[1, 3, ih, iw], &input).map_err(|e| run_err(one_line(&e)))?;
         let out = match times {
             None => self.plan.run(tvec!(t.into())),
-            Some(times) => SimpleState::new(&self.plan).and_then(|mut state| {
-                state.run_plan_with_eval(tvec!(t.into()), |session, op_state, node, inputs| {
+            Some(times) => tract_onnx::tract_core::plan::SimpleState::new(&self.plan).and_then(|mut state| {
+                state.run_plan_with_eval(tvec!(t.into()), |ctx, op_state, node, inputs| {
                     let start = std::time::Instant::now();
-                    let r = tract_onnx::tract_core::plan::eval(session, op_state, node, inputs);
+                    let r = tract_onnx::tract_core::plan::eval(ctx, op_state, node, inputs);
                     times.push(NodeTime {
                         node: node.name.clone(),
                         op: node.op().name().to_string(),
@@ -200,7 +200,8 @@ impl Model {
         if o.shape() != self.output_shape {
             return Err(run_err(format!("output shape {:?}, expected {:?}", o.shape(), self.output_shape)));
         }
-        Ok(o.as_slice::<f32>().map_err(|e| run_err(one_line(&e)))?.to_vec())
+        let plain = o.try_as_plain_ram().map_err(|e| run_err(one_line(&e)))?;
+        Ok(plain.as_slice::<f32>().map_err(|e| run_err(one_line(&e)))?.to_vec())
     }
 
     fn run_view<T>(

@@ -144,19 +144,22 @@ fn segformer_architecture_matches_onnxruntime() {
     assert_eq!(got.len(), want.len());
     let scale = want.iter().fold(0f32, |a, v| a.max(v.abs()));
     assert!(scale > 0.1, "reference logits are not all ~0 ({scale})");
-    // tract 0.21's Resize (linear, half_pixel) extrapolates where the source coordinate is
-    // negative instead of clamping it as onnxruntime does: upsampling by s moves the first
-    // ⌈(s − 1)/2⌉ rows and columns. Here stages 2-4 are upsampled by 2, 4 and (columns) 6, so
-    // rows < 2 and columns < 3 differ; everything after the Resize is pointwise, so the rest
-    // must agree.
-    let (mut inner, mut border) = (0f32, 0f32);
+    // Every logit, the top and left border included: there tract 0.21's Resize (linear,
+    // half_pixel) extrapolated a negative source coordinate where onnxruntime clamps it (up to 0.6
+    // off on the first 2 rows and 3 columns here, the stages being upsampled by 2, 4 and 6);
+    // tract 0.23's matches onnxruntime's.
+    let (mut worst, mut at) = (0f32, 0);
     for (i, (a, b)) in got.iter().zip(&want).enumerate() {
-        let (y, x) = ((i / 12) % 8, i % 12);
-        let d = (a - b).abs();
-        if y >= 2 && x >= 3 { inner = inner.max(d) } else { border = border.max(d) }
+        if (a - b).abs() > worst {
+            (worst, at) = ((a - b).abs(), i);
+        }
     }
-    assert!(inner <= 1e-4 * scale, "largest difference {inner} off the border (logits up to {scale})");
-    eprintln!("tract vs onnxruntime: {inner} inside, {border} on the top/left border (logits up to {scale})");
+    let (k, y, x) = (at / 96, (at / 12) % 8, at % 12);
+    assert!(
+        worst <= 1e-4 * scale,
+        "largest difference {worst} at channel {k}, row {y}, column {x} (logits up to {scale})"
+    );
+    eprintln!("tract vs onnxruntime: largest difference {worst} (logits up to {scale})");
     // Same bits on a second run and from another thread.
     assert_eq!(m.run_raw(input.clone(), "reference").unwrap(), got);
     let other = std::thread::scope(|s| s.spawn(|| m.run_raw(input, "reference").unwrap()).join().unwrap());
