@@ -21,7 +21,8 @@
 //! | `profile T N` | per operator: `op NAME calls ms` (the minimum over N runs of the summed node times), then the slowest nodes `node NAME OP ms`, then `end` |
 //!
 //! T = 1 runs tract as the predict stage does (single-threaded per image); T ≥ 2 gives tract a
-//! pool of T threads for its matrix products (its only multithreaded kernels).
+//! pool of T threads (tract 0.23 splits its matrix products, element-wise ops, Softmax and the
+//! norms and the depthwise Conv over it; its Resize stays on one).
 
 use std::collections::BTreeMap;
 use std::io::{BufRead, Write};
