@@ -447,10 +447,10 @@ fn locate(text: &str, path: &Path, doc: &toml::de::DeTable<'_>, bad: BadValue) -
             let mut best: Option<(usize, String)> = None;
             for (k, _) in t.iter() {
                 let k = k.get_ref().to_string();
-                if let Some(i) = find_word(&message, &k) {
-                    if best.as_ref().is_none_or(|(j, bk)| i < *j || (i == *j && k.len() > bk.len())) {
-                        best = Some((i, k));
-                    }
+                if let Some(i) = find_word(&message, &k)
+                    && best.as_ref().is_none_or(|(j, bk)| i < *j || (i == *j && k.len() > bk.len()))
+                {
+                    best = Some((i, k));
                 }
             }
             if let Some((i, k)) = best {

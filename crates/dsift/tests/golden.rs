@@ -254,7 +254,7 @@ fn block_comparison_is_bit_identical_to_pairwise_comparison() {
     let shifted: Vec<f32> = (0..w * h).map(|i| img[(i + 3) % (w * h)]).collect();
     let b = rp_dsift::try_dense_sift_blocked(&shifted, w, h, &cfg).unwrap();
     let (da, db) = (a.to_dense(), b.to_dense());
-    assert!(a.len() % BLOCK_LANES != 0, "the test wants a partial last block");
+    assert!(!a.len().is_multiple_of(BLOCK_LANES), "the test wants a partial last block");
     for blk in 0..a.num_blocks() {
         let (dist, dot) = rp_dsift::block_distances_and_dots(a.block(blk).unwrap(), b.block(blk).unwrap());
         for l in 0..BLOCK_LANES.min(a.len() - blk * BLOCK_LANES) {

@@ -59,7 +59,7 @@ impl NormalsConfig {
     /// Checks that the numbers make sense.
     pub fn validate(&self) -> Result<(), GeomError> {
         let bad = |m: &str| Err(GeomError::BadConfig(format!("normals: {m}")));
-        if self.window_size < 3 || self.window_size % 2 == 0 {
+        if self.window_size < 3 || self.window_size.is_multiple_of(2) {
             return bad("window_size must be odd and at least 3");
         }
         if self.min_neighbors < 3 {

@@ -676,7 +676,7 @@ impl Src<'_> {
                 | MiType::Int64
                 | MiType::UInt64
         );
-        if !ok || tag.nbytes as usize % ty.size() != 0 {
+        if !ok || !(tag.nbytes as usize).is_multiple_of(ty.size()) {
             return Err(self.malformed(tag.at, format!("{what} stored as {ty} with {} bytes", tag.nbytes)));
         }
         let bytes = self.element_bytes(&tag)?;
@@ -839,7 +839,7 @@ impl Src<'_> {
         let tag = self.read_tag()?;
         let ty = self.mi_type(&tag)?;
         let size = ty.size();
-        if size == 0 || tag.nbytes as usize % size != 0 || tag.nbytes as usize / size != n {
+        if size == 0 || !(tag.nbytes as usize).is_multiple_of(size) || tag.nbytes as usize / size != n {
             return Err(self.malformed(
                 tag.at,
                 format!("data element of {} bytes of {ty} does not hold the {n} values the dims call for", tag.nbytes),

@@ -26,10 +26,10 @@ fn bit_flips_at_the_end_of_a_compressed_element_are_errors() {
             for bit in 0..8 {
                 let mut b = bytes.clone();
                 b[pos] ^= 1 << bit;
-                if let Ok(v) = read_all(&b) {
-                    if !same(&v, &original) {
-                        silent.push((pos, bit));
-                    }
+                if let Ok(v) = read_all(&b)
+                    && !same(&v, &original)
+                {
+                    silent.push((pos, bit));
                 }
             }
         }

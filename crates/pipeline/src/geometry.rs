@@ -156,10 +156,10 @@ pub fn skipped_scans(ctx: &Ctx<'_>) -> anyhow::Result<BTreeMap<String, String>> 
     for st in [stage::NORMALS, stage::SEMANTICS] {
         for h in ctx.store.heads(st)? {
             let Some(name) = h.item.strip_prefix("scan/") else { continue };
-            if let Some(i) = ctx.store.item(&h.fingerprint)? {
-                if i.status == "skipped" {
-                    out.entry(name.to_string()).or_insert_with(|| format!("{st}: {}", i.message.unwrap_or_default()));
-                }
+            if let Some(i) = ctx.store.item(&h.fingerprint)?
+                && i.status == "skipped"
+            {
+                out.entry(name.to_string()).or_insert_with(|| format!("{st}: {}", i.message.unwrap_or_default()));
             }
         }
     }
@@ -170,10 +170,10 @@ pub fn skipped_scans(ctx: &Ctx<'_>) -> anyhow::Result<BTreeMap<String, String>> 
 fn skipped_items(ctx: &Ctx<'_>, stage_name: &str, prefix: &str) -> anyhow::Result<std::collections::BTreeSet<String>> {
     let mut out = std::collections::BTreeSet::new();
     for h in ctx.store.heads(stage_name)? {
-        if let Some(i) = ctx.store.item(&h.fingerprint)? {
-            if i.status == "skipped" {
-                out.insert(h.item.strip_prefix(prefix).unwrap_or(&h.item).to_string());
-            }
+        if let Some(i) = ctx.store.item(&h.fingerprint)?
+            && i.status == "skipped"
+        {
+            out.insert(h.item.strip_prefix(prefix).unwrap_or(&h.item).to_string());
         }
     }
     Ok(out)

@@ -196,7 +196,7 @@ pub fn palette(id: u32) -> [u8; 3] {
     }
     // A golden-ratio walk round the hue circle with alternating lightness.
     let h = (id as f64 * 0.618_033_988_75).fract();
-    let l = if id % 2 == 0 { 0.55 } else { 0.7 };
+    let l = if id.is_multiple_of(2) { 0.55 } else { 0.7 };
     hsl(h, 0.75, l)
 }
 

@@ -500,12 +500,12 @@ where
                 to_compute.push((r, why));
                 continue;
             };
-            if store.options().verify_cached {
-                if let Err(e) = store.verify_item(&r.fingerprint) {
-                    store.discard_item(&r.fingerprint)?;
-                    to_compute.push((r, format!("cached output corrupt, recomputing: {e}")));
-                    continue;
-                }
+            if store.options().verify_cached
+                && let Err(e) = store.verify_item(&r.fingerprint)
+            {
+                store.discard_item(&r.fingerprint)?;
+                to_compute.push((r, format!("cached output corrupt, recomputing: {e}")));
+                continue;
             }
             let is_head = head.as_ref().is_some_and(|h| h.fingerprint == r.fingerprint);
             if !is_head {

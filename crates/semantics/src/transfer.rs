@@ -44,10 +44,10 @@ pub fn transfer_labels_to_scan(
                 if planes.iter().any(|n| n[0] * x + n[1] * y + n[2] * z + n[3] < -margin) {
                     continue;
                 }
-                if let Some(seen) = seen_in(v, &Point3::new(x, y, z), abs_tol_m, rel_tol) {
-                    if best.is_none_or(|(b, _)| seen.0 < b) {
-                        best = Some(seen);
-                    }
+                if let Some(seen) = seen_in(v, &Point3::new(x, y, z), abs_tol_m, rel_tol)
+                    && best.is_none_or(|(b, _)| seen.0 < b)
+                {
+                    best = Some(seen);
                 }
             }
             best.map_or(0, |(_, l)| l)
@@ -180,10 +180,10 @@ mod tests {
                 let point = Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
                 let mut best: Option<(f64, u16)> = None;
                 for v in &views {
-                    if let Some(s) = seen_in(v, &point, 0.05, 0.02) {
-                        if best.is_none_or(|(b, _)| s.0 < b) {
-                            best = Some(s);
-                        }
+                    if let Some(s) = seen_in(v, &point, 0.05, 0.02)
+                        && best.is_none_or(|(b, _)| s.0 < b)
+                    {
+                        best = Some(s);
                     }
                 }
                 best.map_or(0, |(_, l)| l)

@@ -139,7 +139,7 @@ impl TrainConfig {
     /// Checks every field's range.
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(TrainPvError::Config(m));
-        if self.kernel_size == 0 || self.kernel_size % 2 == 0 {
+        if self.kernel_size == 0 || self.kernel_size.is_multiple_of(2) {
             return bad(format!("kernel_size must be odd, got {}", self.kernel_size));
         }
         if self.layers == 0 {

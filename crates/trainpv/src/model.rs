@@ -44,7 +44,7 @@ pub fn bias_name(i: usize) -> String {
 }
 
 fn check_spec(spec: &NetSpec) -> Result<()> {
-    if spec.layers == 0 || spec.channels == 0 || spec.kernel_size % 2 == 0 || spec.input_channels == 0 {
+    if spec.layers == 0 || spec.channels == 0 || spec.kernel_size.is_multiple_of(2) || spec.input_channels == 0 {
         return Err(TrainPvError::Config(format!(
             "bad network spec: layers {} channels {} kernel {} input channels {} (need >=1, >=1, odd, >=1)",
             spec.layers, spec.channels, spec.kernel_size, spec.input_channels
