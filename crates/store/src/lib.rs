@@ -337,12 +337,12 @@ impl Store {
     /// Path of a blob file (in a shard store: its own copy, else the main store's).
     pub fn blob_path(&self, hash: &str) -> PathBuf {
         let own = blob::blob_path(&self.blob_dir, hash);
-        if let Some(base) = &self.base_blob_dir {
-            if !own.exists() {
-                let theirs = blob::blob_path(base, hash);
-                if theirs.exists() {
-                    return theirs;
-                }
+        if let Some(base) = &self.base_blob_dir
+            && !own.exists()
+        {
+            let theirs = blob::blob_path(base, hash);
+            if theirs.exists() {
+                return theirs;
             }
         }
         own
