@@ -122,6 +122,6 @@ done
 "$BIN/rp-inspect" --config pipeline.toml --cache "$W/sharded" check >/dev/null
 heads=$(grep -c '^head' "$W/plain.dump"); arts=$(grep -c '^artifact' "$W/plain.dump")
 recs=$(grep -vc '^head\|^artifact' "$W/plain.dump")
-say "OK: N = $N shards through Slurm (one killed and resumed) = unsharded, byte for byte:"
+say "OK: N = $N shards through Slurm$([ "${KILL:-1}" = 0 ] || echo " (one killed and resumed)") = unsharded, byte for byte:"
 say "  $heads heads, $arts artifact hashes, $recs records (rp-inspect dump), table.csv and errors.csv"
 [ -n "${KEEP_WORK:-}" ] || rm -rf "$W/plain" "$W/sharded" "$W/dataset"
