@@ -46,7 +46,7 @@ test: lint
 # The tiny preset through a real single-node Slurm (N = 3, one shard cancelled and resumed) against
 # the unsharded run; needs root (installs and starts Slurm).
 slurm-test: build
-	tools/slurm/test.sh tiny 3
+	BIN=$(abspath $(BIN)) tools/slurm/test.sh tiny 3
 
 bench:
 	cargo bench -p rp-dsift -p rp-geom -p rp-trainpv -p rp-mat

@@ -14,6 +14,8 @@ ROOT=$(cd "$(dirname "$0")/../.." && pwd)
 cd "$ROOT"
 PRESET=${1:-tiny}; N=${2:-3}
 BIN=${BIN:-$ROOT/target/release}
+case $BIN in /*) ;; *) BIN=$ROOT/$BIN ;; esac
+[ -x "$BIN/rp-synth" ] || { echo "slurm-test: no binaries in $BIN (cargo build --release --bins)" >&2; exit 1; }
 W=${W:-$(mktemp -d /tmp/rp-slurm-test.XXXXXX)}
 export SLURM_DIR=${SLURM_DIR:-$W/slurm}
 say() { echo "slurm-test: $*"; }
