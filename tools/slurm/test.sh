@@ -16,7 +16,7 @@ PRESET=${1:-tiny}; N=${2:-3}
 BIN=${BIN:-$ROOT/target/release}
 case $BIN in /*) ;; *) BIN=$ROOT/$BIN ;; esac
 [ -x "$BIN/rp-synth" ] || { echo "slurm-test: no binaries in $BIN (cargo build --release --bins)" >&2; exit 1; }
-W=${W:-$(mktemp -d /tmp/rp-slurm-test.XXXXXX)}
+MADE_W=; [ -n "${W:-}" ] || { W=$(mktemp -d /tmp/rp-slurm-test.XXXXXX); MADE_W=1; }
 export SLURM_DIR=${SLURM_DIR:-$W/slurm}
 say() { echo "slurm-test: $*"; }
 
@@ -26,7 +26,8 @@ if ! command -v slurmctld >/dev/null; then
   apt-get install -y -q --no-install-recommends slurmctld slurmd slurm-client munge >/dev/null 2>&1 ||
     { apt-get update -q >/dev/null && apt-get install -y -q --no-install-recommends slurmctld slurmd slurm-client munge >/dev/null; }
 fi
-trap 'tools/slurm/down.sh' EXIT
+# Stop the daemons; then remove a work folder this script made (unless KEEP_WORK is set).
+trap 'tools/slurm/down.sh; [ -n "${KEEP_WORK:-}" ] || [ -z "$MADE_W" ] || rm -rf "$W"' EXIT
 tools/slurm/up.sh | tail -3
 export SLURM_CONF=$SLURM_DIR/etc/slurm.conf
 
