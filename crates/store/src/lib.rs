@@ -692,39 +692,36 @@ impl Store {
             if inserted == 1 {
                 for (name, hash, dtype, shape) in &commit.artifacts {
                     let bytes = shape.iter().product::<usize>() * dtype.size();
-                    tx.execute(
-                        "INSERT INTO artifacts(fingerprint, name, blob, dtype, shape, bytes) VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
-                        params![
-                            commit.fingerprint,
-                            name,
-                            hash,
-                            dtype.name(),
-                            serde_json::to_string(shape).expect("shape serialises"),
-                            bytes as i64
-                        ],
-                    )?;
+                    insert_artifact_tx(&tx, &commit.fingerprint, name, hash, dtype.name(), shape, bytes as u64)?;
                 }
-                for (s, i, f) in &commit.inputs {
-                    tx.execute(
-                        "INSERT OR IGNORE INTO lineage(fingerprint, input_stage, input_item, input_fingerprint) VALUES (?1, ?2, ?3, ?4)",
-                        params![commit.fingerprint, s, i, f],
-                    )?;
-                }
+                insert_lineage_tx(&tx, &commit.fingerprint, &commit.inputs)?;
                 for r in &commit.records {
                     let (table, columns, mut values) = r.table_columns_values();
-                    let placeholders: Vec<String> = (1..=columns.len() + 1).map(|i| format!("?{i}")).collect();
-                    let statement = format!(
-                        "INSERT INTO {table}(fingerprint, {}) VALUES ({})",
-                        columns.join(", "),
-                        placeholders.join(", ")
-                    );
                     values.insert(0, rusqlite::types::Value::Text(commit.fingerprint.clone()));
-                    tx.prepare_cached(&statement)?.execute(rusqlite::params_from_iter(values))?;
+                    tx.prepare_cached(&record_insert_sql(table, columns))?
+                        .execute(rusqlite::params_from_iter(values))?;
                 }
             }
-            set_head_tx(&tx, &commit.stage, &commit.item, &commit.fingerprint, &commit.config_hash, commit.code_version, commit.run_id)?;
+            set_head_tx(
+                &tx,
+                &commit.stage,
+                &commit.item,
+                &commit.fingerprint,
+                &commit.config_hash,
+                commit.code_version,
+                commit.run_id,
+            )?;
             let action = if matches!(commit.status, ItemStatus::Skipped(_)) { "skipped" } else { "computed" };
-            log_event_tx(&tx, commit.run_id, &commit.stage, &commit.item, &commit.fingerprint, action, &commit.reason, commit.compute_ms)?;
+            log_event_tx(
+                &tx,
+                commit.run_id,
+                &commit.stage,
+                &commit.item,
+                &commit.fingerprint,
+                action,
+                &commit.reason,
+                commit.compute_ms,
+            )?;
             tx.commit()
         });
         match gone {
@@ -1145,6 +1142,44 @@ pub(crate) fn head_from_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<Head> {
         code_version: r.get(4)?,
         run_id: r.get(5)?,
     })
+}
+
+/// The statement inserting a row of a typed table: the fingerprint, then `columns`.
+pub(crate) fn record_insert_sql(table: &str, columns: &[&str]) -> String {
+    let placeholders: Vec<String> = (1..=columns.len() + 1).map(|i| format!("?{i}")).collect();
+    format!("INSERT INTO {table}(fingerprint, {}) VALUES ({})", columns.join(", "), placeholders.join(", "))
+}
+
+/// Inserts one `artifacts` row.
+pub(crate) fn insert_artifact_tx(
+    c: &Connection,
+    fingerprint: &str,
+    name: &str,
+    blob: &str,
+    dtype: &str,
+    shape: &[usize],
+    bytes: u64,
+) -> rusqlite::Result<()> {
+    c.execute(
+        "INSERT INTO artifacts(fingerprint, name, blob, dtype, shape, bytes) VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
+        params![fingerprint, name, blob, dtype, serde_json::to_string(shape).expect("shape serialises"), bytes as i64],
+    )
+    .map(|_| ())
+}
+
+/// Inserts an item's `lineage` rows, `(input stage, input item, input fingerprint)` each.
+pub(crate) fn insert_lineage_tx(
+    c: &Connection,
+    fingerprint: &str,
+    inputs: &[(String, String, String)],
+) -> rusqlite::Result<()> {
+    for (s, i, f) in inputs {
+        c.execute(
+            "INSERT OR IGNORE INTO lineage(fingerprint, input_stage, input_item, input_fingerprint) VALUES (?1, ?2, ?3, ?4)",
+            params![fingerprint, s, i, f],
+        )?;
+    }
+    Ok(())
 }
 
 pub(crate) fn set_head_tx(

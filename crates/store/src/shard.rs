@@ -31,7 +31,8 @@ use serde::{Deserialize, Serialize};
 use crate::records::all_tables;
 use crate::{
     Head, INDEX_FILE, ItemInfo, Result, RunInfo, SCHEMA_VERSION, Store, StoreError, StoreOptions, blob, head_from_row,
-    item_from_row, log_event_tx, process_alive, run_from_row, schema, set_head_tx, sql,
+    insert_artifact_tx, insert_lineage_tx, item_from_row, log_event_tx, process_alive, record_insert_sql, run_from_row,
+    schema, set_head_tx, sql,
 };
 
 /// Which share of a stage's items a run computes: shard `index` (0-based, as Slurm's array task
@@ -511,35 +512,14 @@ impl Store {
                     if inserted == 1 {
                         report.stages.entry(stage.clone()).or_default().new_items += 1;
                         for a in &content.artifacts {
-                            tx.execute(
-                                "INSERT INTO artifacts(fingerprint, name, blob, dtype, shape, bytes) VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
-                                params![
-                                    a.fingerprint,
-                                    a.name,
-                                    a.blob,
-                                    a.dtype,
-                                    serde_json::to_string(&a.shape).expect("shape serialises"),
-                                    a.bytes as i64
-                                ],
-                            )?;
+                            insert_artifact_tx(&tx, &a.fingerprint, &a.name, &a.blob, &a.dtype, &a.shape, a.bytes)?;
                         }
-                        for (s, it, f) in &inc.lineage {
-                            tx.execute(
-                                "INSERT OR IGNORE INTO lineage(fingerprint, input_stage, input_item, input_fingerprint) VALUES (?1, ?2, ?3, ?4)",
-                                params![i.fingerprint, s, it, f],
-                            )?;
-                        }
+                        insert_lineage_tx(&tx, &i.fingerprint, &inc.lineage)?;
                         for ((table, columns, _), rows) in tables.iter().zip(&content.records) {
                             if rows.is_empty() {
                                 continue;
                             }
-                            let placeholders: Vec<String> = (1..=columns.len() + 1).map(|k| format!("?{k}")).collect();
-                            let statement = format!(
-                                "INSERT INTO {table}(fingerprint, {}) VALUES ({})",
-                                columns.join(", "),
-                                placeholders.join(", ")
-                            );
-                            let mut st = tx.prepare_cached(&statement)?;
+                            let mut st = tx.prepare_cached(&record_insert_sql(table, columns))?;
                             for row in rows {
                                 st.execute(rusqlite::params_from_iter(row.iter()))?;
                             }
