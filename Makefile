@@ -45,8 +45,10 @@ test: lint
 
 # The tiny preset through a real single-node Slurm (N = 3, one shard cancelled and resumed) against
 # the unsharded run; needs root (installs and starts Slurm).
-slurm-test: build
-	BIN=$(abspath $(BIN)) tools/slurm/test.sh tiny 3
+# SLURM_BIN=target/debug uses the binaries `make test` built (CI does), skipping the release build.
+SLURM_BIN ?= $(BIN)
+slurm-test: $(if $(filter $(BIN),$(SLURM_BIN)),build)
+	BIN=$(abspath $(SLURM_BIN)) tools/slurm/test.sh tiny 3
 
 bench:
 	cargo bench -p rp-dsift -p rp-geom -p rp-trainpv -p rp-mat

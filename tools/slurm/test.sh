@@ -6,7 +6,7 @@
 #      submit.sh run again, which resumes it;
 #   3. `rp-inspect dump` of A and B (every head, fingerprint, blob hash and record) and the eval
 #      outputs (table.csv, errors.csv) must be identical, byte for byte.
-# Needs root (it installs and starts Slurm with up.sh, stops it with down.sh) and release binaries
+# Needs root (it installs and starts Slurm with up.sh, stops it with down.sh) and binaries
 # in BIN (default target/release). Usage: tools/slurm/test.sh [PRESET] [N]; KILL=0 skips the
 # cancelled shard (for timing: the sharded run's wall time and the merges' share are printed).
 set -euo pipefail
