@@ -24,13 +24,14 @@
 //! pool of T threads (tract 0.23 splits its matrix products, element-wise ops, Softmax and the
 //! norms and the depthwise Conv over it; its Resize stays on one).
 
+mod common;
+
 use std::collections::BTreeMap;
 use std::io::{BufRead, Write};
 use std::path::PathBuf;
 use std::time::Instant;
 
-use rp_core::Grid;
-use rp_predict::{ChannelOrder, Model, ModelConfig, ModelKind, Resize, labels_from_logits, preprocess};
+use rp_predict::{Model, ModelKind, labels_from_logits, preprocess};
 use tract_onnx::prelude::multithread::{Executor, multithread_tract_scope};
 
 fn ms(t: Instant) -> f64 {
@@ -51,24 +52,11 @@ fn main() {
     let path = PathBuf::from(args.first().expect("usage: predict_bench MODEL.onnx [WIDTH HEIGHT]"));
     let num = |i: usize, d: usize| args.get(i).map_or(d, |s| s.parse().expect("a number"));
     let (iw, ih) = (num(1, 512), num(2, 512));
-    let cfg = ModelConfig {
-        model: path.display().to_string(),
-        input_width: iw,
-        input_height: ih,
-        channel_order: ChannelOrder::Rgb,
-        pixel_scale: 255.0,
-        mean: [0.485, 0.456, 0.406],
-        std: [0.229, 0.224, 0.225],
-        resize: Resize::Stretch,
-        allow_upscale: true,
-    };
+    let cfg = common::segformer_config(path.display().to_string(), iw, ih);
     let t = Instant::now();
     let model = Model::load(&path, &cfg, ModelKind::Segmentation).unwrap_or_else(|e| panic!("{e}"));
     eprintln!("{}: loaded and optimised for {iw}x{ih} in {:.2} s", path.display(), t.elapsed().as_secs_f64());
-    let mut photo = Grid::filled(504, 378, 3, 0u8);
-    for (i, v) in photo.data.iter_mut().enumerate() {
-        *v = ((i * 7 + i / 1512 * 13) % 256) as u8;
-    }
+    let photo = common::test_photo();
     let (input, at) = preprocess(&photo, &cfg, "photo").unwrap();
     let [_, c, h, w] = model.output_shape();
     // One pool per thread count, made once (a pool's start-up is not part of an image's time).

@@ -9,11 +9,12 @@
 //! ```
 //! Arguments: model file (`.onnx`, or `.onnx.zst`), input width, input height, repetitions.
 
+mod common;
+
 use std::path::PathBuf;
 use std::time::Instant;
 
-use rp_core::Grid;
-use rp_predict::{ChannelOrder, Model, ModelConfig, ModelKind, Resize};
+use rp_predict::{Model, ModelKind};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -26,25 +27,12 @@ fn main() {
     let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let bytes =
         if path.extension().is_some_and(|e| e == "zst") { zstd::decode_all(&bytes[..]).unwrap() } else { bytes };
-    let cfg = ModelConfig {
-        model: path.display().to_string(),
-        input_width: iw,
-        input_height: ih,
-        channel_order: ChannelOrder::Rgb,
-        pixel_scale: 255.0,
-        mean: [0.485, 0.456, 0.406],
-        std: [0.229, 0.224, 0.225],
-        resize: Resize::Stretch,
-        allow_upscale: true,
-    };
+    let cfg = common::segformer_config(path.display().to_string(), iw, ih);
     let t = Instant::now();
     let model = Model::from_bytes(&bytes, &path.display().to_string(), &cfg, ModelKind::Segmentation)
         .unwrap_or_else(|e| panic!("{e}"));
     println!("{}: loaded and optimised for {iw}x{ih} in {:.2} s", path.display(), t.elapsed().as_secs_f64());
-    let mut photo = Grid::filled(504, 378, 3, 0u8);
-    for (i, v) in photo.data.iter_mut().enumerate() {
-        *v = ((i * 7 + i / 1512 * 13) % 256) as u8;
-    }
+    let photo = common::test_photo();
     let one = |_: usize| model.labels(&photo, "photo").unwrap_or_else(|e| panic!("{e}"));
     one(0); // warm-up
     let t = Instant::now();

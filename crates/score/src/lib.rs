@@ -67,7 +67,7 @@ pub enum QueryDescriptors {
     PerCandidate,
     /// A faster approximation: the photo is normalised over all its pixels once per query and
     /// its descriptors are shared by every candidate. Not InLoc's DensePV; its agreement with
-    /// the exact path is printed by `cargo run --release -p rp-score --example per_query_agreement`.
+    /// the exact path is printed by `cargo run --release -p rp-pipeline --example per_query_agreement`.
     PerQuery,
 }
 
