@@ -100,14 +100,6 @@ pub fn render_view(
     rows.into_iter().flatten().collect()
 }
 
-/// Unit direction in the scan frame of panorama cell `(row, col)`: rows from straight up to
-/// straight down, columns a full turn counter-clockwise about z starting at +x.
-pub fn panorama_direction(row: usize, col: usize, rows: usize, cols: usize) -> Vector3<f64> {
-    let el = std::f64::consts::FRAC_PI_2 - (row as f64 + 0.5) / rows as f64 * std::f64::consts::PI;
-    let az = (col as f64 + 0.5) / cols as f64 * std::f64::consts::TAU;
-    Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin())
-}
-
 /// Parameters of a scanner capture.
 pub struct ScanCapture<'a> {
     pub rows: usize,
@@ -131,9 +123,9 @@ pub struct Panorama {
 
 impl Panorama {
     /// The cell whose direction is nearest to `d` (scan frame, unit): the inverse of
-    /// [`panorama_direction`].
+    /// [`crate::panorama::panorama_direction`].
     pub fn cell(&self, d: &Vector3<f64>) -> usize {
-        crate::storage::panorama_cell(d, self.xyz.height, self.xyz.width)
+        crate::panorama::panorama_cell(d, self.xyz.height, self.xyz.width)
     }
 }
 

@@ -9,6 +9,7 @@ pub mod config;
 pub mod imresize;
 pub mod material;
 pub mod noise;
+pub mod panorama;
 pub mod scene;
 pub mod shade;
 pub mod sink;

@@ -10,7 +10,7 @@
 use nalgebra::Vector3;
 use rp_core::{Grid, Intrinsics, Iso3};
 
-use crate::capture::panorama_direction;
+use crate::panorama::{panorama_cell, panorama_direction};
 
 /// Largest range a 16-bit millimetre range image holds.
 pub const MAX_RANGE_MM: u16 = u16::MAX;
@@ -105,18 +105,6 @@ pub fn range_mm_to_xyz(range: &Grid<u16>) -> Grid<f32> {
     Grid { width: cols, height: rows, channels: 3, data }
 }
 
-/// The cell of a `rows × cols` equirectangular grid whose direction is nearest to the unit
-/// scan-frame direction `d` (row-major index): the inverse of [`panorama_direction`].
-pub fn panorama_cell(d: &Vector3<f64>, rows: usize, cols: usize) -> usize {
-    let el = d.z.clamp(-1.0, 1.0).asin();
-    let r = ((std::f64::consts::FRAC_PI_2 - el) / std::f64::consts::PI * rows as f64 - 0.5).round();
-    let az = d.y.atan2(d.x).rem_euclid(std::f64::consts::TAU);
-    let c = (az / std::f64::consts::TAU * cols as f64 - 0.5).round();
-    let r = (r.max(0.0) as usize).min(rows - 1);
-    let c = (c.rem_euclid(cols as f64) as usize) % cols;
-    r * cols + c
-}
-
 /// For each pixel of a cut-out with intrinsics `k` and pose `camera_from_scan`, the scan cell its
 /// viewing ray meets ([`panorama_cell`]), row-major.
 pub fn cutout_cells(camera_from_scan: &Iso3, k: &Intrinsics, rows: usize, cols: usize) -> Vec<usize> {
@@ -193,15 +181,5 @@ mod tests {
         let far = panorama_direction(1, 2, rows, cols) * 70.0;
         xyz.data[3 * 10..3 * 10 + 3].copy_from_slice(&[far.x as f32, far.y as f32, far.z as f32]);
         assert!(matches!(xyz_to_range_mm(&xyz), Err(RangeError::TooFar { row: 1, col: 2, .. })));
-    }
-
-    #[test]
-    fn panorama_cell_inverts_panorama_direction() {
-        let (rows, cols) = (32, 64);
-        for r in 0..rows {
-            for c in 0..cols {
-                assert_eq!(panorama_cell(&panorama_direction(r, c, rows, cols), rows, cols), r * cols + c);
-            }
-        }
     }
 }
