@@ -6,6 +6,7 @@ pub mod graph;
 pub mod normals;
 pub mod prepared;
 pub mod render;
+pub mod render_config;
 pub mod synthetic;
 
 pub use graph::{

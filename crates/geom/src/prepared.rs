@@ -5,7 +5,7 @@
 use nalgebra::{Point3, Vector3};
 use rp_core::{Grid, Iso3};
 
-use crate::render::{Projection, RenderConfig};
+use crate::render_config::{Projection, RenderConfig};
 use crate::{GeomError, check_pose, xyz_channels};
 
 /// Scale of the signed 16-bit fixed-point normals (`n · NORMAL_SCALE`, rounded).
