@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use rp_pipeline::import::Source;
+use rp_pipeline::source::Source;
 
 /// Imports a dataset into the store. The whole dataset is validated first: a damaged dataset
 /// imports nothing.

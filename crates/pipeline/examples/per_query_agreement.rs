@@ -15,7 +15,7 @@ use rp_core::Grid;
 use rp_pipeline::catalog::Catalog;
 use rp_pipeline::codec::load_head_grid;
 use rp_pipeline::geometry::{MODE_GRAPH, MODE_SINGLE, render_key};
-use rp_pipeline::import::query_key;
+use rp_pipeline::source::query_key;
 use rp_pipeline::stage;
 use rp_score::{Method, QueryDescriptors, QueryView, RenderView, ScoreConfig};
 use rp_semantics::SuperclassTable;

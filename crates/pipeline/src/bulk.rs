@@ -21,7 +21,7 @@ use rp_runner::ItemCtx;
 use serde::{Deserialize, Serialize};
 
 use crate::codec::load_grid;
-use crate::import::{Source, db_key, scan_key};
+use crate::source::{Source, db_key, scan_key};
 use crate::stage;
 
 /// Name of the reference artifact of a scan or database image imported without its bulk.
@@ -88,7 +88,7 @@ fn open(cfg: &rp_config::DatasetConfig, r: &SourceRef) -> anyhow::Result<Arc<dyn
         return Ok(s.clone());
     }
     // A moved or deleted dataset folder: the same hint as a changed file.
-    let s: Arc<dyn Source> = Arc::from(crate::import::open_source_at(cfg, Path::new(&r.dataset)).map_err(|e| {
+    let s: Arc<dyn Source> = Arc::from(crate::source::open_source_at(cfg, Path::new(&r.dataset)).map_err(|e| {
         anyhow::anyhow!(
             "the dataset {} that {} was imported from changed since it was imported (moved or deleted? {e:#}); rerun rp-import",
             r.dataset,

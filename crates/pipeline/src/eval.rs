@@ -11,8 +11,8 @@ use rp_store::records::{ChoiceRow, ScoreRow, SummaryRow};
 
 use crate::catalog::Catalog;
 use crate::geometry::{MODE_GRAPH, MODE_SINGLE};
-use crate::import::{candidates_key, query_key};
 use crate::score::{DENSE_PE, TIE_BREAK_SUFFIX};
+use crate::source::{candidates_key, query_key};
 use crate::{Ctx, check_upstream, stage, stage_spec};
 
 /// 2: n/a rows and notes (missing inputs, tied top-1 picks, the submission's method), the

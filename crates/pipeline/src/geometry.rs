@@ -11,7 +11,7 @@ use rp_store::records::{EdgeRow, RenderRow, RenderSourceRow};
 
 use crate::catalog::{CandInfo, Catalog};
 use crate::codec::{encode_depth_mm, encode_normals_oct, encode_normals_u8};
-use crate::import::{candidates_key, db_key, query_key, scan_key};
+use crate::source::{candidates_key, db_key, query_key, scan_key};
 use crate::{Ctx, check_upstream, stage, stage_spec};
 
 /// 2: normals stored octahedral (`u16 × 2`, [`crate::codec::encode_normals_oct`]).

@@ -7,7 +7,7 @@ use std::path::Path;
 use rp_core::dataset::{Candidate, DbImage, Query, Scan};
 use rp_kapture::{FrameEntry, KaptureDataset, KaptureOptions};
 
-use crate::import::{Source, hash_file};
+use crate::source::{Source, hash_file};
 
 /// The entity's metadata (every number in full, the reader options that shape it) and the
 /// hashes of its files.

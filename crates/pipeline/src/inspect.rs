@@ -364,7 +364,7 @@ pub fn side_by_side(images: &[Grid<u8>]) -> Grid<u8> {
 
 /// A candidate render beside its query photo: query | render rgb | render depth | render normals.
 pub fn compare(store: &Store, query: &str, rank: i64, mode: &str, out: &Path) -> anyhow::Result<()> {
-    let q = store.load_head_raw(stage::IMPORT, &crate::import::query_key(query), "rgb")?;
+    let q = store.load_head_raw(stage::IMPORT, &crate::source::query_key(query), "rgb")?;
     let key = crate::geometry::render_key(query, rank);
     let mut imgs = vec![to_rgb("rgb", q)?];
     for part in ["rgb", "depth_mm", "normals", "labels"] {

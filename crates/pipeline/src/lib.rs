@@ -15,6 +15,7 @@ pub mod predict;
 pub mod scancache;
 pub mod score;
 pub mod semantics;
+pub mod source;
 pub mod trainpv;
 
 use std::path::PathBuf;
@@ -242,7 +243,7 @@ where
 pub fn run_stage(ctx: &Ctx<'_>, name: &str) -> anyhow::Result<RunReport> {
     match name {
         stage::IMPORT => {
-            let source = import::open_source(ctx, None)?;
+            let source = source::open_source(ctx, None)?;
             import::run(ctx, source.as_ref())
         }
         stage::NORMALS => geometry::normals(ctx),

@@ -18,7 +18,7 @@ use rp_store::records::{DbImageRow, QueryRow};
 
 use crate::catalog::Catalog;
 use crate::codec::load_grid;
-use crate::import::{db_key, query_key};
+use crate::source::{db_key, query_key};
 use crate::{Ctx, stage, stage_spec};
 
 pub const CODE_VERSION: u32 = 1;
@@ -76,7 +76,7 @@ pub fn spec_config(cfg: &PipelineConfig) -> serde_json::Value {
         let mut v = serde_json::to_value(m).unwrap_or_default();
         if let Some(o) = v.as_object_mut() {
             o.remove("model");
-            let hash = match crate::import::hash_file(&cfg.resolve(&m.model)) {
+            let hash = match crate::source::hash_file(&cfg.resolve(&m.model)) {
                 Ok(h) => blake3::Hash::from(h).to_hex().to_string(),
                 Err(e) => format!("unreadable ({e:#})"),
             };

@@ -16,7 +16,7 @@ use rp_runner::ItemCtx;
 
 use crate::catalog::Catalog;
 use crate::codec::{load_grid, load_normals};
-use crate::import::scan_key;
+use crate::source::scan_key;
 use crate::stage;
 
 type Slot = Arc<Mutex<Option<Arc<PreparedScan>>>>;

@@ -11,9 +11,9 @@ use rp_store::records::{QueryRow, ScoreRow};
 use crate::catalog::Catalog;
 use crate::codec::{decode_normals_u8, load_grid, mask_bools};
 use crate::geometry::{MODE_GRAPH, MODE_SINGLE, render_key};
-use crate::import::{candidates_key, query_key};
 use crate::predict::{query_labels_stage, query_normals_stage};
 use crate::semantics::mask_name;
+use crate::source::{candidates_key, query_key};
 use crate::{Ctx, check_upstream, stage, stage_spec};
 
 /// 2: InLoc's normalisation (photo and render with the render's mask, outside pixels 0, N − 1

@@ -9,8 +9,8 @@ use rp_semantics::{LabelledView, MaskVariant, SuperclassTable};
 
 use crate::catalog::Catalog;
 use crate::codec::load_grid;
-use crate::import::{db_key, query_key, scan_key};
 use crate::predict::{db_labels_stage, query_labels_stage};
+use crate::source::{db_key, query_key, scan_key};
 use crate::{Ctx, stage, stage_spec};
 
 pub const CODE_VERSION: u32 = 1;

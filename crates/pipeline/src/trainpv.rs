@@ -39,8 +39,8 @@ use rp_trainpv::{Candidate, QueryExample, SimilarityMap, TrainSet, TrainedModel}
 use crate::catalog::Catalog;
 use crate::codec::{decode_normals_u8, load_grid};
 use crate::geometry::{MODE_SINGLE, ScanCache, render_key};
-use crate::import::scan_key;
 use crate::score::QueryData;
+use crate::source::scan_key;
 use crate::{Ctx, check_upstream, stage, stage_spec};
 
 /// 2: the extra channels of TrainPNV+S (`{set}.extra`).
@@ -297,7 +297,7 @@ pub fn trainset(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
             // A query without candidates has no candidate list in the store: its (DPE) set is
             // empty and its (random) set is made all the same.
             if cat.candidates.contains_key(q) {
-                w = w.input(stage::IMPORT, crate::import::candidates_key(q));
+                w = w.input(stage::IMPORT, crate::source::candidates_key(q));
             }
             w = w
                 .input(stage::IMPORT, scan_key(&scan))
