@@ -53,7 +53,7 @@ fn inloc_export_imports_back_to_the_same_scores_and_table() {
     let b = common::pipeline_scores(&inloc_config, &t.join("cache-inloc"), &inloc, &t.join("out-inloc"));
     assert!(a.lines().count() > 100, "scores listed: {a}");
     assert_eq!(a, b, "scores differ between the native and the InLoc import");
-    densepv_equals_inlocs_own(&t.join("cache-inloc"));
+    densepv_equals_inlocs_own(&t.join("cache-inloc"), INLOC_DENSEPV);
     let ta = std::fs::read_to_string(t.join("out-native/table.txt")).unwrap();
     let tb = std::fs::read_to_string(t.join("out-inloc/table.txt")).unwrap();
     assert!(ta.contains("DensePV"));
@@ -138,16 +138,29 @@ const INLOC_DENSEPV: &str = include_str!("data/inloc_reference/tiny_densepv.csv"
 /// precision; measured here: ~1e-7 wherever the render is the same).
 const MAX_DENSEPV_REL_DIFF: f64 = 1e-4;
 
-/// Every candidate's single-scan DensePV in `cache` equals the reference's, its render covers
-/// as many pixels as InLoc's, where InLoc gives no score the project gives none either (the
-/// candidate ranks last), and each query's top-1 is the same.
-fn densepv_equals_inlocs_own(cache: &Path) {
+/// The check below on an export the committed fixture never saw and InLoc_demo's scores of it:
+/// `RP_REFERENCE_CSV` is `run_densepv.sh`'s output, `RP_REFERENCE_CACHE` a cache with that export
+/// imported, rendered and scored. `tools/inloc_reference/check_unseen.sh` makes both and runs it.
+#[test]
+#[ignore = "needs InLoc_demo under Octave: tools/inloc_reference/check_unseen.sh runs it"]
+fn densepv_equals_inlocs_own_on_another_export() {
+    let var = |k: &str| std::env::var(k).unwrap_or_else(|_| panic!("{k} is not set (see check_unseen.sh)"));
+    let (csv, cache) = (var("RP_REFERENCE_CSV"), var("RP_REFERENCE_CACHE"));
+    let text = std::fs::read_to_string(&csv).unwrap_or_else(|e| panic!("{csv}: {e}"));
+    densepv_equals_inlocs_own(Path::new(&cache), &text);
+}
+
+/// Every candidate's single-scan DensePV in `cache` equals the reference's (`reference`: the CSV
+/// `run_densepv.sh` writes), its render covers as many pixels as InLoc's, where InLoc gives no
+/// score the project gives none either (the candidate ranks last), and each query's top-1 is the
+/// same.
+fn densepv_equals_inlocs_own(cache: &Path, reference: &str) {
     let db = rusqlite::Connection::open(cache.join(rp_store::INDEX_FILE)).unwrap();
     let lookup = |sql: &str, q: &str, rank: i64| -> Option<Option<f64>> {
         db.query_row(sql, rusqlite::params![q, rank], |r| r.get::<_, Option<f64>>(0)).ok()
     };
     let stem = |s: &str| Path::new(s).file_stem().unwrap().to_string_lossy().into_owned();
-    let mut lines = INLOC_DENSEPV.lines();
+    let mut lines = reference.lines();
     assert_eq!(lines.next(), Some("query,db,status,score,mask_pixels,query_width,query_height"));
     let mut rank_of: std::collections::BTreeMap<String, i64> = Default::default();
     let mut best: std::collections::BTreeMap<String, [(f64, i64); 2]> = Default::default();
