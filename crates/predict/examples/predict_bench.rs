@@ -66,6 +66,8 @@ fn main() {
     };
     let net = || model.run_raw(input.clone(), "photo").unwrap_or_else(|e| panic!("{e}"));
     let labels = || model.labels(&photo, "photo").unwrap_or_else(|e| panic!("{e}"));
+    // One run of `net` (the network alone) or, for any other kind, `labels`; the result dropped.
+    let once = |kind: &str| if kind == "net" { drop(net()) } else { drop(labels()) };
     let stdout = std::io::stdout();
     for line in std::io::stdin().lock().lines() {
         let line = line.unwrap();
@@ -81,33 +83,19 @@ fn main() {
                 write_f32(p, &net());
                 "ok".to_string()
             }
-            ["net", ..] => {
+            [kind @ ("net" | "labels"), ..] => {
                 let (threads, reps) = (n(1), n(2));
                 let times: Vec<f64> = multithread_tract_scope(pool(threads), || {
-                    net(); // warm-up
+                    once(kind); // warm-up
                     (0..reps)
                         .map(|_| {
                             let t = Instant::now();
-                            drop(net());
+                            once(kind);
                             ms(t)
                         })
                         .collect()
                 });
-                format!("net {threads} {}", join(&times))
-            }
-            ["labels", ..] => {
-                let (threads, reps) = (n(1), n(2));
-                let times: Vec<f64> = multithread_tract_scope(pool(threads), || {
-                    labels();
-                    (0..reps)
-                        .map(|_| {
-                            let t = Instant::now();
-                            drop(labels());
-                            ms(t)
-                        })
-                        .collect()
-                });
-                format!("labels {threads} {}", join(&times))
+                format!("{kind} {threads} {}", join(&times))
             }
             ["stages", ..] => {
                 let (threads, reps) = (n(1), n(2));
@@ -131,10 +119,9 @@ fn main() {
             }
             ["pair", kind, ..] => {
                 let reps = n(2);
-                let one = || if *kind == "net" { drop(net()) } else { drop(labels()) };
                 let t = Instant::now();
                 std::thread::scope(|s| {
-                    let hs: Vec<_> = (0..2).map(|_| s.spawn(|| (0..reps).for_each(|_| one()))).collect();
+                    let hs: Vec<_> = (0..2).map(|_| s.spawn(|| (0..reps).for_each(|_| once(kind)))).collect();
                     hs.into_iter().for_each(|h| h.join().unwrap());
                 });
                 format!("pair {kind} {:.2}", ms(t) / (2 * reps) as f64)
