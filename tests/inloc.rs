@@ -33,6 +33,18 @@ fn tiny_native_and_inloc(t: &Path) -> (PathBuf, PathBuf, PathBuf) {
     (config, native, inloc)
 }
 
+/// Writes `t/inloc.toml`: `config` reading the InLoc layout (InLoc's query names, their stems).
+fn inloc_config(t: &Path, config: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(config).unwrap();
+    let inloc_text = text.replacen("format = \"native\"", "format = \"inloc\"", 1).replacen(
+        "query_naming = \"file-name\"",
+        "query_naming = \"stem\"",
+        1,
+    );
+    assert_ne!(inloc_text, text);
+    common::write_config(t, "inloc.toml", &inloc_text)
+}
+
 #[test]
 fn inloc_export_imports_back_to_the_same_scores_and_table() {
     let tmp = tempfile::tempdir().unwrap();
@@ -40,14 +52,7 @@ fn inloc_export_imports_back_to_the_same_scores_and_table() {
     let (config, native, inloc) = tiny_native_and_inloc(t);
     assert!(inloc.join("database/scans").is_dir() && inloc.join("database/cutouts").is_dir());
 
-    let text = std::fs::read_to_string(&config).unwrap();
-    let inloc_text = text.replacen("format = \"native\"", "format = \"inloc\"", 1).replacen(
-        "query_naming = \"file-name\"",
-        "query_naming = \"stem\"",
-        1,
-    );
-    assert_ne!(inloc_text, text);
-    let inloc_config = common::write_config(t, "inloc.toml", &inloc_text);
+    let inloc_config = inloc_config(t, &config);
 
     let a = common::pipeline_scores(&config, &t.join("cache-native"), &native, &t.join("out-native"));
     let b = common::pipeline_scores(&inloc_config, &t.join("cache-inloc"), &inloc, &t.join("out-inloc"));
@@ -138,16 +143,21 @@ const INLOC_DENSEPV: &str = include_str!("data/inloc_reference/tiny_densepv.csv"
 /// precision; measured here: ~1e-7 wherever the render is the same).
 const MAX_DENSEPV_REL_DIFF: f64 = 1e-4;
 
-/// The check below on an export the committed fixture never saw and InLoc_demo's scores of it:
-/// `RP_REFERENCE_CSV` is `run_densepv.sh`'s output, `RP_REFERENCE_CACHE` a cache with that export
-/// imported, rendered and scored. `tools/inloc_reference/check_unseen.sh` makes both and runs it.
+/// The check below on an export the committed fixture never saw: `RP_REFERENCE_EXPORT` is an
+/// InLoc-layout dataset, `RP_REFERENCE_CSV` InLoc_demo's DensePV of it (`run_densepv.sh`'s
+/// output); the export goes through every stage as the test above takes the tiny one.
+/// `tools/inloc_reference/check_unseen.sh` makes both and runs it.
 #[test]
 #[ignore = "needs InLoc_demo under Octave: tools/inloc_reference/check_unseen.sh runs it"]
 fn densepv_equals_inlocs_own_on_another_export() {
     let var = |k: &str| std::env::var(k).unwrap_or_else(|_| panic!("{k} is not set (see check_unseen.sh)"));
-    let (csv, cache) = (var("RP_REFERENCE_CSV"), var("RP_REFERENCE_CACHE"));
+    let (csv, export) = (var("RP_REFERENCE_CSV"), var("RP_REFERENCE_EXPORT"));
     let text = std::fs::read_to_string(&csv).unwrap_or_else(|e| panic!("{csv}: {e}"));
-    densepv_equals_inlocs_own(Path::new(&cache), &text);
+    let tmp = tempfile::tempdir().unwrap();
+    let t = tmp.path();
+    let config = inloc_config(t, &Path::new(ROOT).join("pipeline.toml"));
+    common::pipeline_scores(&config, &t.join("cache"), Path::new(&export), &t.join("out"));
+    densepv_equals_inlocs_own(&t.join("cache"), &text);
 }
 
 /// Every candidate's single-scan DensePV in `cache` equals the reference's (`reference`: the CSV

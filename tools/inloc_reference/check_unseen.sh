@@ -1,10 +1,9 @@
 #!/usr/bin/env bash
 # DensePV against InLoc's own code on a building the committed fixture never saw: the tiny preset
 # generated with another seed, exported to the InLoc layout, scored by InLoc_demo under Octave
-# (run_densepv.sh) and by the project (that export imported, rendered and scored as
-# tests/inloc.rs does), then compared candidate by candidate by the ignored test
-# densepv_equals_inlocs_own_on_another_export (same scores within 1e-4 relative, same rendered
-# pixel counts, no score where InLoc has none, same top-1 per query).
+# (run_densepv.sh), then put through every stage and compared candidate by candidate by the
+# ignored test densepv_equals_inlocs_own_on_another_export in tests/inloc.rs (same scores within
+# 1e-4 relative, same rendered pixel counts, no score where InLoc has none, same top-1 per query).
 #
 #   tools/inloc_reference/check_unseen.sh INLOC_DEMO SEED [WORK]
 #
@@ -24,22 +23,14 @@ if [ $# -eq 3 ]; then W=$3; mkdir -p "$W"; else
 fi
 ln -sfn "$ROOT/data" "$W/data" # the configs' relative paths name the package's data files
 
-# Two configs beside the data link: the shipped one with the tiny seed changed (generation), and
-# the same reading the InLoc layout (import), as tests/inloc.rs makes it.
-python3 - "$ROOT/pipeline.toml" "$W" "$SEED" <<'EOF'
+# The shipped config with the tiny preset's seed changed, beside the data link.
+python3 - "$ROOT/pipeline.toml" "$W/native.toml" "$SEED" <<'EOF'
 import re, sys
-src, w, seed = sys.argv[1], sys.argv[2], int(sys.argv[3])
-text = open(src).read()
-def once(pattern, repl, s):
-    out, n = re.subn(pattern, repl, s, count=1, flags=re.M)
-    if n != 1:
-        sys.exit(f"check_unseen.sh: {src}: no match for {pattern!r}")
-    return out
-native = once(r'^(\[synth\.tiny\]\nseed = )\d+$', rf'\g<1>{seed}', text)
-open(f"{w}/native.toml", "w").write(native)
-inloc = once(r'^format = "native"$', 'format = "inloc"', native)
-inloc = once(r'^query_naming = "file-name"$', 'query_naming = "stem"', inloc)
-open(f"{w}/inloc.toml", "w").write(inloc)
+src, dst, seed = sys.argv[1], sys.argv[2], int(sys.argv[3])
+text, n = re.subn(r'^(\[synth\.tiny\]\nseed = )\d+$', rf'\g<1>{seed}', open(src).read(), count=1, flags=re.M)
+if n != 1:
+    sys.exit(f"check_unseen.sh: {src}: no [synth.tiny] seed line")
+open(dst, "w").write(text)
 EOF
 
 say() { echo "check_unseen: $*" >&2; }
@@ -48,11 +39,7 @@ say "tiny preset, seed $SEED, into $W/native; InLoc layout in $W/inloc"
 "$BIN/rp-export" layout --dataset "$W/native" --out "$W/inloc" >/dev/null
 say "InLoc_demo's DensePV under Octave (about a second per candidate)"
 "$ROOT/tools/inloc_reference/run_densepv.sh" "$INLOC_DEMO" "$W/inloc" "$W/inloc/candidates.mat" "$W/inloc_densepv.csv"
-say "the project's DensePV of the same export"
-C=(--config "$W/inloc.toml" --cache "$W/cache")
-"$BIN/rp-import" "${C[@]}" --dataset "$W/inloc" 2>/dev/null
-for s in normals semantics scangraph render score; do "$BIN/rp-$s" "${C[@]}" >/dev/null 2>&1; done
-say "comparing"
+say "the project's DensePV of the same export (every stage, as tests/inloc.rs runs them), compared"
 cd "$ROOT"
-RP_REFERENCE_CSV="$W/inloc_densepv.csv" RP_REFERENCE_CACHE="$W/cache" \
+RP_REFERENCE_CSV="$W/inloc_densepv.csv" RP_REFERENCE_EXPORT="$W/inloc" \
   cargo test -q --test inloc densepv_equals_inlocs_own_on_another_export -- --ignored --nocapture
