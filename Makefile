@@ -10,6 +10,14 @@ OUT      ?= out/$(PRESET)
 BIN      := target/release
 STAGES   := predict normals semantics scangraph render score train
 RP_FLAGS := --config $(CONFIG) --cache $(CACHE)
+# Optional runtimes of the release build (cargo features): ONNX=1 adds `onnx` ([predict]'s ONNX
+# models, tract), CANDLE=1 `candle-reference` ([trainpv] backend = "candle"). `make test` builds
+# every feature.
+FEATURES ?= $(if $(filter 1,$(ONNX)),onnx) $(if $(filter 1,$(CANDLE)),candle-reference)
+CARGO_FEATURES := $(if $(strip $(FEATURES)),--features "$(strip $(FEATURES))")
+# What lint and test build: every optional runtime, so nothing goes untested (rp-dsift's `vlfeat`
+# needs a system library and is left to `cargo test -p rp-dsift --features vlfeat`).
+TEST_FEATURES := --features onnx,candle-reference
 
 .PHONY: demo tiny build dataset import stages eval test slurm-test lint fmt bench clean why
 
@@ -19,7 +27,7 @@ tiny:
 	$(MAKE) demo PRESET=tiny
 
 build:
-	cargo build --release --bins
+	cargo build --release --bins $(CARGO_FEATURES)
 
 dataset: build
 	$(BIN)/rp-synth --config $(CONFIG) --preset $(PRESET) --out $(DATASET)
@@ -38,10 +46,10 @@ why: build
 
 lint:
 	cargo fmt --all -- --check
-	cargo clippy --workspace --all-targets -- -D warnings
+	cargo clippy --workspace --all-targets $(TEST_FEATURES) -- -D warnings
 
 test: lint
-	cargo test --workspace --no-fail-fast
+	cargo test --workspace $(TEST_FEATURES) --no-fail-fast
 
 # The tiny preset through a real single-node Slurm (N = 3, one shard cancelled and resumed) against
 # the unsharded run; needs root (installs and starts Slurm).
@@ -51,7 +59,7 @@ slurm-test: $(if $(filter $(BIN),$(SLURM_BIN)),build)
 	BIN=$(abspath $(SLURM_BIN)) tools/slurm/test.sh tiny 3
 
 bench:
-	cargo bench -p rp-dsift -p rp-geom -p rp-trainpv -p rp-mat
+	cargo bench -p rp-dsift -p rp-geom -p rp-trainpv -p rp-mat --features rp-trainpv/candle-reference
 
 clean:
 	rm -rf cache out

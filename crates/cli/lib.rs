@@ -34,6 +34,15 @@ impl Common {
         Ok(cfg)
     }
 
+    /// [`Common::config`] for a binary that runs stages: also refuses a config that needs what
+    /// this build leaves out (the ONNX runtime, the candle reference), before any work.
+    pub fn stage_config(&self) -> anyhow::Result<PipelineConfig> {
+        let cfg = self.config()?;
+        cfg.check_build(rp_config::BuildFeatures::THIS_BUILD)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", self.config.display()))?;
+        Ok(cfg)
+    }
+
     /// Opens (creating if needed) the store.
     pub fn store(&self, cfg: &PipelineConfig) -> anyhow::Result<Store> {
         Ok(Store::open(&self.cache, &cfg.store)?)
@@ -147,7 +156,7 @@ pub fn stage_main_then(
         }
         let chosen: Vec<&str> =
             stages.iter().copied().filter(|s| cli.only.is_empty() || cli.only.iter().any(|o| o == s)).collect();
-        let cfg = cli.common.config()?;
+        let cfg = cli.common.stage_config()?;
         let (store, shard) = cli.shard.open(&cli.common, &cfg, &chosen)?;
         let mut ctx = rp_pipeline::Ctx::new(&store, &cfg, cli.common.config.clone());
         ctx.run.shard = shard;

@@ -19,7 +19,7 @@ struct Cli {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     rightplace::main_with("rp-predict", || {
-        let cfg = cli.common.config()?;
+        let cfg = cli.common.stage_config()?;
         if !rp_pipeline::predict::in_use(&cfg) {
             eprintln!("predict: nothing to do ([predict] is disabled or names no model)");
             return Ok(());

@@ -167,6 +167,21 @@ pub enum ConfigError {
     Invalid { path: PathBuf, message: String },
 }
 
+/// Which optional runtimes a build has (cargo features of rp-predict and rp-trainpv).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct BuildFeatures {
+    /// The ONNX runtime of `[predict]` (feature `onnx`).
+    pub onnx: bool,
+    /// The candle reference of `[trainpv] backend = "candle"` (feature `candle-reference`).
+    pub candle_reference: bool,
+}
+
+impl BuildFeatures {
+    /// The features this binary was built with.
+    pub const THIS_BUILD: BuildFeatures =
+        BuildFeatures { onnx: rp_predict::ONNX_RUNTIME, candle_reference: rp_trainpv::CANDLE_REFERENCE };
+}
+
 impl PipelineConfig {
     /// A path field of this config as the program opens it ([`resolve_path`] against the
     /// config file's folder). The field keeps the text as written, which is what fingerprints
@@ -192,6 +207,21 @@ impl PipelineConfig {
         check_finite(text, path, doc.get_ref(), &mut Vec::new())?;
         cfg.check().map_err(|bad| locate(text, path, doc.get_ref(), bad))?;
         Ok(cfg)
+    }
+
+    /// Refuses, in one line saying how to build with it, a config that needs what this build
+    /// leaves out (`build`: [`BuildFeatures::THIS_BUILD`]): `[predict]` naming a model without
+    /// the ONNX runtime, `[trainpv] backend = "candle"` without the candle reference. Stage
+    /// binaries call it before any work; inspection tools do not need it.
+    pub fn check_build(&self, build: BuildFeatures) -> Result<(), String> {
+        if self.predict.names_models() && !build.onnx {
+            return Err(rp_predict::no_runtime_message());
+        }
+        if self.trainpv.enabled && self.trainpv.train.backend == rp_trainpv::Backend::Candle && !build.candle_reference
+        {
+            return Err(format!("[trainpv.train] {}", rp_trainpv::config::candle_not_built()));
+        }
+        Ok(())
     }
 
     /// Cross-field and range checks the types cannot express; the message starts with the

@@ -139,3 +139,33 @@ fn an_unknown_table_is_blamed_on_itself() {
     assert!(msg.starts_with(&format!("p.toml:{line}:")), "{msg}");
     assert!(msg.contains("evaluation") && !msg.contains("[trainpv"), "{msg}");
 }
+
+#[test]
+fn a_config_needing_a_left_out_runtime_is_refused_with_the_build_command() {
+    let none = BuildFeatures { onnx: false, candle_reference: false };
+    let all = BuildFeatures { onnx: true, candle_reference: true };
+    // The shipped config needs neither.
+    let cfg = shipped();
+    assert_eq!(cfg.check_build(none), Ok(()));
+    // [predict] naming a model needs the ONNX runtime; a disabled stage does not.
+    let mut p = shipped();
+    p.predict.enabled = true;
+    p.predict.segmentation.model = "models/seg.onnx".into();
+    let e = p.check_build(none).unwrap_err();
+    assert!(e.contains("[predict]") && e.contains("--features onnx"), "{e}");
+    assert!(!e.contains('\n'), "one line: {e}");
+    assert_eq!(p.check_build(BuildFeatures { onnx: true, candle_reference: false }), Ok(()));
+    p.predict.enabled = false;
+    assert_eq!(p.check_build(none), Ok(()));
+    // backend = "candle" needs the candle reference, while TrainPV is enabled.
+    let mut t = shipped();
+    t.trainpv.train.backend = rp_trainpv::Backend::Candle;
+    let e = t.check_build(none).unwrap_err();
+    assert!(e.contains("[trainpv.train]") && e.contains("--features candle-reference"), "{e}");
+    assert_eq!(t.check_build(all), Ok(()));
+    t.trainpv.enabled = false;
+    assert_eq!(t.check_build(none), Ok(()));
+    // This build's own features are what the binaries check.
+    assert_eq!(BuildFeatures::THIS_BUILD.onnx, rp_predict::ONNX_RUNTIME);
+    assert_eq!(BuildFeatures::THIS_BUILD.candle_reference, rp_trainpv::CANDLE_REFERENCE);
+}

@@ -1,6 +1,11 @@
 //! Per-pixel ADE20K labels and camera-frame surface normals for photos, from user-supplied ONNX
 //! models run by tract (pure Rust, CPU, single-threaded per image).
 //!
+//! The runtime is the cargo feature `onnx` (tract is about a third of a fresh build, for a stage
+//! that is off unless `[predict]` names a model). Without it the configuration, the pre- and
+//! postprocessing are all here, and [`Model::load`] fails with one line saying how to build with
+//! it ([`ONNX_RUNTIME`] tells which build this is).
+//!
 //! Three pure steps around the network: [`preprocess`] (resize or letterbox to the model's input
 //! size, channel order, `(p / pixel_scale − mean) / std`, NCHW), the model ([`Model::run`]), and
 //! the postprocessing ([`labels_from_logits`], [`normals_from_output`]): the output region that
@@ -9,12 +14,30 @@
 //! the configured axis mapping into the OpenCV camera frame (x right, y down, z forward),
 //! renormalised (0 where the vector has no length).
 
+mod kind;
+#[cfg(feature = "onnx")]
 mod model;
+#[cfg(not(feature = "onnx"))]
+mod no_runtime;
 mod resample;
 
 use serde::{Deserialize, Serialize};
 
-pub use model::{Model, ModelKind, NodeTime};
+pub use kind::{ModelKind, NodeTime};
+#[cfg(feature = "onnx")]
+pub use model::Model;
+#[cfg(not(feature = "onnx"))]
+pub use no_runtime::Model;
+
+/// Whether this build has the ONNX runtime (the cargo feature `onnx`).
+pub const ONNX_RUNTIME: bool = cfg!(feature = "onnx");
+
+/// The one-line reason a configuration naming models cannot run in a build without the runtime.
+pub fn no_runtime_message() -> String {
+    "[predict] names an ONNX model, but this build has no ONNX runtime: build with \
+     cargo build --release --features onnx (or make demo ONNX=1)"
+        .to_string()
+}
 pub use resample::{OutputView, Placement, labels_from_logits, normals_from_output, placement, preprocess};
 
 /// Number of ADE20K classes a segmentation model must output.
@@ -188,6 +211,12 @@ impl ModelConfig {
 }
 
 impl PredictConfig {
+    /// Whether the stage is on and names at least one model (so it has work and needs the
+    /// runtime).
+    pub fn names_models(&self) -> bool {
+        self.enabled && (self.segmentation.configured() || self.normals.configured())
+    }
+
     /// Range checks of both models and the normal frame.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
         self.segmentation.validate().map_err(|e| ("predict.segmentation", e))?;
@@ -210,4 +239,6 @@ pub enum PredictError {
     Run { path: String, photo: String, message: String },
     #[error("{photo}: {message}")]
     BadPhoto { photo: String, message: String },
+    #[error("{path}: cannot load the model: {}", no_runtime_message())]
+    NoRuntime { path: String },
 }

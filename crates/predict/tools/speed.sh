@@ -21,6 +21,6 @@ fi
 if [ ! -s "$MODEL" ]; then
     "$VENV/bin/python" crates/predict/tools/make_models.py --no-fixtures --full-b0 "$MODEL"
 fi
-CARGO_INCREMENTAL=${CARGO_INCREMENTAL:-0} cargo build --release -q -p rp-predict --example predict_bench
+CARGO_INCREMENTAL=${CARGO_INCREMENTAL:-0} cargo build --release -q -p rp-predict --features onnx --example predict_bench
 echo "onnxruntime $("$VENV/bin/python" -c 'import onnxruntime; print(onnxruntime.__version__)'), $(grep -A1 '^name = "tract-onnx"' Cargo.lock | sed -n 's/version = "\(.*\)"/tract \1/p'), $(nproc) cores, load average $(cut -d' ' -f1-3 /proc/loadavg)"
 exec "$VENV/bin/python" crates/predict/tools/speed.py --bench "$TARGET/release/examples/predict_bench" --model "$MODEL" "$@"

@@ -222,6 +222,35 @@ pub(crate) fn sql(path: &Path) -> impl Fn(rusqlite::Error) -> StoreError + '_ {
     move |source| StoreError::Sqlite { path: path.to_path_buf(), source }
 }
 
+/// How long after a blob file's last change its verification must be for the record of it to be
+/// trusted (2 s: coarser than any file system's timestamp tick).
+pub const RACY_MARGIN_NS: i64 = 2_000_000_000;
+
+/// What `verified_blobs` compares of a blob file.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct FileState {
+    size: i64,
+    mtime_ns: i64,
+    ctime_ns: i64,
+    ino: i64,
+    dev: i64,
+}
+
+impl FileState {
+    fn of(path: &Path) -> Option<FileState> {
+        use std::os::unix::fs::MetadataExt;
+        let m = fs::metadata(path).ok()?;
+        let ns = |s: i64, n: i64| s.saturating_mul(1_000_000_000).saturating_add(n);
+        Some(FileState {
+            size: m.len() as i64,
+            mtime_ns: ns(m.mtime(), m.mtime_nsec()),
+            ctime_ns: ns(m.ctime(), m.ctime_nsec()),
+            ino: m.ino() as i64,
+            dev: m.dev() as i64,
+        })
+    }
+}
+
 impl Store {
     /// Opens the store at `root`, creating it if needed. Refuses a store of a newer format
     /// without writing anything to it, and a folder it cannot write to.
@@ -579,7 +608,7 @@ impl Store {
             })?
             .ok_or_else(|| StoreError::Missing(format!("item {fingerprint} has no artifact '{name}'")))?;
         let path = self.blob_path(&blob);
-        blob::read_blob(&path, &blob).map_err(|e| match e {
+        blob::read_blob(&path, &blob).inspect_err(|_| self.forget_verified(&blob)).map_err(|e| match e {
             StoreError::CorruptBlob { path, reason } => {
                 StoreError::CorruptArtifact { stage, item, name: name.to_string(), path, reason }
             }
@@ -631,11 +660,72 @@ impl Store {
     }
 
     /// Checks every blob of an item; the first problem found, naming the artifact and path.
+    ///
+    /// A blob is decoded and checksummed whole unless `verified_blobs` says it was verified
+    /// whole before and its file is exactly as it was then (size, mtime, ctime, inode and
+    /// device); so a cached rerun decodes only what changed on disk since. Like git's index, a
+    /// file whose last change lies within [`RACY_MARGIN_NS`] of its verification is never taken
+    /// on trust (a change in the same timestamp tick would leave its stat unchanged). A blob
+    /// that fails to load later drops its record ([`Store::load_raw`]), so the stage that made
+    /// it verifies it whole again. `rp-inspect check` never uses the records.
     pub fn verify_item(&self, fingerprint: &str) -> Result<()> {
         for a in self.artifacts(fingerprint)? {
+            let path = self.blob_path(&a.blob);
+            let before = FileState::of(&path);
+            if before.is_some_and(|st| self.verified_as(&a.blob, &st)) {
+                continue;
+            }
             self.load_raw(fingerprint, &a.name)?;
+            // Recorded only when the file did not change while it was read.
+            if let Some(st) = before.filter(|st| FileState::of(&path).as_ref() == Some(st)) {
+                self.remember_verified(&a.blob, &st);
+            }
         }
         Ok(())
+    }
+
+    /// Whether `blob` was verified whole while its file was in state `st`, long enough after
+    /// its last change.
+    fn verified_as(&self, blob: &str, st: &FileState) -> bool {
+        let row: Option<(i64, i64)> = self
+            .with_conn(|c| {
+                c.query_row(
+                    "SELECT verified_ns, ctime_ns FROM verified_blobs
+                     WHERE blob = ?1 AND size = ?2 AND mtime_ns = ?3 AND ctime_ns = ?4 AND ino = ?5 AND dev = ?6",
+                    rusqlite::params![blob, st.size, st.mtime_ns, st.ctime_ns, st.ino, st.dev],
+                    |r| Ok((r.get(0)?, r.get(1)?)),
+                )
+                .optional()
+            })
+            .ok()
+            .flatten();
+        row.is_some_and(|(verified, ctime)| verified.saturating_sub(ctime) >= RACY_MARGIN_NS)
+    }
+
+    /// Records that `blob` verified whole in state `st` (nothing on a read-only store, nothing
+    /// when the file changed less than [`RACY_MARGIN_NS`] ago; a failure to record is ignored:
+    /// the blob is then verified whole again next time).
+    fn remember_verified(&self, blob: &str, st: &FileState) {
+        let now = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX));
+        if self.read_only || now.saturating_sub(st.ctime_ns) < RACY_MARGIN_NS {
+            return;
+        }
+        let _ = self.with_conn(|c| {
+            c.execute(
+                "INSERT OR REPLACE INTO verified_blobs(blob, size, mtime_ns, ctime_ns, ino, dev, verified_ns)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+                rusqlite::params![blob, st.size, st.mtime_ns, st.ctime_ns, st.ino, st.dev, now],
+            )
+        });
+    }
+
+    /// Forgets that `blob` verified (it just failed to load); ignored on a read-only store.
+    fn forget_verified(&self, blob: &str) {
+        if !self.read_only {
+            let _ = self.with_conn(|c| c.execute("DELETE FROM verified_blobs WHERE blob = ?1", [blob]));
+        }
     }
 
     /// Forgets a stored item whose blobs failed verification: deletes the blob files that do not
@@ -819,6 +909,8 @@ impl Store {
                 let rows = st.query_map([], |r| r.get::<_, String>(0))?;
                 rows.collect::<rusqlite::Result<_>>()?
             };
+            // Verification records of blobs no artifact names (their files go below, or already went).
+            tx.execute("DELETE FROM verified_blobs WHERE blob NOT IN (SELECT blob FROM artifacts)", [])?;
             // Unix time of the start of the oldest run of a live process, if any.
             let live_since: Option<f64> = {
                 let mut st = tx.prepare(

@@ -6,7 +6,7 @@ use rusqlite::Connection;
 use crate::records::all_tables;
 
 /// Schema version this build writes. A database with a higher version is refused.
-pub const SCHEMA_VERSION: u32 = 3;
+pub const SCHEMA_VERSION: u32 = 4;
 
 /// Version 2: a scan says whether it is a panorama or a perspective depth frame (with the depth
 /// camera's intrinsics); scans imported before are panoramas.
@@ -20,6 +20,20 @@ ALTER TABLE scans ADD COLUMN cy REAL;
 
 /// Version 3 added the `render_sources` table (each scan's share of a candidate render).
 const V3_TABLES: [&str; 1] = ["render_sources"];
+
+/// Version 4: which blob files were last verified whole, and the file's state then (so a cached
+/// item's blobs are decoded again only when a file changed; see `Store::verify_item`).
+const VERIFIED_V4: &str = "
+CREATE TABLE IF NOT EXISTS verified_blobs(
+    blob TEXT PRIMARY KEY,
+    size INTEGER NOT NULL,
+    mtime_ns INTEGER NOT NULL,
+    ctime_ns INTEGER NOT NULL,
+    ino INTEGER NOT NULL,
+    dev INTEGER NOT NULL,
+    verified_ns INTEGER NOT NULL
+);
+";
 
 const CORE_V1: &str = "
 CREATE TABLE IF NOT EXISTS meta(key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -127,6 +141,9 @@ pub(crate) fn migrate(conn: &mut Connection, found: u32) -> rusqlite::Result<()>
         if now < 3 {
             create(&tx, Some(&V3_TABLES))?;
         }
+    }
+    if now < 4 {
+        tx.execute_batch(VERIFIED_V4)?;
     }
     tx.execute("INSERT OR REPLACE INTO meta(key, value) VALUES ('schema_version', ?1)", [SCHEMA_VERSION.to_string()])?;
     tx.commit()

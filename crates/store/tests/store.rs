@@ -100,6 +100,57 @@ fn flipped_byte_is_detected_and_named() {
     assert_eq!(store.check_consistency().unwrap().len(), 1);
 }
 
+/// The rows of `verified_blobs` (blob names).
+fn verified(store: &Store) -> Vec<String> {
+    let (_, rows) = store.query_strings("SELECT blob FROM verified_blobs ORDER BY blob").unwrap();
+    rows.into_iter().map(|r| r[0].clone()).collect()
+}
+
+#[test]
+fn verified_blobs_are_trusted_only_while_their_file_is_unchanged() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = open(dir.path());
+    let run = store.begin_run("test", 1, "c", "{}", 1).unwrap();
+    let a = Array::new(vec![32, 32], (0..1024).map(|i| (i % 251) as u8).collect::<Vec<u8>>()).unwrap();
+    commit_one(&store, run, "scan-1", "fp1", &[("rgb", RawArray::from_array(&a))]);
+    let blob = store.artifacts("fp1").unwrap()[0].blob.clone();
+    let path = store.blob_path(&blob);
+    // A file changed less than RACY_MARGIN_NS ago is verified whole and not recorded: a change
+    // within the same timestamp tick could leave its stat as it was.
+    store.verify_item("fp1").unwrap();
+    assert!(verified(&store).is_empty(), "a fresh file was recorded");
+    std::thread::sleep(std::time::Duration::from_nanos(rp_store::RACY_MARGIN_NS as u64 + 100_000_000));
+    store.verify_item("fp1").unwrap();
+    assert_eq!(verified(&store), vec![blob.clone()]);
+    store.verify_item("fp1").unwrap();
+    // A change on disk (same size, same inode) changes the stat: verified whole, the damage found.
+    let mut bytes = std::fs::read(&path).unwrap();
+    let last = bytes.len() - 3;
+    bytes[last] ^= 0x40;
+    std::fs::write(&path, &bytes).unwrap();
+    let err = store.verify_item("fp1").unwrap_err();
+    assert!(matches!(err, StoreError::CorruptArtifact { .. }), "{err}");
+    // The failed load dropped the record, so nothing vouches for the damaged file any more.
+    assert!(verified(&store).is_empty());
+    // A read-only store records nothing; gc drops records of blobs no artifact names.
+    std::fs::write(&path, {
+        bytes[last] ^= 0x40;
+        &bytes
+    })
+    .unwrap();
+    let ro = Store::open_read_only(dir.path(), &StoreOptions::default()).unwrap();
+    std::thread::sleep(std::time::Duration::from_nanos(rp_store::RACY_MARGIN_NS as u64 + 100_000_000));
+    ro.verify_item("fp1").unwrap();
+    assert!(verified(&store).is_empty(), "the read-only store wrote a record");
+    store.verify_item("fp1").unwrap();
+    assert_eq!(verified(&store), vec![blob]);
+    let c = rusqlite::Connection::open(dir.path().join("index.sqlite")).unwrap();
+    c.execute_batch("PRAGMA foreign_keys = ON; DELETE FROM heads; DELETE FROM items").unwrap();
+    drop(c);
+    store.gc(false).unwrap();
+    assert!(verified(&store).is_empty(), "gc kept the record of a removed blob");
+}
+
 #[test]
 fn records_round_trip_with_nulls_and_current_views() {
     let dir = tempfile::tempdir().unwrap();

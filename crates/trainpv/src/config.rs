@@ -38,8 +38,17 @@ pub enum Backend {
     #[default]
     Fast,
     /// candle's conv2d with autograd and `AdamW` (`crate::model::ScoreNet`): the reference, ~40×
-    /// slower on CPU.
+    /// slower on CPU; only in a build with the cargo feature `candle-reference`.
     Candle,
+}
+
+/// The one-line error of `backend = "candle"` in a build without the candle reference.
+pub fn candle_not_built() -> TrainPvError {
+    TrainPvError::Config(
+        "backend = \"candle\" needs the candle reference, which this build leaves out: build with the cargo \
+         feature candle-reference (cargo build --release --features candle-reference), or use backend = \"fast\""
+            .into(),
+    )
 }
 
 /// Hyper-parameters of TrainPV training and of the score-regression network.

@@ -31,7 +31,8 @@ pub enum TrainPvError {
     /// The safetensors container could not be parsed or written.
     #[error("safetensors: {0}")]
     SafeTensors(String),
-    /// A tensor operation failed inside candle.
+    /// A tensor operation failed inside candle (the reference implementation).
+    #[cfg(feature = "candle-reference")]
     #[error("tensor op: {0}")]
     Candle(#[from] candle_core::Error),
     /// Config JSON (de)serialisation failed.

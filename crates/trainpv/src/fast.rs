@@ -1,7 +1,7 @@
 //! Fast CPU path of the ScoreNet: hand-written f32 forward and backward (im2col + `matrixmultiply` GEMM), Adam.
 //!
-//! Same network, same maths as the candle [`ScoreNet`] (which stays the
-//! reference): `layers` k×k convolutions with stride 1, zero padding k/2 and bias, each followed by
+//! Same network, same maths as the candle `ScoreNet` (which stays the reference, behind the
+//! feature `candle-reference`): `layers` k×k convolutions with stride 1, zero padding k/2 and bias, each followed by
 //! a ReLU (the last optionally not), then the (optionally masked) mean over all pixels. The loss is
 //! the TrainPV cross-entropy; its gradient `softmax(s) − p` is propagated back through the net by hand.
 //!
@@ -16,13 +16,16 @@
 
 use std::collections::HashMap;
 
-use candle_core::{DType, Device, Tensor};
+#[cfg(feature = "candle-reference")]
+use candle_core::{DType, Tensor};
 use rayon::prelude::*;
 
 use crate::config::{InvalidPixels, NetSpec};
 use crate::error::{Result, shape_err};
 use crate::loss::{cross_entropy, softmax};
-use crate::model::{ScoreNet, bias_name, layer_channels, weight_name};
+#[cfg(feature = "candle-reference")]
+use crate::model::ScoreNet;
+use crate::net::{HostTensor, bias_name, layer_channels, seeded_parameters, take_parameters, weight_name};
 
 /// Output columns per im2col band (rounded to whole image rows).
 const BAND_COLUMNS: usize = 256;
@@ -269,45 +272,58 @@ fn pool(x: &[f32], valid: Option<&[f32]>, mode: InvalidPixels) -> f32 {
 }
 
 impl FastNet {
-    /// The same initial weights as [`ScoreNet::new_seeded`] with `dtype` F32.
+    /// The seeded initial weights of [`crate::net::seeded_parameters`] (those of the candle
+    /// `ScoreNet::new_seeded` in f32).
     pub fn new_seeded(spec: NetSpec, seed: u64) -> Result<Self> {
-        Self::from_score_net(&ScoreNet::new_seeded(spec, seed, DType::F32)?)
+        Self::from_tensors(spec, &seeded_parameters(&spec, seed)?, "seeded initialisation")
     }
 
-    /// Copies the parameters of a candle network (converted to f32).
-    pub fn from_score_net(net: &ScoreNet) -> Result<Self> {
-        let spec = net.spec();
-        let tensors: HashMap<String, Tensor> = net.named_tensors().into_iter().collect();
-        let mut layers = Vec::with_capacity(spec.layers);
-        for (i, (cin, cout)) in layer_channels(&spec).into_iter().enumerate() {
-            let get = |name: String| -> Result<Vec<f32>> {
-                Ok(tensors[&name].to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?)
-            };
-            layers.push(FastLayer { cin, cout, weight: get(weight_name(i))?, bias: get(bias_name(i))? });
-        }
+    /// Builds a network from named tensors (`conv{i}.weight` `cout × cin × k × k`, `conv{i}.bias`
+    /// `cout`); a missing tensor or a wrong shape is an error naming it and `source_name`.
+    pub fn from_tensors(spec: NetSpec, tensors: &HashMap<String, HostTensor>, source_name: &str) -> Result<Self> {
+        let params = take_parameters(&spec, tensors, source_name)?;
+        let layers = layer_channels(&spec)
+            .into_iter()
+            .zip(params.chunks_exact(2))
+            .map(|((cin, cout), wb)| FastLayer { cin, cout, weight: wb[0].data.clone(), bias: wb[1].data.clone() })
+            .collect();
         Ok(Self { spec, layers })
     }
 
-    /// Builds a network from named tensors (names and shapes as [`ScoreNet::from_tensors`] checks them).
-    pub fn from_tensors(spec: NetSpec, tensors: &HashMap<String, Tensor>, source_name: &str) -> Result<Self> {
-        Self::from_score_net(&ScoreNet::from_tensors(spec, tensors, source_name, DType::F32)?)
-    }
-
-    /// Parameters as named f32 tensors (`conv{i}.weight` `cout × cin × k × k`, `conv{i}.bias`), in
-    /// the order of [`ScoreNet::vars`].
-    pub fn named_tensors(&self) -> Result<Vec<(String, Tensor)>> {
+    /// Parameters as named f32 tensors (`conv{i}.weight` `cout × cin × k × k`, `conv{i}.bias`),
+    /// layer by layer, weight then bias.
+    pub fn named_tensors(&self) -> Vec<(String, HostTensor)> {
         let k = self.spec.kernel_size;
         let mut out = Vec::with_capacity(2 * self.layers.len());
         for (i, l) in self.layers.iter().enumerate() {
-            out.push((weight_name(i), Tensor::from_vec(l.weight.clone(), (l.cout, l.cin, k, k), &Device::Cpu)?));
-            out.push((bias_name(i), Tensor::from_vec(l.bias.clone(), l.cout, &Device::Cpu)?));
+            out.push((weight_name(i), HostTensor { shape: vec![l.cout, l.cin, k, k], data: l.weight.clone() }));
+            out.push((bias_name(i), HostTensor { shape: vec![l.cout], data: l.bias.clone() }));
         }
-        Ok(out)
+        out
     }
 
-    /// A candle [`ScoreNet`] (f32) with these parameters.
+    /// Copies the parameters of a candle network (converted to f32).
+    #[cfg(feature = "candle-reference")]
+    pub fn from_score_net(net: &ScoreNet) -> Result<Self> {
+        let tensors = net
+            .named_tensors()
+            .into_iter()
+            .map(|(n, t)| {
+                let shape = t.dims().to_vec();
+                Ok((n, HostTensor { shape, data: t.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()? }))
+            })
+            .collect::<Result<HashMap<_, _>>>()?;
+        Self::from_tensors(net.spec(), &tensors, "candle network")
+    }
+
+    /// A candle `ScoreNet` (f32) with these parameters.
+    #[cfg(feature = "candle-reference")]
     pub fn to_score_net(&self) -> Result<ScoreNet> {
-        let tensors: HashMap<String, Tensor> = self.named_tensors()?.into_iter().collect();
+        let tensors = self
+            .named_tensors()
+            .into_iter()
+            .map(|(n, t)| Ok((n, Tensor::from_vec(t.data, t.shape, &candle_core::Device::Cpu)?)))
+            .collect::<Result<HashMap<String, Tensor>>>()?;
         ScoreNet::from_tensors(self.spec, &tensors, "fast net", DType::F32)
     }
 

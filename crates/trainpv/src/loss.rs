@@ -1,7 +1,5 @@
 //! The TrainPV loss: target `p = softmax(-r / min r)`, prediction `p̂ = softmax(s)`, cross-entropy.
 
-use candle_core::{D, Tensor};
-
 use crate::error::{Result, TrainPvError};
 
 /// Target distribution of paper eq. 10: `p_i = softmax_i(-r_i / max(min_k r_k, eps))`.
@@ -47,7 +45,8 @@ pub fn cross_entropy(scores: &[f64], target: &[f64]) -> Result<f64> {
 
 /// Cross-entropy of one query as a differentiable candle scalar.
 /// `scores` and `target` are rank-1 tensors of equal length and dtype.
-pub fn cross_entropy_tensor(scores: &Tensor, target: &Tensor) -> Result<Tensor> {
+#[cfg(feature = "candle-reference")]
+pub fn cross_entropy_tensor(scores: &candle_core::Tensor, target: &candle_core::Tensor) -> Result<candle_core::Tensor> {
     if scores.dims().len() != 1 || scores.dims() != target.dims() {
         return Err(crate::error::shape_err(
             "scores vs target tensors",
@@ -55,7 +54,7 @@ pub fn cross_entropy_tensor(scores: &Tensor, target: &Tensor) -> Result<Tensor> 
             format!("{:?}", scores.dims()),
         ));
     }
-    let ls = candle_nn::ops::log_softmax(scores, D::Minus1)?;
+    let ls = candle_nn::ops::log_softmax(scores, candle_core::D::Minus1)?;
     Ok((ls * target)?.sum_all()?.neg()?)
 }
 

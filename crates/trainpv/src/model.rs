@@ -2,14 +2,13 @@
 
 use std::collections::HashMap;
 
-use candle_core::{DType, Device, Tensor, Var};
-use candle_nn::VarMap;
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-
 use crate::config::{InvalidPixels, NetSpec};
 use crate::error::{Result, TrainPvError, shape_err};
+pub use crate::net::{bias_name, layer_channels, weight_name};
+use crate::net::{check_spec, seeded_parameters_f64};
 use crate::similarity::SimilarityMap;
+use candle_core::{DType, Device, Tensor, Var};
+use candle_nn::VarMap;
 
 /// The score-regression network `R` of the paper (§4, Fig. 3).
 ///
@@ -33,37 +32,6 @@ impl std::fmt::Debug for ScoreNet {
     }
 }
 
-/// Name of layer `i`'s weight tensor.
-pub fn weight_name(i: usize) -> String {
-    format!("conv{i}.weight")
-}
-
-/// Name of layer `i`'s bias tensor.
-pub fn bias_name(i: usize) -> String {
-    format!("conv{i}.bias")
-}
-
-fn check_spec(spec: &NetSpec) -> Result<()> {
-    if spec.layers == 0 || spec.channels == 0 || spec.kernel_size.is_multiple_of(2) || spec.input_channels == 0 {
-        return Err(TrainPvError::Config(format!(
-            "bad network spec: layers {} channels {} kernel {} input channels {} (need >=1, >=1, odd, >=1)",
-            spec.layers, spec.channels, spec.kernel_size, spec.input_channels
-        )));
-    }
-    Ok(())
-}
-
-/// `(in, out)` channels of every layer.
-pub fn layer_channels(spec: &NetSpec) -> Vec<(usize, usize)> {
-    (0..spec.layers)
-        .map(|i| {
-            let cin = if i == 0 { spec.input_channels } else { spec.channels };
-            let cout = if i + 1 == spec.layers { 1 } else { spec.channels };
-            (cin, cout)
-        })
-        .collect()
-}
-
 impl ScoreNet {
     /// Deterministic initialisation from `seed`, independent of any global RNG:
     /// PyTorch's `Conv2d` default, i.e. Kaiming-uniform with a = √5 for the
@@ -73,25 +41,9 @@ impl ScoreNet {
     /// `spec.last_bias_init`, when set, overrides the last bias (drawn anyway,
     /// so the other values do not depend on it).
     pub fn new_seeded(spec: NetSpec, seed: u64, dtype: DType) -> Result<Self> {
-        check_spec(&spec)?;
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let k = spec.kernel_size;
         let mut tensors = HashMap::new();
-        for (i, (cin, cout)) in layer_channels(&spec).into_iter().enumerate() {
-            let fan_in = (cin * k * k) as f64;
-            let bound = 1.0 / fan_in.sqrt();
-            let mut draw =
-                |n: usize| -> Vec<f64> { (0..n).map(|_| (rng.random::<f64>() * 2.0 - 1.0) * bound).collect() };
-            let w = Tensor::from_vec(draw(cout * cin * k * k), (cout, cin, k, k), &Device::Cpu)?;
-            let mut bias = draw(cout);
-            if i + 1 == spec.layers
-                && let Some(v) = spec.last_bias_init
-            {
-                bias.iter_mut().for_each(|b| *b = v);
-            }
-            let b = Tensor::from_vec(bias, cout, &Device::Cpu)?;
-            tensors.insert(weight_name(i), w.to_dtype(dtype)?);
-            tensors.insert(bias_name(i), b.to_dtype(dtype)?);
+        for (name, shape, values) in seeded_parameters_f64(&spec, seed)? {
+            tensors.insert(name, Tensor::from_vec(values, shape, &Device::Cpu)?.to_dtype(dtype)?);
         }
         Self::from_tensors(spec, &tensors, "seeded initialisation", dtype)
     }

@@ -2,7 +2,9 @@
 
 use std::collections::HashMap;
 
+#[cfg(feature = "candle-reference")]
 use candle_core::{DType, Device, Tensor};
+#[cfg(feature = "candle-reference")]
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
@@ -13,8 +15,12 @@ use serde::{Deserialize, Serialize};
 use crate::config::{Backend, SelectionMetric, TrainConfig};
 use crate::error::{Result, TrainPvError, shape_err};
 use crate::fast::{Adam, FastNet, MapInput, QueryInput};
-use crate::loss::{cross_entropy, cross_entropy_tensor, target_distribution, top1_correct};
+#[cfg(feature = "candle-reference")]
+use crate::loss::cross_entropy_tensor;
+use crate::loss::{cross_entropy, target_distribution, top1_correct};
+#[cfg(feature = "candle-reference")]
 use crate::model::{ScoreNet, maps_to_tensors};
+use crate::net::{HostTensor, read_safetensors};
 use crate::similarity::SimilarityMap;
 
 /// Layout version of [`TrainedModel::to_safetensors_bytes`]; bump on any change.
@@ -90,6 +96,7 @@ pub struct TrainedModel {
     /// Epoch whose weights are kept (0 = the initial weights, when no epoch ran).
     pub best_epoch: usize,
     pub history: Vec<EpochReport>,
+    #[cfg(feature = "candle-reference")]
     net: ScoreNet,
     fast: FastNet,
 }
@@ -103,9 +110,11 @@ struct Prepared {
     valid: Vec<Option<Vec<f32>>>,
     target: Vec<f64>,
     reprojection_errors_px: Vec<f64>,
+    #[cfg(feature = "candle-reference")]
     candle: Option<CandleQuery>,
 }
 
+#[cfg(feature = "candle-reference")]
 struct CandleQuery {
     maps: Tensor,
     mask: Option<Tensor>,
@@ -160,6 +169,7 @@ fn prepare(set: &TrainSet, cfg: &TrainConfig, channels: usize, what: &str) -> Re
             }
             let r: Vec<f64> = q.candidates.iter().map(|c| c.reprojection_error_px).collect();
             let p = target_distribution(&r, cfg.min_reprojection_error_px).map_err(ctx)?;
+            #[cfg(feature = "candle-reference")]
             let candle = match cfg.backend {
                 Backend::Fast => None,
                 Backend::Candle => {
@@ -179,38 +189,48 @@ fn prepare(set: &TrainSet, cfg: &TrainConfig, channels: usize, what: &str) -> Re
                     .collect(),
                 target: p,
                 reprojection_errors_px: r,
+                #[cfg(feature = "candle-reference")]
                 candle,
             })
         })
         .collect()
 }
 
+#[cfg(feature = "candle-reference")]
 fn candle_query(q: &Prepared) -> Result<&CandleQuery> {
     q.candle.as_ref().ok_or_else(|| TrainPvError::Invalid("query was prepared for the fast backend".into()))
 }
 
 /// The network being trained, with its optimiser.
 enum Learner {
-    Candle { net: ScoreNet, opt: AdamW },
-    Fast { net: FastNet, opt: Adam },
+    #[cfg(feature = "candle-reference")]
+    Candle {
+        net: ScoreNet,
+        opt: AdamW,
+    },
+    Fast {
+        net: FastNet,
+        opt: Adam,
+    },
 }
 
-/// Scores of one prepared query's candidates with either network.
-fn query_scores(fast: Option<&FastNet>, candle: Option<&ScoreNet>, q: &Prepared) -> Result<Vec<f32>> {
-    match (fast, candle) {
-        (Some(net), _) => q.inputs().par_iter().map(|m| net.score(m)).collect(),
-        (None, Some(net)) => {
-            let cq = candle_query(q)?;
-            Ok(net.forward_masked(&cq.maps, cq.mask.as_ref())?.detach().to_vec1()?)
-        }
-        (None, None) => Err(TrainPvError::Invalid("no network".into())),
-    }
+/// Scores of one prepared query's candidates with the fast network.
+fn fast_scores(net: &FastNet, q: &Prepared) -> Result<Vec<f32>> {
+    q.inputs().par_iter().map(|m| net.score(m)).collect()
+}
+
+/// Scores of one prepared query's candidates with the candle network.
+#[cfg(feature = "candle-reference")]
+fn candle_scores(net: &ScoreNet, q: &Prepared) -> Result<Vec<f32>> {
+    let cq = candle_query(q)?;
+    Ok(net.forward_masked(&cq.maps, cq.mask.as_ref())?.detach().to_vec1()?)
 }
 
 impl Learner {
     fn new(cfg: &TrainConfig, channels: usize) -> Result<Self> {
         let spec = cfg.net_spec().with_input_channels(channels);
         Ok(match cfg.backend {
+            #[cfg(feature = "candle-reference")]
             Backend::Candle => {
                 let net = ScoreNet::new_seeded(spec, cfg.seed, DType::F32)?;
                 let opt = AdamW::new(
@@ -237,19 +257,23 @@ impl Learner {
                 );
                 Self::Fast { net, opt }
             }
+            #[cfg(not(feature = "candle-reference"))]
+            Backend::Candle => return Err(crate::config::candle_not_built()),
         })
     }
 
     fn scores(&self, q: &Prepared) -> Result<Vec<f32>> {
         match self {
-            Self::Candle { net, .. } => query_scores(None, Some(net), q),
-            Self::Fast { net, .. } => query_scores(Some(net), None, q),
+            #[cfg(feature = "candle-reference")]
+            Self::Candle { net, .. } => candle_scores(net, q),
+            Self::Fast { net, .. } => fast_scores(net, q),
         }
     }
 
     /// One optimiser step on the mean loss of `batch`; returns that mean loss.
     fn step(&mut self, batch: &[&Prepared]) -> Result<f64> {
         match self {
+            #[cfg(feature = "candle-reference")]
             Self::Candle { net, opt } => {
                 let mut total: Option<Tensor> = None;
                 for q in batch {
@@ -280,34 +304,26 @@ impl Learner {
         }
     }
 
-    fn snapshot(&self) -> Result<Vec<(String, Tensor)>> {
+    /// The current weights (f32).
+    fn snapshot(&self) -> Result<Vec<(String, HostTensor)>> {
         match self {
-            Self::Candle { net, .. } => {
-                net.named_tensors().into_iter().map(|(n, t)| Ok((n, t.copy()?))).collect::<Result<Vec<_>>>()
-            }
-            Self::Fast { net, .. } => net.named_tensors(),
+            #[cfg(feature = "candle-reference")]
+            Self::Candle { net, .. } => Ok(FastNet::from_score_net(net)?.named_tensors()),
+            Self::Fast { net, .. } => Ok(net.named_tensors()),
         }
     }
 
-    /// The trained weights as both networks.
-    fn into_nets(self, keep: Option<&[(String, Tensor)]>) -> Result<(ScoreNet, FastNet)> {
-        let (net, fast) = match self {
-            Self::Candle { net, .. } => {
-                if let Some(w) = keep {
-                    net.load_tensors(w)?;
-                }
-                let fast = FastNet::from_score_net(&net)?;
-                (net, fast)
-            }
-            Self::Fast { net, .. } => {
-                let net = match keep {
-                    Some(w) => FastNet::from_tensors(net.spec(), &w.iter().cloned().collect(), "snapshot")?,
-                    None => net,
-                };
-                (net.to_score_net()?, net)
-            }
+    /// The trained weights (those of `keep` when given) as the fast network.
+    fn into_fast(self, keep: Option<&[(String, HostTensor)]>) -> Result<FastNet> {
+        let net = match self {
+            #[cfg(feature = "candle-reference")]
+            Self::Candle { net, .. } => FastNet::from_score_net(&net)?,
+            Self::Fast { net, .. } => net,
         };
-        Ok((net, fast))
+        match keep {
+            Some(w) => FastNet::from_tensors(net.spec(), &w.iter().cloned().collect(), "snapshot"),
+            None => Ok(net),
+        }
     }
 }
 
@@ -384,7 +400,7 @@ pub fn train(
     let mut history = Vec::with_capacity(cfg.epochs);
     let mut best: Option<(f64, f64)> = None;
     let mut best_epoch = 0;
-    let mut best_weights: Option<Vec<(String, Tensor)>> = None;
+    let mut best_weights: Option<Vec<(String, HostTensor)>> = None;
     for epoch in 1..=cfg.epochs {
         let mut order: Vec<usize> = (0..train_set.len()).collect();
         if cfg.shuffle {
@@ -413,8 +429,8 @@ pub fn train(
         progress(report.clone());
         history.push(report);
     }
-    let (net, fast) = learner.into_nets(best_weights.as_deref())?;
-    Ok(TrainedModel { config: cfg.clone(), best_epoch, history, net, fast })
+    let fast = learner.into_fast(best_weights.as_deref())?;
+    TrainedModel::from_parts(cfg.clone(), best_epoch, history, fast)
 }
 
 /// Scores of `maps`, one per map; see [`TrainedModel::score`].
@@ -432,9 +448,20 @@ impl TrainedModel {
     /// `channels` input channels.
     pub fn untrained_with_channels(cfg: &TrainConfig, channels: usize) -> Result<Self> {
         cfg.validate()?;
-        let net = ScoreNet::new_seeded(cfg.net_spec().with_input_channels(channels), cfg.seed, DType::F32)?;
-        let fast = FastNet::from_score_net(&net)?;
-        Ok(Self { config: cfg.clone(), best_epoch: 0, history: Vec::new(), net, fast })
+        let fast = FastNet::new_seeded(cfg.net_spec().with_input_channels(channels), cfg.seed)?;
+        Self::from_parts(cfg.clone(), 0, Vec::new(), fast)
+    }
+
+    /// The model of `fast`'s weights (and, with the candle reference, the same as a `ScoreNet`).
+    fn from_parts(config: TrainConfig, best_epoch: usize, history: Vec<EpochReport>, fast: FastNet) -> Result<Self> {
+        Ok(Self {
+            config,
+            best_epoch,
+            history,
+            #[cfg(feature = "candle-reference")]
+            net: fast.to_score_net()?,
+            fast,
+        })
     }
 
     /// Channels of the maps this model scores ([`SimilarityMap::channels`]).
@@ -443,6 +470,7 @@ impl TrainedModel {
     }
 
     /// The network as a candle [`ScoreNet`] (the reference implementation).
+    #[cfg(feature = "candle-reference")]
     pub fn net(&self) -> &ScoreNet {
         &self.net
     }
@@ -488,6 +516,7 @@ impl TrainedModel {
                     })
                 })
                 .collect(),
+            #[cfg(feature = "candle-reference")]
             Backend::Candle => maps
                 .iter()
                 .map(|m| {
@@ -497,6 +526,8 @@ impl TrainedModel {
                     Ok(s.to_dtype(DType::F32)?.to_vec1::<f32>()?[0])
                 })
                 .collect(),
+            #[cfg(not(feature = "candle-reference"))]
+            Backend::Candle => Err(crate::config::candle_not_built()),
         }
     }
 
@@ -504,8 +535,11 @@ impl TrainedModel {
     pub fn evaluate(&self, set: &TrainSet) -> Result<Option<(f64, f64)>> {
         let prepared = prepare(set, &self.config, self.input_channels(), "evaluation")?;
         match self.config.backend {
-            Backend::Fast => evaluate_with(&prepared, &|q| query_scores(Some(&self.fast), None, q)),
-            Backend::Candle => evaluate_with(&prepared, &|q| query_scores(None, Some(&self.net), q)),
+            Backend::Fast => evaluate_with(&prepared, &|q| fast_scores(&self.fast, q)),
+            #[cfg(feature = "candle-reference")]
+            Backend::Candle => evaluate_with(&prepared, &|q| candle_scores(&self.net, q)),
+            #[cfg(not(feature = "candle-reference"))]
+            Backend::Candle => Err(crate::config::candle_not_built()),
         }
     }
 
@@ -516,12 +550,7 @@ impl TrainedModel {
     /// metadata map in hash order: several keys would make the bytes differ
     /// from run to run.
     pub fn to_safetensors_bytes(&self) -> Result<Vec<u8>> {
-        let tensors = self
-            .net
-            .named_tensors()
-            .into_iter()
-            .map(|(n, t)| Ok((n, t.to_dtype(DType::F32)?)))
-            .collect::<Result<Vec<_>>>()?;
+        let tensors = self.fast.named_tensors();
         let meta = ModelMetadata {
             format: MODEL_FORMAT_NAME.to_string(),
             format_version: MODEL_FORMAT_VERSION,
@@ -556,10 +585,9 @@ impl TrainedModel {
         }
         let ModelMetadata { config, input_channels, best_epoch, history, .. } = serde_json::from_value(meta)?;
         config.validate()?;
-        let tensors = candle_core::safetensors::load_buffer(bytes, &Device::Cpu)?;
+        let tensors = read_safetensors(bytes, "serialized model")?;
         let spec = config.net_spec().with_input_channels(input_channels);
-        let net = ScoreNet::from_tensors(spec, &tensors, "serialized model", DType::F32)?;
-        let fast = FastNet::from_score_net(&net)?;
-        Ok(Self { config, best_epoch, history, net, fast })
+        let fast = FastNet::from_tensors(spec, &tensors, "serialized model")?;
+        Self::from_parts(config, best_epoch, history, fast)
     }
 }

@@ -18,9 +18,11 @@ fn determinism_child() {
     let mut bytes = Vec::new();
     // Both backends; the fast one also with batches of 2 queries (12 candidates per step) and
     // validation, so gradient reduction over many candidates and parallel scoring are covered.
-    for (backend, batch_queries, validation_fraction) in
-        [(Backend::Candle, 1, 0.0), (Backend::Fast, 1, 0.0), (Backend::Fast, 2, 0.25)]
-    {
+    let mut runs = vec![(Backend::Fast, 1, 0.0), (Backend::Fast, 2, 0.25)];
+    if rp_trainpv::CANDLE_REFERENCE {
+        runs.insert(0, (Backend::Candle, 1, 0.0));
+    }
+    for (backend, batch_queries, validation_fraction) in runs {
         let cfg = TrainConfig {
             epochs: 2,
             learning_rate: 1e-3,

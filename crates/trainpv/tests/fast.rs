@@ -298,3 +298,27 @@ fn map_pool_pools_before_the_network() {
     eprintln!("map_pool 2: val loss {:.4} -> {:.4}, top1 {:.3} -> {:.3}", before.0, after.0, before.1, after.1);
     assert!(after.0 < before.0 - 0.05, "val loss {} -> {}", before.0, after.0);
 }
+
+/// The fast path's own initialisation and model files (no candle in the default build) are the
+/// candle reference's, bit for bit: the seeded weights, and the safetensors bytes candle writes
+/// for the same tensors and metadata (1 and 4 input channels).
+#[test]
+fn seeded_weights_and_model_bytes_equal_candles() {
+    for channels in [1, 4] {
+        let cfg = TrainConfig::default();
+        let spec = cfg.net_spec().with_input_channels(channels);
+        for seed in [0, 7, 123_456_789] {
+            let fast = FastNet::new_seeded(spec, seed).unwrap();
+            let candle = FastNet::from_score_net(&ScoreNet::new_seeded(spec, seed, DType::F32).unwrap()).unwrap();
+            assert_eq!(fast, candle, "channels {channels} seed {seed}");
+        }
+        let model = TrainedModel::untrained_with_channels(&cfg, channels).unwrap();
+        let ours = model.to_safetensors_bytes().unwrap();
+        // The same file written from the candle network's tensors, with the metadata read back.
+        let (_, header) = safetensors::SafeTensors::read_metadata(&ours).unwrap();
+        let meta = header.metadata().clone();
+        let tensors = model.net().named_tensors();
+        let theirs = safetensors::serialize(tensors.iter().map(|(n, t)| (n.as_str(), t)), meta).unwrap();
+        assert_eq!(ours, theirs, "channels {channels}");
+    }
+}

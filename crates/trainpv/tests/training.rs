@@ -15,6 +15,7 @@ fn training_lowers_loss_and_ranks_better_than_chance() {
 }
 
 #[test]
+#[cfg(feature = "candle-reference")]
 fn candle_training_lowers_loss_and_ranks_better_than_chance() {
     lowers_loss_and_ranks(Backend::Candle);
 }
@@ -51,9 +52,9 @@ fn lowers_loss_and_ranks(backend: Backend) {
 
 #[test]
 fn same_seed_gives_bit_identical_weights_and_roundtrips() {
-    for backend in [Backend::Fast, Backend::Candle] {
-        identical_weights_and_roundtrip(backend);
-    }
+    identical_weights_and_roundtrip(Backend::Fast);
+    #[cfg(feature = "candle-reference")]
+    identical_weights_and_roundtrip(Backend::Candle);
 }
 
 fn identical_weights_and_roundtrip(backend: Backend) {
