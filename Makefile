@@ -44,12 +44,29 @@ eval: stages
 why: build
 	$(BIN)/rp-inspect $(RP_FLAGS) why
 
+# Clippy twice: with every feature (all code and tests), then the default build `make demo`
+# compiles (the paths without the runtimes; the dependencies' checks are shared).
 lint:
 	cargo fmt --all -- --check
 	cargo clippy --workspace --all-targets $(TEST_FEATURES) -- -D warnings
+	cargo clippy --workspace --all-targets -- -D warnings
 
-test: lint
-	cargo test --workspace $(TEST_FEATURES) --no-fail-fast
+# `make test` lints while it builds: clippy-driver compiles the workspace's crates (as
+# `cargo clippy` runs it, with -D warnings), so the dependencies build once for clippy and tests
+# alike. First every target with every feature (clippy --all-targets), then the suite; then the
+# crates with optional runtimes as the default build has them (the fast TrainPV path alone, the
+# refusal to load a model without the ONNX runtime), linted and tested the same way.
+CLIPPY_DRIVER ?= $(shell rustup which clippy-driver 2>/dev/null || command -v clippy-driver)
+LINTING := RUSTC_WORKSPACE_WRAPPER="$(CLIPPY_DRIVER)" CLIPPY_ARGS=-D__CLIPPY_HACKERY__warnings__CLIPPY_HACKERY__
+DEFAULT_BUILD_CRATES := -p rp-trainpv -p rp-predict -p rp-config
+
+test:
+	@test -x "$(CLIPPY_DRIVER)" || { echo "make test: clippy-driver not found (rustup component add clippy)" >&2; exit 1; }
+	cargo fmt --all -- --check
+	$(LINTING) cargo test --workspace --all-targets $(TEST_FEATURES) --no-run
+	$(LINTING) cargo test --workspace $(TEST_FEATURES) --no-fail-fast
+	$(LINTING) cargo test $(DEFAULT_BUILD_CRATES) --all-targets --no-run
+	$(LINTING) cargo test $(DEFAULT_BUILD_CRATES) --no-fail-fast
 
 # The tiny preset through a real single-node Slurm (N = 3, one shard cancelled and resumed) against
 # the unsharded run; needs root (installs and starts Slurm).

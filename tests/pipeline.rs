@@ -787,3 +787,38 @@ fn missing_inputs_show_na_and_no_training_queries_still_train_and_evaluate() {
     assert!(!e.stdout.contains("-- trained --"), "{}", e.stdout);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A scan cache too small for the scans one merged render needs at once is refused before any
+/// work, naming the item and the size to set — only when something is to be rendered.
+#[test]
+fn a_scan_cache_below_one_merged_render_is_refused_up_front() {
+    let b = baseline();
+    let dir = tempfile::tempdir().unwrap();
+    let cache = dir.path().join("cache");
+    common::copy_dir(&b.cache, &cache);
+    let text = std::fs::read_to_string(CONFIG).unwrap();
+    assert_eq!(text.matches("scan_cache_mb = 3072\n").count(), 1, "pipeline.toml no longer has scan_cache_mb = 3072");
+    let small = text.replace("scan_cache_mb = 3072\n", "scan_cache_mb = 1\n");
+    // Nothing to render: the small cache is no reason to fail.
+    let same = common::write_config(dir.path(), "small.toml", &small);
+    let o = stage("rp-render", &same, &cache, &[]);
+    o.assert_ok();
+    assert_eq!(summary(&o.stderr, "render").computed, 0, "{}", o.stderr);
+    // Something to render: refused, with nothing written.
+    let before = inspect(&cache, &["dump"]).stdout;
+    assert_eq!(text.matches("occlusion_tolerance_m = 0.05\n").count(), 1);
+    let edited = common::write_config(
+        dir.path(),
+        "small-edited.toml",
+        &small.replace("occlusion_tolerance_m = 0.05\n", "occlusion_tolerance_m = 0.06\n"),
+    );
+    let o = stage("rp-render", &edited, &cache, &[]);
+    o.assert_failed();
+    let msg = o.stderr.trim();
+    assert!(
+        msg.contains("scan_cache_mb = 1 cannot hold the") && msg.contains("set scan_cache_mb to at least"),
+        "{msg}"
+    );
+    assert_eq!(msg.lines().count(), 1, "{msg}");
+    assert_eq!(inspect(&cache, &["dump"]).stdout, before, "a refused run changed the store");
+}

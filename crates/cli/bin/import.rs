@@ -45,16 +45,14 @@ fn main() -> ExitCode {
             }
         };
         // Into an existing store, a dataset every file of which is as an earlier import found
-        // (and validated) it is not decoded again: nothing would change.
-        let planned = match &existing {
-            Some(store) => {
-                let ctx = rp_pipeline::Ctx::new(store, &cfg, cli.common.config.clone());
-                let planned = rp_pipeline::import::Planned::new(&ctx, source.as_ref())?;
-                let unchanged = planned.unchanged(&ctx)?;
-                Some((planned, unchanged))
-            }
-            None => None,
-        };
+        // (and validated) it is not decoded again: nothing would change. A file that cannot even
+        // be hashed is left to the validation, whose error names what is wrong.
+        let planned = existing.as_ref().and_then(|store| {
+            let ctx = rp_pipeline::Ctx::new(store, &cfg, cli.common.config.clone());
+            let planned = rp_pipeline::import::Planned::new(&ctx, source.as_ref()).ok()?;
+            let unchanged = planned.unchanged(&ctx).ok()?;
+            Some((planned, unchanged))
+        });
         if let Some((_, true)) = &planned {
             eprintln!("rp-import: {}: every file as the import in the cache validated it", path.display());
         } else {

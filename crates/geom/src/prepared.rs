@@ -116,7 +116,7 @@ impl PreparedScan {
             xyz_scan: (cfg.projection == Projection::F64).then(|| std::array::from_fn(|_| Vec::with_capacity(valid))),
             attrs: Vec::with_capacity(valid),
             spacing: Vec::with_capacity(valid),
-            blocks: Vec::new(),
+            blocks: Vec::with_capacity(rows.div_ceil(bs) * cols.div_ceil(bs)),
         };
         let mut block_points: Vec<Vector3<f64>> = Vec::with_capacity(bs.min(rows) * bs.min(cols));
         for r0 in (0..rows).step_by(bs) {
@@ -236,6 +236,18 @@ impl PreparedScan {
             + self.attrs.capacity() * std::mem::size_of::<PointAttrs>()
             + self.spacing.capacity() * f
             + self.blocks.capacity() * std::mem::size_of::<Block>()
+    }
+
+    /// An upper bound of [`PreparedScan::heap_bytes`] for a scan of `valid_points` valid points on
+    /// a `rows × cols` grid prepared with `cfg` (step 1), known before anything is loaded, so a
+    /// stage can tell whether its cache holds what one item needs.
+    pub fn estimated_heap_bytes(rows: usize, cols: usize, valid_points: usize, cfg: &RenderConfig) -> usize {
+        let f = std::mem::size_of::<f32>();
+        let per_point =
+            3 * f + if cfg.projection == Projection::F64 { 3 * f } else { 0 } + std::mem::size_of::<PointAttrs>() + f;
+        let bs = cfg.block_size_cells.max(1);
+        let blocks = rows.div_ceil(bs) * cols.div_ceil(bs);
+        valid_points * per_point + blocks * std::mem::size_of::<Block>()
     }
 
     /// Bytes of point coordinates a full projection pass streams (the same for either projection).

@@ -487,3 +487,23 @@ fn filling_closes_the_speckle_of_a_sparse_merge_on_the_surface() {
         assert!(render(&[&s1], &pose, &k(), &always).unwrap().valid_pixels() > single_plain.valid_pixels());
     })
 }
+
+#[test]
+fn estimated_bytes_bound_what_a_prepared_scan_holds() {
+    both_modes(|| {
+        for (rows, cols, block) in [(48, 96, 16), (50, 97, 16), (64, 128, 7)] {
+            let s = room_scan(&BoxRoom::default(), rows, cols, 0.3, 4);
+            let mut s2 = s.xyz.clone();
+            // Some invalid cells, so valid points differ from the grid's.
+            for p in s2.data.chunks_exact_mut(3).step_by(5) {
+                p[0] = f32::NAN;
+            }
+            let cfg = RenderConfig { block_size_cells: block, ..base() };
+            let p = PreparedScan::new(&s2, &s.rgb, &s.normals, Some(&s.labels), &s.world_from_scan, &cfg).unwrap();
+            let est = PreparedScan::estimated_heap_bytes(rows, cols, p.len(), &cfg);
+            assert!(p.heap_bytes() <= est, "{rows}x{cols}: {} > estimate {est}", p.heap_bytes());
+            // Tight: only blocks without valid points are counted beyond what the scan holds.
+            assert!(est - p.heap_bytes() <= est / 100, "{rows}x{cols}: {} vs estimate {est}", p.heap_bytes());
+        }
+    });
+}

@@ -132,17 +132,22 @@ pub fn scangraph(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
         // Large images are tested subsampled, their scans by the same factor (`max_image_pixels`).
         let f = rp_geom::overlap_factor(d.intrinsics.width, d.intrinsics.height, cfg.max_image_pixels);
         let view = DbView { intrinsics: d.intrinsics, camera_from_world: d.camera_from_world, depth: &depth };
-        let mut rows = Vec::with_capacity(near.len());
-        for s in near {
-            let prepared = cache.get_subsampled(ictx, &cat, s, f, false, &prep_cfg)?;
-            let overlap = rp_geom::scan_overlap_counts_subsampled(&view, &prepared, cfg, f)?.ratio();
-            rows.push(EdgeRow {
+        // One scan at a time, those the cache holds first (a result does not depend on the order).
+        let mut overlaps = vec![0.0; near.len()];
+        for i in cache.resident_first(near, f) {
+            let prepared = cache.get_subsampled(ictx, &cat, &near[i], f, false, &prep_cfg)?;
+            overlaps[i] = rp_geom::scan_overlap_counts_subsampled(&view, &prepared, cfg, f)?.ratio();
+        }
+        let rows: Vec<EdgeRow> = near
+            .iter()
+            .zip(overlaps)
+            .map(|(s, overlap)| EdgeRow {
                 db_image: name.to_string(),
                 scan: s.clone(),
                 overlap,
                 is_edge: i64::from(overlap > cfg.min_overlap),
-            });
-        }
+            })
+            .collect();
         Ok(Outcome::Done(Output::new().records(rows)))
     })?;
     let mut r = r;
@@ -262,6 +267,27 @@ pub fn render(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
     // cache holds it (item order never changes a result).
     items.sort_by(|a, b| a.payload.own_scan.cmp(&b.payload.own_scan).then_with(|| a.key.cmp(&b.key)));
     let cache = ScanCache::for_stage(ctx);
+    // A merged render holds all its scans at once: a cache below that would prepare them for
+    // every candidate. Refused before any work, when an item that needs it is to be computed.
+    let need = |it: &WorkItem<RenderItem>| -> usize {
+        let mut s: Vec<&String> = it.payload.graph_scans.iter().collect();
+        s.sort();
+        s.dedup();
+        s.iter().map(|s| crate::scancache::estimated_bytes(&cat, s, &rcfg.renderer)).sum()
+    };
+    if ctx.plan.is_none() && items.iter().any(|it| need(it) > cache.budget()) {
+        let stale: std::collections::BTreeSet<String> = rp_runner::plan(ctx.store, &spec, &items)?
+            .into_iter()
+            .filter(|e| !matches!(e.status, rp_runner::PlanStatus::Fresh))
+            .map(|e| e.key)
+            .collect();
+        let worst = items.iter().filter(|it| stale.contains(&it.key)).max_by_key(|it| (need(it), it.key.clone()));
+        crate::scancache::check_budget(
+            stage::RENDER,
+            cache.budget(),
+            worst.map(|it| (it.key.as_str(), it.payload.graph_scans.len(), need(it))),
+        )?;
+    }
     let skip = ctx.skip_bad_items();
     // Time inside the render kernel, to report the stage's overhead (loading, preparing, encoding,
     // committing) against it.

@@ -64,6 +64,27 @@ impl ScanCache {
         ScanCache::new(if mb == 0 { usize::MAX } else { mb.saturating_mul(1 << 20) }, ctx.cfg.dataset.clone())
     }
 
+    /// The budget in bytes (`usize::MAX`: unbounded).
+    pub fn budget(&self) -> usize {
+        self.budget
+    }
+
+    /// The order in which to visit `scans` (prepared with subsampling `step`) when any order
+    /// gives the same results: those the cache holds first, then the others, each group in the
+    /// given order. Consecutive items reading the same scans (a database image's nearest ones)
+    /// then reuse what the last one left instead of cycling through a cache smaller than the
+    /// set, which least-recently-used eviction turns into a miss on every scan.
+    pub fn resident_first(&self, scans: &[String], step: usize) -> Vec<usize> {
+        let st = self.state.lock().unwrap();
+        let held = |s: &String| {
+            let entry = if step <= 1 { s.clone() } else { format!("{s}@{step}") };
+            st.resident.contains_key(&entry)
+        };
+        let (mut first, rest): (Vec<usize>, Vec<usize>) = (0..scans.len()).partition(|&i| held(&scans[i]));
+        first.extend(rest);
+        first
+    }
+
     /// What the cache did so far.
     pub fn stats(&self) -> CacheStats {
         self.state.lock().unwrap().stats
@@ -184,4 +205,28 @@ fn prepare(
     }
     PreparedScan::new(&xyz, &rgb, &normals, labels.as_ref().map(|l| l.data.as_slice()), &info.world_from_scan, cfg)
         .with_context(|| format!("scan {name}"))
+}
+
+/// Estimated prepared bytes of `scan` (step 1) with `cfg`, from its import row.
+pub fn estimated_bytes(cat: &Catalog, scan: &str, cfg: &RenderConfig) -> usize {
+    cat.scans.get(scan).map_or(0, |s| {
+        PreparedScan::estimated_heap_bytes(s.row.rows as usize, s.row.cols as usize, s.row.valid_points as usize, cfg)
+    })
+}
+
+/// Refuses, before any work, a cache that cannot hold the scans one item needs at once (`need`:
+/// the item's key and its scans' estimated bytes, largest first): every such item would prepare
+/// its scans again and again. The message names the item, the bytes and the setting to raise.
+pub fn check_budget(stage: &str, budget: usize, need: Option<(&str, usize, usize)>) -> anyhow::Result<()> {
+    let Some((item, scans, bytes)) = need else { return Ok(()) };
+    if bytes <= budget {
+        return Ok(());
+    }
+    let mb = bytes.div_ceil(1 << 20);
+    anyhow::bail!(
+        "{stage}: [run] scan_cache_mb = {} cannot hold the {scans} scans item {item} renders at once ({} prepared): \
+         set scan_cache_mb to at least {mb} (0 = unbounded), or the cache would prepare them again for every item",
+        budget >> 20,
+        rp_runner::human_bytes(bytes as u64)
+    )
 }

@@ -48,3 +48,29 @@ impl Model {
         match *self {}
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{ChannelOrder, Resize};
+
+    #[test]
+    fn loading_a_model_without_the_runtime_names_it_and_the_build() {
+        let cfg = ModelConfig {
+            model: "models/seg.onnx".into(),
+            input_width: 512,
+            input_height: 512,
+            channel_order: ChannelOrder::Rgb,
+            pixel_scale: 255.0,
+            mean: [0.5; 3],
+            std: [0.5; 3],
+            resize: Resize::Stretch,
+            allow_upscale: true,
+        };
+        let e = Model::load(Path::new("models/seg.onnx"), &cfg, ModelKind::Segmentation).unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.starts_with("models/seg.onnx: ") && msg.contains("--features onnx"), "{msg}");
+        assert!(!msg.contains('\n'));
+        assert!(!crate::ONNX_RUNTIME);
+    }
+}

@@ -294,6 +294,15 @@ struct LogProgress {
     done: usize,
     started: Instant,
     last: Instant,
+    /// Items done at the last line.
+    done_at_last: usize,
+}
+
+/// The time left at the rate of the last window (`window_done` items in `window_secs`), so the
+/// estimate follows a run that slows down (a scan cache that starts to thrash) instead of
+/// averaging over its fast start; `None` when no item finished in the window.
+fn time_left(window_secs: f64, window_done: usize, remaining: usize) -> Option<f64> {
+    (window_done > 0).then(|| window_secs / window_done as f64 * remaining as f64)
 }
 
 impl Progress {
@@ -314,7 +323,7 @@ impl Progress {
             return Progress { bar: b, log: None };
         }
         let now = Instant::now();
-        let log = LogProgress { stage: stage.to_string(), total, done: 0, started: now, last: now };
+        let log = LogProgress { stage: stage.to_string(), total, done: 0, started: now, last: now, done_at_last: 0 };
         Progress { bar: indicatif::ProgressBar::hidden(), log: Some(Mutex::new(log)) }
     }
 
@@ -325,16 +334,19 @@ impl Progress {
         l.done += 1;
         let now = Instant::now();
         if now.duration_since(l.last) >= LOG_PROGRESS_EVERY && l.done < l.total {
+            let window = now.duration_since(l.last).as_secs_f64();
+            let left = time_left(window, l.done - l.done_at_last, l.total - l.done);
             l.last = now;
+            l.done_at_last = l.done;
             let elapsed = now.duration_since(l.started).as_secs_f64();
-            let eta = elapsed / l.done as f64 * (l.total - l.done) as f64;
             eprintln!(
-                "{}: {}/{} items computed, {} elapsed, about {} left",
+                "{}: {}/{} items computed, {} elapsed, about {} left (at the last {}'s rate)",
                 l.stage,
                 l.done,
                 l.total,
                 clock(elapsed),
-                clock(eta)
+                left.map_or("?".to_string(), clock),
+                clock(window)
             );
         }
     }
@@ -694,4 +706,16 @@ where
     let err_text = result.as_ref().err().map(|e| e.to_string());
     store.finish_run(run_id, report.counts, report.wall_ms, err_text.as_deref())?;
     result.map(|_| report)
+}
+
+#[cfg(test)]
+mod progress_tests {
+    #[test]
+    fn time_left_follows_the_last_window_not_the_average() {
+        // 960 items in the first 10 minutes, then 5 in the last minute: 187 left at 5 a minute.
+        let left = super::time_left(60.0, 5, 187).unwrap();
+        assert!((left - 187.0 * 12.0).abs() < 1e-9, "{left}");
+        assert_eq!(super::time_left(60.0, 0, 10), None);
+        assert_eq!(super::clock(2244.0), "37m24s");
+    }
 }

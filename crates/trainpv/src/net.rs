@@ -93,12 +93,15 @@ impl safetensors::View for &HostTensor {
     }
 }
 
+/// A parameter tensor in f64: name, shape, row-major values.
+pub type NamedF64 = (String, Vec<usize>, Vec<f64>);
+
 /// Deterministic initialisation from `seed`, independent of any global RNG: PyTorch's `Conv2d`
 /// default, i.e. Kaiming-uniform with a = √5 for the weights and U(±1/√fan_in) for the biases —
 /// both bounds are 1/√fan_in, fan_in = in_channels · k². Values are drawn from a ChaCha8 stream,
 /// layer by layer, weight (row-major) then bias, in f64; `spec.last_bias_init`, when set,
 /// overrides the last bias (drawn anyway, so the other values do not depend on it).
-pub fn seeded_parameters_f64(spec: &NetSpec, seed: u64) -> Result<Vec<(String, Vec<usize>, Vec<f64>)>> {
+pub fn seeded_parameters_f64(spec: &NetSpec, seed: u64) -> Result<Vec<NamedF64>> {
     check_spec(spec)?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let k = spec.kernel_size;

@@ -146,3 +146,16 @@ fn extra_input_channels_are_learned_and_serialised() {
     let e = train(&mixed, &TrainSet::default(), &cfg, &mut |_| {}).unwrap_err().to_string();
     assert!(e.contains("training query 3") && e.contains("similarity map 2 channels"), "{e}");
 }
+
+/// Without the candle reference, `backend = "candle"` is an error naming the feature, not a panic.
+#[test]
+#[cfg(not(feature = "candle-reference"))]
+fn the_candle_backend_without_the_feature_names_it() {
+    let data = synthetic_set(4, 3);
+    let cfg = TrainConfig { backend: Backend::Candle, ..quick_config() };
+    let e = train(&data, &TrainSet::default(), &cfg, &mut |_| {}).unwrap_err().to_string();
+    assert!(e.contains("candle-reference"), "{e}");
+    let fast = TrainedModel::untrained(&quick_config()).unwrap().with_backend(Backend::Candle);
+    let maps: Vec<_> = data.queries[0].candidates.iter().map(|c| c.map.clone()).collect();
+    assert!(fast.score(&maps).unwrap_err().to_string().contains("candle-reference"));
+}
