@@ -44,21 +44,8 @@ fn main() -> ExitCode {
                 Box::new(rp_kapture::KaptureDataset::open(&path, &cfg.dataset.kapture)?)
             }
         };
-        // Into an existing store, a dataset every file of which is as an earlier import found
-        // (and validated) it is not decoded again: nothing would change. A file that cannot even
-        // be hashed is left to the validation, whose error names what is wrong.
-        let planned = existing.as_ref().and_then(|store| {
-            let ctx = rp_pipeline::Ctx::new(store, &cfg, cli.common.config.clone());
-            let planned = rp_pipeline::import::Planned::new(&ctx, source.as_ref()).ok()?;
-            let unchanged = planned.unchanged(&ctx).ok()?;
-            Some((planned, unchanged))
-        });
-        if let Some((_, true)) = &planned {
-            eprintln!("rp-import: {}: every file as the import in the cache validated it", path.display());
-        } else {
-            for w in source.validate()? {
-                eprintln!("rp-import: warning: {w}");
-            }
+        for w in source.validate()? {
+            eprintln!("rp-import: warning: {w}");
         }
         warn_about_missing_candidates(source.as_ref(), &path)?;
         let store = match existing {
@@ -66,11 +53,7 @@ fn main() -> ExitCode {
             None => cli.common.store(&cfg)?,
         };
         let ctx = rp_pipeline::Ctx::new(&store, &cfg, cli.common.config.clone());
-        let planned = match planned {
-            Some((p, _)) => p,
-            None => rp_pipeline::import::Planned::new(&ctx, source.as_ref())?,
-        };
-        let report = planned.run(&ctx, source.as_ref())?;
+        let report = rp_pipeline::import::run_validated(&ctx, source.as_ref())?;
         rp_pipeline::report(&report);
         Ok(())
     })

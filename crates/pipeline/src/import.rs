@@ -31,46 +31,7 @@ pub fn run(ctx: &Ctx<'_>, source: &dyn Source) -> anyhow::Result<rp_runner::RunR
 /// Runs the import stage on a source the caller has just validated whole ([`Source::validate`]),
 /// so that it is not read twice (rp-import validates before it creates the cache folder).
 pub fn run_validated(ctx: &Ctx<'_>, source: &dyn Source) -> anyhow::Result<rp_runner::RunReport> {
-    Planned::new(ctx, source)?.run(ctx, source)
-}
-
-/// The import's items, fingerprinted from the dataset's files (their content hashes) and the
-/// reader's options, before anything is loaded.
-pub struct Planned {
-    spec: rp_runner::StageSpec,
-    items: Vec<WorkItem<Entity>>,
-    scan_hashes: std::collections::BTreeMap<String, String>,
-}
-
-impl Planned {
-    /// Hashes the dataset's files and makes the items.
-    pub fn new(ctx: &Ctx<'_>, source: &dyn Source) -> anyhow::Result<Planned> {
-        let spec = stage_spec(ctx.cfg, stage::IMPORT)?;
-        let (items, scan_hashes) = import_items(ctx, source)?;
-        Ok(Planned { spec, items, scan_hashes })
-    }
-
-    /// Whether importing would change nothing: every item is the stage's head under the same
-    /// fingerprint and the stage has no other heads. Then every file is byte for byte what an
-    /// earlier import validated whole before it wrote anything (a fingerprint holds the files'
-    /// content hashes, the reader's options and the dataset folder), so validating it again can
-    /// only give the same answer.
-    pub fn unchanged(&self, ctx: &Ctx<'_>) -> anyhow::Result<bool> {
-        let plan = rp_runner::plan(ctx.store, &self.spec, &self.items)?;
-        let fresh = plan.iter().all(|e| matches!(e.status, rp_runner::PlanStatus::Fresh));
-        Ok(fresh && ctx.store.heads(stage::IMPORT)?.len() == plan.len())
-    }
-
-    /// Runs the stage (the source validated, or [`Planned::unchanged`]).
-    pub fn run(self, ctx: &Ctx<'_>, source: &dyn Source) -> anyhow::Result<rp_runner::RunReport> {
-        let Planned { spec, items, scan_hashes } = self;
-        exec_items(ctx, source, &spec, &items, &scan_hashes)
-    }
-}
-
-type Items = (Vec<WorkItem<Entity>>, std::collections::BTreeMap<String, String>);
-
-fn import_items(ctx: &Ctx<'_>, source: &dyn Source) -> anyhow::Result<Items> {
+    let spec = stage_spec(ctx.cfg, stage::IMPORT)?;
     // One copy (the default): scans and database images are referenced, not copied.
     let refer = if ctx.cfg.dataset.copy_into_cache { None } else { source.root().map(crate::bulk::absolute) };
     let format = serde_json::to_value(ctx.cfg.dataset.format)?.as_str().unwrap_or_default().to_string();
@@ -127,17 +88,7 @@ fn import_items(ctx: &Ctx<'_>, source: &dyn Source) -> anyhow::Result<Items> {
             .collect();
         items.push(WorkItem::new(candidates_key(&q), Entity::Candidates(cands)).extra("content", text.into_bytes()));
     }
-    Ok((items, scan_hashes))
-}
-
-fn exec_items(
-    ctx: &Ctx<'_>,
-    source: &dyn Source,
-    spec: &rp_runner::StageSpec,
-    items: &[WorkItem<Entity>],
-    scan_hashes: &std::collections::BTreeMap<String, String>,
-) -> anyhow::Result<rp_runner::RunReport> {
-    let r = crate::exec(ctx, spec, items, |entity, _| {
+    let r = crate::exec(ctx, &spec, &items, |entity, _| {
         Ok(Outcome::Done(match entity {
             Entity::Scan(i, reference) => {
                 let s = source.load_scan(*i)?;
