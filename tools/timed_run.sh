@@ -5,7 +5,8 @@
 #   STAGES="render score train" tools/timed_run.sh inloc /big/disk/inloc-run   # resume
 # Writes DIR/dataset, DIR/cache, DIR/logs/<stage>.err and DIR/logs/status. Needs release binaries
 # (`cargo build --release --bins`; BIN=folder runs copies of them, so a rebuild does not change a
-# run midway) and GNU time.
+# run midway) and GNU time. SCAN_GRID="ROWS COLS" sets the preset's panorama grid (the density
+# runs of issue 29: `SCAN_GRID="2048 4096" tools/timed_run.sh demo DIR` is the demo at 4x points).
 set -euo pipefail
 preset=${1:?preset}; dir=${2:?output folder}
 root=$(cd "$(dirname "$0")/.." && pwd)
@@ -13,6 +14,18 @@ bin=${BIN:-$root/target/release}
 mkdir -p "$dir/logs"
 config=$dir/pipeline.toml
 sed "s/^preset = \"demo\"/preset = \"$preset\"/" "$root/pipeline.toml" > "$config"
+if [ -n "${SCAN_GRID:-}" ]; then
+  read -r rows cols <<< "$SCAN_GRID"
+  # The two lines after [synth.<preset>.scans].
+  awk -v t="[synth.$preset.scans]" -v r="$rows" -v c="$cols" '
+    $0 == t { inside = 1; print; next }
+    /^\[/ { inside = 0 }
+    inside && /^rows = / { $0 = "rows = " r }
+    inside && /^cols = / { $0 = "cols = " c }
+    { print }' "$config" > "$config.tmp" && mv "$config.tmp" "$config"
+  grep -A2 -F "[synth.$preset.scans]" "$config" | tail -2 | tr '\n' ' ' | grep -q "rows = $rows cols = $cols" ||
+    { echo "SCAN_GRID: could not set [synth.$preset.scans] rows and cols in $config" >&2; exit 1; }
+fi
 ln -sfn "$root/data" "$dir/data"
 R=(--config "$config" --cache "$dir/cache")
 for s in ${STAGES:-synth import predict normals semantics scangraph render score train eval}; do

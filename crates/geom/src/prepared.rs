@@ -1,8 +1,16 @@
-//! Scans prepared for rendering: points moved to the world frame once, grouped in blocks of the
-//! scanner grid with a bounding sphere and box each, so a render culls whole blocks outside its
-//! frustum.
+//! Scans prepared for rendering: points grouped in blocks of the scanner grid with a bounding
+//! sphere and box each, so a render culls whole blocks outside its frustum.
+//!
+//! A prepared scan holds one set of coordinates: world-frame `f32` for [`Projection::F32`], or the
+//! scan-frame `f32` input for [`Projection::F64`] (which recomputes the world points from them in
+//! `f64`); the other frame's points, where a pass needs them, are computed from these with the
+//! arithmetic the preparation always used, so they are the same bits as if they were stored. With
+//! 10 bytes of attributes and 4 of sampling spacing a point costs 26 bytes (40 when both frames
+//! were kept and the attributes padded to 12).
 
-use nalgebra::{Point3, Vector3};
+use std::borrow::Cow;
+
+use nalgebra::{Matrix3, Point3, Vector3};
 use rp_core::{Grid, Iso3};
 
 use crate::render_config::{Projection, RenderConfig};
@@ -11,19 +19,20 @@ use crate::{GeomError, check_pose, xyz_channels};
 /// Scale of the signed 16-bit fixed-point normals (`n · NORMAL_SCALE`, rounded).
 pub const NORMAL_SCALE: f32 = i16::MAX as f32;
 
-/// What a render reads of a winning point (12 bytes).
+/// What a render reads of a winning point (10 bytes, one cache access).
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(C)]
 pub(crate) struct PointAttrs {
     /// World-frame unit normal in fixed point; `[0, 0, 0]` where the scan has no normal.
     pub normal: [i16; 3],
-    /// ADE20K label, 0 where the scan has none.
-    pub label: u16,
     pub rgb: [u8; 3],
+    /// ADE20K label (`0..=150`, which a byte holds), 0 where the scan has none.
+    pub label: u8,
 }
 
 /// A rectangle of the scanner grid: its points are `start..end` of the prepared arrays, all inside
 /// the sphere of `radius` around `center` and inside the axis-aligned box `lo..=hi` (world frame,
-/// metres; the box is the exact bounds of the stored `f32` coordinates).
+/// metres; the box is the exact bounds of the world points' `f32` coordinates).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Block {
     pub start: u32,
@@ -36,6 +45,15 @@ pub struct Block {
     pub max_spacing: f32,
 }
 
+/// The frame of a prepared scan's stored coordinates.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Frame {
+    /// World frame, `f32` roundings of the `f64` world points ([`Projection::F32`]).
+    World,
+    /// Scan frame, the input `f32` values ([`Projection::F64`]).
+    Scan,
+}
+
 /// A scan ready to be rendered many times. Valid points only, in block-major scanner order (blocks
 /// row by row over the grid, points row by row inside a block); structure-of-arrays (one array per
 /// coordinate) so the hot projection loop streams 12 bytes per point in vector registers and
@@ -43,20 +61,27 @@ pub struct Block {
 #[derive(Clone, Debug)]
 pub struct PreparedScan {
     world_from_scan: Iso3,
+    /// The rotation and translation of `world_from_scan` as the world points are computed with.
+    rot: Matrix3<f64>,
+    t: Vector3<f64>,
     rows: usize,
     cols: usize,
     block_size: usize,
-    /// World-frame coordinates `[x, y, z]`, one array each.
-    pub(crate) xyz_world: [Vec<f32>; 3],
-    /// Scan-frame coordinates `[x, y, z]` in the same order, kept only for
-    /// [`Projection::F64`], which recomputes the world points from them in `f64`.
-    pub(crate) xyz_scan: Option<[Vec<f32>; 3]>,
+    frame: Frame,
+    /// Coordinates `[x, y, z]` in `frame`, one array each.
+    pub(crate) xyz: [Vec<f32>; 3],
     /// Per-point attributes, packed so a z-buffer winner costs one cache access.
     pub(crate) attrs: Vec<PointAttrs>,
     /// Per-point sampling spacing on the surface, metres (distance to the nearest grid neighbours,
     /// see [`grid_spacing`]); 0 where the point has no valid neighbour. Sizes the occlusion splats.
     pub(crate) spacing: Vec<f32>,
     pub(crate) blocks: Vec<Block>,
+}
+
+/// The world point of scan-frame `p` in `f64`: the one expression every world point comes from.
+#[inline(always)]
+fn world_f64(rot: &Matrix3<f64>, t: &Vector3<f64>, p: [f32; 3]) -> Vector3<f64> {
+    rot * Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64) + t
 }
 
 impl PreparedScan {
@@ -102,18 +127,28 @@ impl PreparedScan {
         if valid >= u32::MAX as usize {
             return Err(GeomError::TooManyPoints(valid));
         }
+        if let Some(&bad) = labels.and_then(|l| l.iter().find(|&&v| v > rp_core::ade20k::NUM_CLASSES)) {
+            return Err(GeomError::Shape {
+                what: "scan labels",
+                expected: format!("ADE20K ids 0..={}", rp_core::ade20k::NUM_CLASSES),
+                got: format!("label {bad}"),
+            });
+        }
         let m = world_from_scan.to_homogeneous();
         let rot = m.fixed_view::<3, 3>(0, 0).into_owned();
         let t = m.fixed_view::<3, 1>(0, 3).into_owned();
         let bs = cfg.block_size_cells;
         let spacing = grid_spacing(xyz);
+        let frame = if cfg.projection == Projection::F64 { Frame::Scan } else { Frame::World };
         let mut out = PreparedScan {
             world_from_scan: *world_from_scan,
+            rot,
+            t,
             rows,
             cols,
             block_size: bs,
-            xyz_world: std::array::from_fn(|_| Vec::with_capacity(valid)),
-            xyz_scan: (cfg.projection == Projection::F64).then(|| std::array::from_fn(|_| Vec::with_capacity(valid))),
+            frame,
+            xyz: std::array::from_fn(|_| Vec::with_capacity(valid)),
             attrs: Vec::with_capacity(valid),
             spacing: Vec::with_capacity(valid),
             blocks: Vec::with_capacity(rows.div_ceil(bs) * cols.div_ceil(bs)),
@@ -123,6 +158,8 @@ impl PreparedScan {
             for c0 in (0..cols).step_by(bs) {
                 block_points.clear();
                 let start = out.len();
+                let mut lo = [f32::INFINITY; 3];
+                let mut hi = [f32::NEG_INFINITY; 3];
                 for r in r0..(r0 + bs).min(rows) {
                     for c in c0..(c0 + bs).min(cols) {
                         let i = r * cols + c;
@@ -130,22 +167,24 @@ impl PreparedScan {
                         if !p.iter().all(|v| v.is_finite()) {
                             continue;
                         }
-                        let pw = rot * Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64) + t;
+                        let pw = world_f64(&rot, &t, [p[0], p[1], p[2]]);
                         block_points.push(pw);
-                        for (a, v) in out.xyz_world.iter_mut().zip([pw.x, pw.y, pw.z]) {
-                            a.push(v as f32);
+                        let w = [pw.x as f32, pw.y as f32, pw.z as f32];
+                        for a in 0..3 {
+                            lo[a] = lo[a].min(w[a]);
+                            hi[a] = hi[a].max(w[a]);
                         }
-                        if let Some(scan) = &mut out.xyz_scan {
-                            for (a, &v) in scan.iter_mut().zip(p) {
-                                a.push(v);
-                            }
+                        let stored = if frame == Frame::World { w } else { [p[0], p[1], p[2]] };
+                        for (a, v) in out.xyz.iter_mut().zip(stored) {
+                            a.push(v);
                         }
                         out.spacing.push(spacing[i]);
                         let n = &normals.data[i * 3..i * 3 + 3];
                         out.attrs.push(PointAttrs {
                             normal: quantize_normal(&rot, n),
-                            label: labels.map_or(rp_core::ade20k::UNLABELLED, |l| l[i]),
                             rgb: [rgb.data[i * 3], rgb.data[i * 3 + 1], rgb.data[i * 3 + 2]],
+                            // Checked above: every label is at most NUM_CLASSES.
+                            label: labels.map_or(rp_core::ade20k::UNLABELLED, |l| l[i]) as u8,
                         });
                     }
                 }
@@ -154,11 +193,7 @@ impl PreparedScan {
                 }
                 let end = out.len();
                 let mut block = bounding_block(&block_points, start as u32, end as u32);
-                for a in 0..3 {
-                    let c = &out.xyz_world[a][start..end];
-                    block.lo[a] = c.iter().copied().fold(f32::INFINITY, f32::min);
-                    block.hi[a] = c.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                }
+                (block.lo, block.hi) = (lo, hi);
                 block.max_spacing = out.spacing[start..end].iter().copied().fold(0.0, f32::max);
                 out.blocks.push(block);
             }
@@ -178,12 +213,12 @@ impl PreparedScan {
 
     /// Number of valid points.
     pub fn len(&self) -> usize {
-        self.xyz_world[0].len()
+        self.xyz[0].len()
     }
 
     /// Never true: a prepared scan has at least one point.
     pub fn is_empty(&self) -> bool {
-        self.xyz_world[0].is_empty()
+        self.xyz[0].is_empty()
     }
 
     /// `(rows, cols)` of the scanner grid.
@@ -201,9 +236,17 @@ impl PreparedScan {
         &self.blocks
     }
 
-    /// World-frame point `i` (storage order).
+    /// World-frame point `i` (storage order): the `f32` rounding of its `f64` world point.
+    #[inline]
     pub fn point_world(&self, i: usize) -> [f32; 3] {
-        [self.xyz_world[0][i], self.xyz_world[1][i], self.xyz_world[2][i]]
+        let p = [self.xyz[0][i], self.xyz[1][i], self.xyz[2][i]];
+        match self.frame {
+            Frame::World => p,
+            Frame::Scan => {
+                let w = world_f64(&self.rot, &self.t, p);
+                [w.x as f32, w.y as f32, w.z as f32]
+            }
+        }
     }
 
     /// World-frame points in storage (block-major) order.
@@ -211,15 +254,46 @@ impl PreparedScan {
         (0..self.len()).map(|i| self.point_world(i))
     }
 
-    /// The world-frame coordinate arrays `[x, y, z]` in storage order.
-    pub fn coordinates_world(&self) -> [&[f32]; 3] {
-        [&self.xyz_world[0], &self.xyz_world[1], &self.xyz_world[2]]
+    /// The world-frame coordinates of points `range` (storage order) as arrays `[x, y, z]`:
+    /// borrowed when the scan holds them, computed into `buf` (which must be as long as the range)
+    /// when it holds scan-frame coordinates.
+    #[inline]
+    pub fn world_coordinates_into<'a>(
+        &'a self,
+        range: std::ops::Range<usize>,
+        buf: &'a mut [Vec<f32>; 3],
+    ) -> [&'a [f32]; 3] {
+        let [x, y, z] = &self.xyz;
+        if self.frame == Frame::World {
+            return [&x[range.clone()], &y[range.clone()], &z[range]];
+        }
+        let n = range.len();
+        for b in buf.iter_mut() {
+            b.resize(n, 0.0);
+        }
+        let [bx, by, bz] = buf;
+        for (j, i) in range.enumerate() {
+            let w = world_f64(&self.rot, &self.t, [x[i], y[i], z[i]]);
+            (bx[j], by[j], bz[j]) = (w.x as f32, w.y as f32, w.z as f32);
+        }
+        [&bx[..n], &by[..n], &bz[..n]]
+    }
+
+    /// The world-frame coordinate arrays `[x, y, z]` in storage order (computed when the scan was
+    /// prepared for [`Projection::F64`], which keeps scan-frame coordinates).
+    pub fn coordinates_world(&self) -> [Cow<'_, [f32]>; 3] {
+        if self.frame == Frame::World {
+            return [0, 1, 2].map(|a| Cow::Borrowed(self.xyz[a].as_slice()));
+        }
+        let mut buf: [Vec<f32>; 3] = Default::default();
+        self.world_coordinates_into(0..self.len(), &mut buf);
+        buf.map(Cow::Owned)
     }
 
     /// The scan-frame coordinate arrays `[x, y, z]` in storage order, if the scan was prepared for
     /// [`Projection::F64`].
     pub fn coordinates_scan(&self) -> Option<[&[f32]; 3]> {
-        self.xyz_scan.as_ref().map(|[x, y, z]| [x.as_slice(), y.as_slice(), z.as_slice()])
+        (self.frame == Frame::Scan).then(|| [0, 1, 2].map(|a| self.xyz[a].as_slice()))
     }
 
     /// Per-point surface sampling spacing (metres) in storage order, 0 where unknown.
@@ -230,24 +304,23 @@ impl PreparedScan {
     /// Bytes the prepared scan holds on the heap (what a cache of prepared scans counts).
     pub fn heap_bytes(&self) -> usize {
         let f = std::mem::size_of::<f32>();
-        let coords = self.xyz_world.iter().map(|c| c.capacity() * f).sum::<usize>()
-            + self.xyz_scan.as_ref().map_or(0, |s| s.iter().map(|c| c.capacity() * f).sum());
-        coords
+        self.xyz.iter().map(|c| c.capacity() * f).sum::<usize>()
             + self.attrs.capacity() * std::mem::size_of::<PointAttrs>()
             + self.spacing.capacity() * f
             + self.blocks.capacity() * std::mem::size_of::<Block>()
     }
 
+    /// Heap bytes per valid point of a prepared scan (block index aside): 12 of coordinates, 10 of
+    /// attributes, 4 of spacing, for either projection.
+    pub const BYTES_PER_POINT: usize = 3 * std::mem::size_of::<f32>() + std::mem::size_of::<PointAttrs>() + 4;
+
     /// An upper bound of [`PreparedScan::heap_bytes`] for a scan of `valid_points` valid points on
     /// a `rows × cols` grid prepared with `cfg` (step 1), known before anything is loaded, so a
     /// stage can tell whether its cache holds what one item needs.
     pub fn estimated_heap_bytes(rows: usize, cols: usize, valid_points: usize, cfg: &RenderConfig) -> usize {
-        let f = std::mem::size_of::<f32>();
-        let per_point =
-            3 * f + if cfg.projection == Projection::F64 { 3 * f } else { 0 } + std::mem::size_of::<PointAttrs>() + f;
         let bs = cfg.block_size_cells.max(1);
         let blocks = rows.div_ceil(bs) * cols.div_ceil(bs);
-        valid_points * per_point + blocks * std::mem::size_of::<Block>()
+        valid_points * Self::BYTES_PER_POINT + blocks * std::mem::size_of::<Block>()
     }
 
     /// Bytes of point coordinates a full projection pass streams (the same for either projection).
@@ -395,6 +468,42 @@ mod tests {
     }
 
     #[test]
+    fn either_projection_gives_the_same_world_points_attributes_and_blocks() {
+        let room = BoxRoom::default();
+        let mut xyz = box_room_scan(&room, 40, 80);
+        for (i, v) in xyz.data.iter_mut().enumerate() {
+            // Break the room's regularity so the roundings vary.
+            *v *= 1.0 + ((i * 7919 % 1000) as f32 - 500.0) * 1e-6;
+        }
+        let normals = box_room_normals(&room, 40, 80);
+        let rgb = box_room_rgb(&room, &xyz);
+        let labels: Vec<u16> = (0..40 * 80).map(|i| (i % 151) as u16).collect();
+        let pose = Iso3::new(Vector3::new(-3.25, 7.5, 1.125), Vector3::new(0.3, -0.2, 2.1));
+        let f32_cfg = RenderConfig { projection: Projection::F32, block_size_cells: 16, ..Default::default() };
+        let f64_cfg = RenderConfig { projection: Projection::F64, ..f32_cfg.clone() };
+        let a = PreparedScan::new(&xyz, &rgb, &normals, Some(&labels), &pose, &f32_cfg).unwrap();
+        let b = PreparedScan::new(&xyz, &rgb, &normals, Some(&labels), &pose, &f64_cfg).unwrap();
+        assert!(a.coordinates_scan().is_none());
+        assert_eq!(b.coordinates_scan().unwrap()[0].len(), a.len());
+        let bits = |p: [f32; 3]| p.map(f32::to_bits);
+        assert!(a.points_world().zip(b.points_world()).all(|(p, q)| bits(p) == bits(q)));
+        let (wa, wb) = (a.coordinates_world(), b.coordinates_world());
+        assert!((0..3).all(|k| wa[k].iter().zip(wb[k].iter()).all(|(x, y)| x.to_bits() == y.to_bits())));
+        let mut buf = Default::default();
+        let chunk = b.world_coordinates_into(100..164, &mut buf);
+        assert!((0..3).all(|k| chunk[k] == &wa[k][100..164]));
+        assert_eq!((a.attrs.as_slice(), a.blocks(), a.spacing()), (b.attrs.as_slice(), b.blocks(), b.spacing()));
+        assert!(a.attrs.iter().any(|p| p.label == 150));
+        // Both hold 26 bytes a point, and the estimate bounds what they hold.
+        assert_eq!(PreparedScan::BYTES_PER_POINT, 26);
+        for s in [&a, &b] {
+            let blocks = s.blocks.capacity() * std::mem::size_of::<Block>();
+            assert_eq!(s.heap_bytes(), s.len() * 26 + blocks);
+            assert!(s.heap_bytes() <= PreparedScan::estimated_heap_bytes(40, 80, s.len(), &f64_cfg));
+        }
+    }
+
+    #[test]
     fn bad_inputs_are_errors() {
         let room = BoxRoom::default();
         let xyz = box_room_scan(&room, 8, 16);
@@ -417,6 +526,10 @@ mod tests {
             PreparedScan::new(&xyz, &rgb, &normals, None, &nan_pose, &cfg).unwrap_err(),
             GeomError::NonFinitePose
         );
+        let mut big = vec![0u16; 8 * 16];
+        big[5] = 151;
+        let err = PreparedScan::new(&xyz, &rgb, &normals, Some(&big), &id, &cfg).unwrap_err();
+        assert!(err.to_string().contains("label 151"), "{err}");
         let bad_cfg = RenderConfig { block_size_cells: 0, ..Default::default() };
         assert!(matches!(PreparedScan::new(&xyz, &rgb, &normals, None, &id, &bad_cfg), Err(GeomError::BadConfig(_))));
     }

@@ -379,7 +379,7 @@ const NO_PIXEL: u32 = u32::MAX;
 
 /// The hot loop: one scan's visible blocks into the z-buffer.
 fn project_scan(scan: &PreparedScan, first_id: u32, f: &Frustum, keys: &mut [u64]) {
-    let [xs, ys, zs] = scan.coordinates_world();
+    let mut world: [Vec<f32>; 3] = Default::default();
     let mut pixels = [NO_PIXEL; CHUNK];
     let mut depths = [0u32; CHUNK];
     for block in &scan.blocks {
@@ -390,7 +390,8 @@ fn project_scan(scan: &PreparedScan, first_id: u32, f: &Frustum, keys: &mut [u64
         for c0 in (start..end).step_by(CHUNK) {
             let c1 = (c0 + CHUNK).min(end);
             let (pixels, depths) = (&mut pixels[..c1 - c0], &mut depths[..c1 - c0]);
-            if !project_chunk(&xs[c0..c1], &ys[c0..c1], &zs[c0..c1], f, pixels, depths) {
+            let [xs, ys, zs] = scan.world_coordinates_into(c0..c1, &mut world);
+            if !project_chunk(xs, ys, zs, f, pixels, depths) {
                 continue;
             }
             for (j, (&pixel, &depth)) in pixels.iter().zip(depths.iter()).enumerate() {
@@ -403,7 +404,7 @@ fn project_scan(scan: &PreparedScan, first_id: u32, f: &Frustum, keys: &mut [u64
                 if f.backface_cos.is_none() {
                     // Branch-free: which point wins a dense pixel is unpredictable.
                     *cell = (*cell).min(key);
-                } else if key < *cell && faces_camera(scan, i, &scan.point_world(i), f) {
+                } else if key < *cell && faces_camera(scan, i, &[xs[j], ys[j], zs[j]], f) {
                     *cell = key;
                 }
             }
@@ -892,7 +893,7 @@ fn occluder_depth(
     let sp = SplatParams { max_half, radius_scale, tolerance_m: tm, tolerance_rel: tr };
     for (s, scan) in scans.iter().enumerate() {
         let first_id = zb.offsets[s];
-        let [xs, ys, zs] = scan.coordinates_world();
+        let mut world: [Vec<f32>; 3] = Default::default();
         for block in &scan.blocks {
             if !f.block_visible(block) || f.block_splats_skipped(block, &sp, &tiles) {
                 continue;
@@ -900,7 +901,8 @@ fn occluder_depth(
             let (start, end) = (block.start as usize, block.end as usize);
             for c0 in (start..end).step_by(CHUNK) {
                 let c1 = (c0 + CHUNK).min(end);
-                if !cam.project([&xs[c0..c1], &ys[c0..c1], &zs[c0..c1], &scan.spacing[c0..c1]], &f, &sp) {
+                let [xs, ys, zs] = scan.world_coordinates_into(c0..c1, &mut world);
+                if !cam.project([xs, ys, zs, &scan.spacing[c0..c1]], &f, &sp) {
                     continue;
                 }
                 for j in 0..c1 - c0 {
@@ -923,7 +925,7 @@ fn occluder_depth(
                     if limit >= tiles.max_depth(a0, a1, b0, b1) {
                         continue;
                     }
-                    if f.backface_cos.is_some() && !faces_camera(scan, i, &scan.point_world(i), &f) {
+                    if f.backface_cos.is_some() && !faces_camera(scan, i, &[xs[j], ys[j], zs[j]], &f) {
                         continue;
                     }
                     let n = scan.attrs[i].normal;
@@ -1170,7 +1172,7 @@ fn resolve(zb: &ZBuffer, scans: &[&PreparedScan], camera_from_world: &Iso3) -> R
         out.source_scan.data[i] = s as u16;
         let a = &scan.attrs[j];
         out.rgb.data[i * 3..i * 3 + 3].copy_from_slice(&a.rgb);
-        out.labels.data[i] = a.label;
+        out.labels.data[i] = a.label as u16;
         if a.normal != [0, 0, 0] {
             let n = a.normal.map(|c| c as f32);
             let v: [f32; 3] = std::array::from_fn(|a| r[a * 3] * n[0] + r[a * 3 + 1] * n[1] + r[a * 3 + 2] * n[2]);

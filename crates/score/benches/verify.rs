@@ -184,10 +184,19 @@ impl Scene {
 }
 
 /// Points of `scan` in front of the camera `cam_from_world` and inside the image: one pass over
-/// the world coordinates (structure of arrays), f32 arithmetic as the renderer's splat pass.
+/// the coordinates the scan holds (structure of arrays; scan frame for a scan prepared for the
+/// `f64` projection, the camera composed with its pose), f32 arithmetic as the renderer's splat
+/// pass.
 fn stream_pass(scan: &PreparedScan, cam_from_world: &Iso3, k: &Intrinsics) -> usize {
-    let m = cam_from_world.to_homogeneous().map(|v| v as f32);
-    let [xs, ys, zs] = scan.coordinates_world();
+    let world;
+    let (cam_from_points, [xs, ys, zs]): (Iso3, [&[f32]; 3]) = match scan.coordinates_scan() {
+        Some(c) => (cam_from_world * scan.world_from_scan(), c),
+        None => {
+            world = scan.coordinates_world();
+            (*cam_from_world, [&world[0], &world[1], &world[2]])
+        }
+    };
+    let m = cam_from_points.to_homogeneous().map(|v| v as f32);
     let (fx, fy, cx, cy) = (k.fx as f32, k.fy as f32, k.cx as f32, k.cy as f32);
     let (w, h) = (k.width as f32, k.height as f32);
     let mut n = 0usize;
