@@ -309,6 +309,9 @@ pub fn trainset(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
             items.push(w);
         }
     }
+    // A scan's queries one after another, so each scan is prepared about once while the bounded
+    // cache holds it (item order never changes a result: each item writes its own set).
+    items.sort_by(|a, b| a.payload.scan.cmp(&b.payload.scan).then_with(|| a.key.cmp(&b.key)));
     let (table, _) = crate::semantics::table(ctx)?;
     let cache = ScanCache::for_stage(ctx);
     let rcfg = &ctx.cfg.render.renderer;

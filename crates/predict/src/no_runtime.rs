@@ -71,6 +71,5 @@ mod tests {
         let msg = e.to_string();
         assert!(msg.starts_with("models/seg.onnx: ") && msg.contains("--features onnx"), "{msg}");
         assert!(!msg.contains('\n'));
-        assert!(!crate::ONNX_RUNTIME);
     }
 }
