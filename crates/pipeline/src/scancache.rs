@@ -2,7 +2,7 @@
 //! stays in a cache bounded by bytes (`[run] scan_cache_mb`), least recently used first out.
 //!
 //! A stage that reads scans orders its items by the scan they read most (render: the candidate's
-//! own scan), so a scan's items run one after another and the cache holds the neighbourhood the
+//! own scan; TrainPV's sets: the scan a training query renders from), so a scan's items run one after another and the cache holds the neighbourhood the
 //! scan-graph renders merge in. An evicted scan stays alive for the items still holding it; the
 //! memory in use is the cache's bytes plus what in-flight items hold beyond it.
 
