@@ -255,8 +255,8 @@ impl PreparedScan {
     }
 
     /// The world-frame coordinates of points `range` (storage order) as arrays `[x, y, z]`:
-    /// borrowed when the scan holds them, computed into `buf` (which must be as long as the range)
-    /// when it holds scan-frame coordinates.
+    /// borrowed when the scan holds them, computed into `buf` (resized to the range's length) when
+    /// it holds scan-frame coordinates.
     #[inline]
     pub fn world_coordinates_into<'a>(
         &'a self,
@@ -312,7 +312,8 @@ impl PreparedScan {
 
     /// Heap bytes per valid point of a prepared scan (block index aside): 12 of coordinates, 10 of
     /// attributes, 4 of spacing, for either projection.
-    pub const BYTES_PER_POINT: usize = 3 * std::mem::size_of::<f32>() + std::mem::size_of::<PointAttrs>() + 4;
+    pub const BYTES_PER_POINT: usize =
+        3 * std::mem::size_of::<f32>() + std::mem::size_of::<PointAttrs>() + std::mem::size_of::<f32>();
 
     /// An upper bound of [`PreparedScan::heap_bytes`] for a scan of `valid_points` valid points on
     /// a `rows × cols` grid prepared with `cfg` (step 1), known before anything is loaded, so a

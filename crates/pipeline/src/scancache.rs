@@ -2,8 +2,8 @@
 //! stays in a cache bounded by bytes (`[run] scan_cache_mb`), least recently used first out.
 //!
 //! A stage that reads scans orders its items by the scan they read most (render: the candidate's
-//! own scan; TrainPV's sets: the scan a training query renders from), so a scan's items run one after another and the cache holds the neighbourhood the
-//! scan-graph renders merge in. An evicted scan stays alive for the items still holding it; the
+//! own scan; TrainPV's sets: the scan a training query renders from), so a scan's items run one
+//! after another and the cache holds the neighbourhood the scan-graph renders merge in. An evicted scan stays alive for the items still holding it; the
 //! memory in use is the cache's bytes plus what in-flight items hold beyond it.
 
 use std::collections::HashMap;
@@ -43,6 +43,11 @@ pub struct CacheStats {
     pub peak_bytes: usize,
 }
 
+/// The cache entry of `scan` subsampled by `step` (step 1: the whole scan).
+fn entry(scan: &str, step: usize) -> String {
+    if step <= 1 { scan.to_string() } else { format!("{scan}@{step}") }
+}
+
 /// A byte-bounded cache of prepared scans.
 pub struct ScanCache {
     budget: usize,
@@ -76,10 +81,7 @@ impl ScanCache {
     /// set, which least-recently-used eviction turns into a miss on every scan.
     pub fn resident_first(&self, scans: &[String], step: usize) -> Vec<usize> {
         let st = self.state.lock().unwrap();
-        let held = |s: &String| {
-            let entry = if step <= 1 { s.clone() } else { format!("{s}@{step}") };
-            st.resident.contains_key(&entry)
-        };
+        let held = |s: &String| st.resident.contains_key(&entry(s, step));
         let (mut first, rest): (Vec<usize>, Vec<usize>) = (0..scans.len()).partition(|&i| held(&scans[i]));
         first.extend(rest);
         first
@@ -132,7 +134,7 @@ impl ScanCache {
         with_labels: bool,
         cfg: &RenderConfig,
     ) -> anyhow::Result<Arc<PreparedScan>> {
-        let entry = if step <= 1 { scan.to_string() } else { format!("{scan}@{step}") };
+        let entry = entry(scan, step);
         let name = entry.as_str();
         let slot = {
             let mut st = self.state.lock().unwrap();
@@ -215,8 +217,8 @@ pub fn estimated_bytes(cat: &Catalog, scan: &str, cfg: &RenderConfig) -> usize {
 }
 
 /// Refuses, before any work, a cache that cannot hold the scans one item needs at once (`need`:
-/// the item's key and its scans' estimated bytes, largest first): every such item would prepare
-/// its scans again and again. The message names the item, the bytes and the setting to raise.
+/// the most demanding item's key, its number of scans and their estimated bytes together): every
+/// such item would prepare its scans again and again. The message names the item, the bytes and the setting to raise.
 pub fn check_budget(stage: &str, budget: usize, need: Option<(&str, usize, usize)>) -> anyhow::Result<()> {
     let Some((item, scans, bytes)) = need else { return Ok(()) };
     if bytes <= budget {
