@@ -199,6 +199,47 @@ fn a_second_run_computes_nothing_and_prints_the_same_table() {
     }
 }
 
+#[test]
+fn normals_are_fitted_over_the_angle_of_five_rendered_pixels() {
+    // The paper's 5 x 5 patch of the rendered view (the query's pixels) as a scan-grid window:
+    // 5 pixels' angle over the scan's angle between adjacent rows, to the nearest odd count.
+    let b = baseline();
+    let rows_of = |sql: &str| {
+        let o = inspect(&b.cache, &["sql", sql]);
+        o.assert_ok();
+        o.stdout
+            .lines()
+            .skip(1)
+            .map(|l| l.split('\t').map(|v| v.parse::<f64>().unwrap()).collect::<Vec<_>>())
+            .collect::<Vec<_>>()
+    };
+    let mut px: Vec<f64> =
+        rows_of("SELECT fx, fy FROM queries").iter().map(|r| 0.5 * (1.0 / r[0] + 1.0 / r[1])).collect();
+    px.sort_by(f64::total_cmp);
+    let px = px[px.len() / 2];
+    let grid_rows = rows_of("SELECT DISTINCT rows FROM scans");
+    assert_eq!(grid_rows.len(), 1, "{grid_rows:?}");
+    let cells = 5.0 * px / (std::f64::consts::PI / grid_rows[0][0]);
+    let expected = 2 * (((cells - 1.0) / 2.0).round().max(1.0) as usize) + 1;
+    let stderr = &b.runs[1].1.stderr;
+    let line =
+        stderr.lines().find(|l| l.starts_with("normals: fitted over windows of")).unwrap_or_else(|| panic!("{stderr}"));
+    assert!(line.starts_with(&format!("normals: fitted over windows of {expected} rows × ")), "{cells} cells: {line}");
+    assert!(line.contains("(5 rendered pixels,"), "{line}");
+    // Each scan keeps the window it was fitted over: its rows, then columns per grid row.
+    let first = inspect(&b.cache, &["items", "normals"]);
+    let scan =
+        first.stdout.lines().find(|l| l.starts_with("scan/")).unwrap().split_whitespace().next().unwrap().to_string();
+    let show = inspect(&b.cache, &["show", "normals", &scan]);
+    show.assert_ok();
+    let rows = grid_rows[0][0] as usize;
+    assert!(
+        show.stdout.lines().any(|l| l.trim_start().starts_with("window") && l.contains(&format!("[{}]", rows + 1))),
+        "{}",
+        show.stdout
+    );
+}
+
 /// A copy of pipeline.toml with one [normals] number changed.
 fn edited_config(dir: &Path) -> PathBuf {
     let text = std::fs::read_to_string(CONFIG).unwrap();

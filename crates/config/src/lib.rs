@@ -359,8 +359,9 @@ impl PipelineConfig {
 }
 
 /// Largest `[normals] window_size`: the plane fit costs window_size² per scan point (1001 ran
-/// for minutes on the tiny preset); InLoc uses 5.
-pub const MAX_NORMALS_WINDOW: usize = 31;
+/// for minutes on the tiny preset); the paper uses 5. A window sized in rendered pixels is capped
+/// at the same number of scan cells.
+pub const MAX_NORMALS_WINDOW: usize = rp_geom::MAX_WINDOW;
 
 /// The hand-crafted verification methods of Table 1 (each in single and graph mode).
 pub const HAND_METHODS: [&str; 7] = ["DensePV", "PSC", "DensePV+S", "DenseNV", "DenseNV+S", "DensePNV", "DensePNV+S"];

@@ -13,7 +13,9 @@ pub use graph::{
     DbView, Edge, OverlapCounts, ScanGraphConfig, build_edges, db_depth_map, nearest_scans, overlap_factor,
     scan_overlap, scan_overlap_counts, scan_overlap_counts_subsampled, subsampled_intrinsics,
 };
-pub use normals::{NormalsConfig, bake_image_normals, bake_scan_normals};
+pub use normals::{
+    MAX_WINDOW, NormalsConfig, ScanWindow, WindowUnit, bake_image_normals, bake_scan_normals, bake_scan_normals_in,
+};
 pub use prepared::{Block, PreparedScan};
 pub use render::{
     BackfaceCulling, MergeRule, NO_SOURCE, OcclusionTest, Projection, Render, RenderConfig, points_in_visible_blocks,

@@ -26,9 +26,12 @@ pub const MODE_SINGLE: &str = "single";
 pub const MODE_GRAPH: &str = "graph";
 
 enum NormalsItem {
-    /// `wrap`: the scan is a panorama whose first and last columns are neighbours.
+    /// `wrap`: the scan is a panorama whose first and last columns are neighbours; `window_rad`:
+    /// the angular size of the fit's window (`[normals] window_unit = "render_pixels"`), `None`
+    /// for a window of `window_size` scan cells.
     Scan {
         wrap: bool,
+        window_rad: Option<f64>,
     },
     Db {
         camera_from_scan: rp_core::Iso3,
@@ -39,10 +42,26 @@ enum NormalsItem {
 pub fn normals(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
     let spec = stage_spec(ctx.cfg, stage::NORMALS)?;
     let cat = Catalog::load(ctx.store)?;
+    let window_rad = match ctx.cfg.normals.window_unit {
+        rp_geom::WindowUnit::ScanCells => None,
+        rp_geom::WindowUnit::RenderPixels => {
+            let px = render_pixel_rad(&cat).context(
+                "[normals] window_unit = \"render_pixels\" sizes the window by the queries' pixels, and the \
+                 dataset has no query (set window_unit = \"scan_cells\")",
+            )?;
+            Some(ctx.cfg.normals.window_size as f64 * px)
+        }
+    };
     let mut items = Vec::new();
     for (name, s) in &cat.scans {
         let wrap = s.projection.wraps_columns();
-        items.push(WorkItem::new(scan_key(name), NormalsItem::Scan { wrap }).input(stage::IMPORT, scan_key(name)));
+        let mut item =
+            WorkItem::new(scan_key(name), NormalsItem::Scan { wrap, window_rad }).input(stage::IMPORT, scan_key(name));
+        if let Some(a) = window_rad {
+            // The queries' cameras size the window: the same scan is refitted if they change.
+            item = item.extra("window_rad", a.to_bits().to_le_bytes().to_vec());
+        }
+        items.push(item);
     }
     for (name, d) in cat.dbs.iter().filter(|_| ctx.cfg.normals.db_normal_maps) {
         let scan = cat
@@ -55,22 +74,36 @@ pub fn normals(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
     }
     let cfg = &ctx.cfg.normals;
     let skip = ctx.skip_bad_items();
+    // The windows the computed scans were fitted over: (rows, fewest and most columns of a row).
+    let windows = std::sync::Mutex::new(std::collections::BTreeSet::new());
     let r = crate::exec(ctx, &spec, &items, |item, ictx| {
         let key = ictx.key;
         match item {
-            NormalsItem::Scan { wrap } => {
+            NormalsItem::Scan { wrap, window_rad } => {
                 let xyz = crate::bulk::scan_points(&ctx.cfg.dataset, ictx, key.strip_prefix("scan/").unwrap_or(key))?;
                 if !xyz.data.iter().any(|v| v.is_finite()) {
                     let why = "scan has no valid point".to_string();
                     return if skip { Ok(Outcome::Skip(why)) } else { anyhow::bail!(why) };
                 }
                 // A perspective depth frame never wraps its columns, whatever the config says.
-                let n = if *wrap {
-                    rp_geom::bake_scan_normals(&xyz, cfg)?
-                } else {
-                    rp_geom::bake_scan_normals(&xyz, &rp_geom::NormalsConfig { wrap_columns: false, ..cfg.clone() })?
-                };
-                Ok(Outcome::Done(Output::new().grid("normals", &encode_normals_oct(&n))))
+                let cfg = rp_geom::NormalsConfig { wrap_columns: *wrap && cfg.wrap_columns, ..cfg.clone() };
+                let window = match window_rad {
+                    Some(a) => rp_geom::ScanWindow::for_angle(&xyz, *a)?,
+                    None => None,
+                }
+                .unwrap_or_else(|| rp_geom::ScanWindow::square(cfg.window_size, xyz.height));
+                let n = rp_geom::bake_scan_normals_in(&xyz, &cfg, &window)?;
+                let (cmin, cmax) = (window.cols.iter().min().copied(), window.cols.iter().max().copied());
+                windows.lock().unwrap_or_else(|e| e.into_inner()).insert((
+                    window.rows,
+                    cmin.unwrap_or(0),
+                    cmax.unwrap_or(0),
+                ));
+                // The window each grid row was fitted over (rows, then columns per row), to look at.
+                let mut sides = vec![window.rows as u32];
+                sides.extend(window.cols.iter().map(|&c| c as u32));
+                let sides = rp_store::Array { shape: vec![sides.len()], data: sides };
+                Ok(Outcome::Done(Output::new().grid("normals", &encode_normals_oct(&n)).array("window", &sides)))
             }
             NormalsItem::Db { camera_from_scan } => {
                 let xyz = crate::bulk::db_arrays(
@@ -86,10 +119,33 @@ pub fn normals(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
             }
         }
     })?;
+    let windows = windows.into_inner().unwrap_or_else(|e| e.into_inner());
+    if let (Some(lo), Some(hi)) = (windows.first(), windows.last()) {
+        let rows = if lo.0 == hi.0 { lo.0.to_string() } else { format!("{}–{}", lo.0, hi.0) };
+        let (cmin, cmax) =
+            (windows.iter().map(|w| w.1).min().unwrap_or(0), windows.iter().map(|w| w.2).max().unwrap_or(0));
+        let cols = if cmin == cmax { cmin.to_string() } else { format!("{cmin}–{cmax}") };
+        let unit = match window_rad {
+            Some(a) => format!("{} rendered pixels, {:.1} mrad from the scanner", cfg.window_size, a * 1e3),
+            None => format!("{} scan cells", cfg.window_size),
+        };
+        eprintln!("normals: fitted over windows of {rows} rows × {cols} columns ({unit})");
+    }
     Ok(r)
 }
 
 pub use crate::scancache::ScanCache;
+
+/// The angle of one pixel of the rendered views: the median over the queries of the mean of
+/// `1 / fx` and `1 / fy` (the pixel's angle at the image centre); `None` without queries.
+pub fn render_pixel_rad(cat: &Catalog) -> Option<f64> {
+    let mut v: Vec<f64> = cat.queries.values().map(|q| 0.5 * (1.0 / q.intrinsics.fx + 1.0 / q.intrinsics.fy)).collect();
+    if v.is_empty() {
+        return None;
+    }
+    let mid = v.len() / 2;
+    Some(*v.select_nth_unstable_by(mid, f64::total_cmp).1)
+}
 
 /// The scans considered for a database image: its k nearest by centre.
 fn nearest_for(cat: &Catalog, db: &str, k: usize) -> anyhow::Result<Vec<String>> {
