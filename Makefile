@@ -60,13 +60,23 @@ CLIPPY_DRIVER ?= $(shell rustup which clippy-driver 2>/dev/null || command -v cl
 LINTING := RUSTC_WORKSPACE_WRAPPER="$(CLIPPY_DRIVER)" CLIPPY_ARGS=-D__CLIPPY_HACKERY__warnings__CLIPPY_HACKERY__
 DEFAULT_BUILD_CRATES := -p rp-trainpv -p rp-predict -p rp-config
 
+# Each step's start time is printed (`make test: HH:MM:SS step`), so a CI log shows where the
+# minutes go.
+STEP = @echo "make test: $$(date -u +%T) $(1)"
+
 test:
 	@test -x "$(CLIPPY_DRIVER)" || { echo "make test: clippy-driver not found (rustup component add clippy)" >&2; exit 1; }
+	$(call STEP,fmt)
 	cargo fmt --all -- --check
+	$(call STEP,build and lint every target with every feature)
 	$(LINTING) cargo test --workspace --all-targets $(TEST_FEATURES) --no-run
+	$(call STEP,run the suite)
 	$(LINTING) cargo test --workspace $(TEST_FEATURES) --no-fail-fast
+	$(call STEP,build and lint the default build's optional-runtime crates)
 	$(LINTING) cargo test $(DEFAULT_BUILD_CRATES) --all-targets --no-run
+	$(call STEP,run their tests)
 	$(LINTING) cargo test $(DEFAULT_BUILD_CRATES) --no-fail-fast
+	$(call STEP,done)
 
 # The tiny preset through a real single-node Slurm (N = 3, one shard cancelled and resumed) against
 # the unsharded run; needs root (installs and starts Slurm).
