@@ -101,9 +101,53 @@ fn compact_forms_at_inloc_size_round_trip_and_keep_the_table() {
     let (s_full, table_full) = pipeline(&refer, &t.path().join("c-full"), &t.path().join("full"), &t.path().join("o1"));
     let (s_compact, table_compact) =
         pipeline(&refer, &t.path().join("c-compact"), &t.path().join("compact"), &t.path().join("o2"));
-    assert_eq!(table_full, table_compact, "Table 1 moved with the compact forms");
     assert!(s_full.lines().count() > 10, "{s_full}");
-    let _ = s_compact;
+    // Half a millimetre moves the scores a little (DensePV up to about 1e-2, DenseNV 3e-3): every
+    // method picks the same candidate for every query, except where its two best candidates are
+    // within 1e-4 of each other in both stores (DenseNV with 9 x 9-cell normal windows has a pair
+    // 1e-5 apart); with no such flip, Table 1 is the same.
+    let (picks_full, picks_compact) = (top_picks(&s_full), top_picks(&s_compact));
+    assert_eq!(picks_full.len(), picks_compact.len());
+    let mut near_ties = Vec::new();
+    for (key, (rank_f, scores_f)) in &picks_full {
+        let (rank_c, scores_c) = &picks_compact[key];
+        if rank_f != rank_c {
+            let gap = |s: &std::collections::BTreeMap<i64, f64>| (s[rank_f] - s[rank_c]).abs();
+            assert!(
+                gap(scores_f) < 1e-4 && gap(scores_c) < 1e-4,
+                "{key:?}: rank {rank_f} with the full files, {rank_c} with the compact ones ({scores_f:?} vs {scores_c:?})"
+            );
+            near_ties.push(key.clone());
+        }
+    }
+    assert!(near_ties.len() <= 2, "{near_ties:?}");
+    if near_ties.is_empty() {
+        assert_eq!(table_full, table_compact, "Table 1 moved with the compact forms");
+    }
+}
+
+/// Per (query, method, mode): the top-1 rank (highest score, the lower rank on a tie) and every
+/// rank's score, from `query rank method mode value …` rows.
+#[allow(clippy::type_complexity)]
+fn top_picks(
+    scores: &str,
+) -> std::collections::BTreeMap<(String, String, String), (i64, std::collections::BTreeMap<i64, f64>)> {
+    let mut by: std::collections::BTreeMap<(String, String, String), std::collections::BTreeMap<i64, f64>> =
+        Default::default();
+    for line in scores.lines().skip(1) {
+        let f: Vec<&str> = line.split('\t').collect();
+        let Ok(v) = f[4].parse::<f64>() else { continue };
+        by.entry((f[0].to_string(), f[2].to_string(), f[3].to_string())).or_default().insert(f[1].parse().unwrap(), v);
+    }
+    by.into_iter()
+        .map(|(k, s)| {
+            let best = s.iter().fold(None, |b: Option<(i64, f64)>, (&r, &v)| match b {
+                Some((_, bv)) if bv >= v => b,
+                _ => Some((r, v)),
+            });
+            (k, (best.unwrap().0, s))
+        })
+        .collect()
 }
 
 #[test]
