@@ -6,7 +6,8 @@ use rayon::prelude::*;
 use rp_core::Intrinsics;
 use rp_geom::synthetic::{bench_candidates, bench_room, bench_scan, box_room_scan, equirect_shape};
 use rp_geom::{
-    NormalsConfig, PreparedScan, Projection, RenderConfig, bake_scan_normals, points_in_visible_blocks, render,
+    NormalsConfig, PreparedScan, Projection, RenderConfig, ScanWindow, bake_scan_normals, bake_scan_normals_in,
+    points_in_visible_blocks, render,
 };
 use std::hint::black_box;
 use std::time::Duration;
@@ -91,6 +92,11 @@ fn bench_normals(c: &mut Criterion) {
     group.throughput(Throughput::Elements((rows * cols) as u64));
     group.bench_function(BenchmarkId::new("bake_scan_normals_all_threads", 5), |b| {
         b.iter(|| black_box(bake_scan_normals(&xyz, &cfg).unwrap()))
+    });
+    // A window of 17 cells a side sampled at 9 (the demo at 4x its points; InLoc's density).
+    let window = ScanWindow::square(17, rows);
+    group.bench_function(BenchmarkId::new("bake_scan_normals_all_threads", "17_sampled_9"), |b| {
+        b.iter(|| black_box(bake_scan_normals_in(&xyz, &cfg, &window).unwrap()))
     });
     group.finish();
 }

@@ -272,7 +272,6 @@ fn bake(xyz: &Grid<f32>, cfg: &NormalsConfig, window: &ScanWindow, wrap: bool) -
     let half = window.rows / 2;
     let row_offsets = sampled_offsets(half, cfg.max_samples_per_side);
     out.data.par_chunks_mut(w * 3 * ROWS_PER_TASK).enumerate().for_each(|(task, out_rows)| {
-        let mut neighbours: Vec<[f64; 3]> = Vec::new();
         // The task's rows and the window's reach above and below, in f64, NaN where no point.
         let first_row = (task * ROWS_PER_TASK).saturating_sub(half);
         let end_row = ((task + 1) * ROWS_PER_TASK + half).min(h);
@@ -292,7 +291,7 @@ fn bake(xyz: &Grid<f32>, cfg: &NormalsConfig, window: &ScanWindow, wrap: bool) -
             let col_offsets = sampled_offsets(window.cols[row] / 2, cfg.max_samples_per_side);
             let window = Offsets { rows: &row_offsets, cols: &col_offsets };
             for col in 0..w {
-                if let Some(n) = fit_at(xyz, &band, row, col, window, cfg, wrap, &mut neighbours) {
+                if let Some(n) = fit_at(xyz, &band, row, col, window, cfg, wrap) {
                     out_row[col * 3..col * 3 + 3].copy_from_slice(&n);
                 }
             }
@@ -342,7 +341,6 @@ struct Offsets<'a> {
 }
 
 /// Plane fit at one grid cell; `None` where the normal is undetermined.
-#[allow(clippy::too_many_arguments)]
 fn fit_at(
     xyz: &Grid<f32>,
     band: &Band,
@@ -351,7 +349,6 @@ fn fit_at(
     window: Offsets,
     cfg: &NormalsConfig,
     wrap: bool,
-    neighbours: &mut Vec<[f64; 3]>,
 ) -> Option<[f32; 3]> {
     let centre = point(xyz, col, row)?;
     let (w, h) = (xyz.width as isize, xyz.height as isize);
@@ -359,7 +356,7 @@ fn fit_at(
     let range = (centre[0] * centre[0] + centre[1] * centre[1] + centre[2] * centre[2]).sqrt();
     let max_dist = cfg.max_neighbor_distance_m + cfg.max_neighbor_distance_rel * range;
     let max_dist2 = max_dist * max_dist;
-    neighbours.clear();
+    let mut sums = Moments::default();
     let (row_i, col_i) = (row as isize, col as isize);
     if col_i >= reach && col_i + reach < w {
         // Away from the side edges no column wraps or leaves the grid: the same neighbours in the
@@ -379,10 +376,10 @@ fn fit_at(
                 if cfg.reject_discontinuities && d[0] * d[0] + d[1] * d[1] + d[2] * d[2] > max_dist2 {
                     continue;
                 }
-                neighbours.push(d);
+                sums.add(d);
             }
         }
-        return oriented_normal(neighbours, &centre, cfg);
+        return oriented_normal(&sums, &centre, cfg);
     }
     for &dr in window.rows {
         let r = row_i + dr;
@@ -405,52 +402,70 @@ fn fit_at(
             if cfg.reject_discontinuities && d[0] * d[0] + d[1] * d[1] + d[2] * d[2] > max_dist2 {
                 continue;
             }
-            neighbours.push(d);
+            sums.add(d);
         }
     }
-    oriented_normal(neighbours, &centre, cfg)
+    oriented_normal(&sums, &centre, cfg)
+}
+
+/// Running sums of a neighbourhood's offsets from its centre point: how many, `Σ d` and the six
+/// distinct `Σ d_i·d_j`. The offsets are small (within the discontinuity threshold of the
+/// centre), so the covariance from the sums loses nothing a two-pass mean would keep.
+#[derive(Clone, Copy, Default)]
+struct Moments {
+    n: usize,
+    s: [f64; 3],
+    ss: [f64; 6],
+}
+
+impl Moments {
+    #[inline]
+    fn add(&mut self, d: [f64; 3]) {
+        self.n += 1;
+        for (s, v) in self.s.iter_mut().zip(d) {
+            *s += v;
+        }
+        self.ss[0] += d[0] * d[0];
+        self.ss[1] += d[0] * d[1];
+        self.ss[2] += d[0] * d[2];
+        self.ss[3] += d[1] * d[1];
+        self.ss[4] += d[1] * d[2];
+        self.ss[5] += d[2] * d[2];
+    }
+
+    /// The covariance of the offsets about their mean.
+    fn covariance(&self) -> Matrix3<f64> {
+        let n = self.n as f64;
+        let m = self.s.map(|v| v / n);
+        let c = [
+            self.ss[0] / n - m[0] * m[0],
+            self.ss[1] / n - m[0] * m[1],
+            self.ss[2] / n - m[0] * m[2],
+            self.ss[3] / n - m[1] * m[1],
+            self.ss[4] / n - m[1] * m[2],
+            self.ss[5] / n - m[2] * m[2],
+        ];
+        Matrix3::new(c[0], c[1], c[2], c[1], c[3], c[4], c[2], c[4], c[5])
+    }
 }
 
 /// The plane normal of a gathered neighbourhood, oriented towards the sensor at the origin.
 #[inline]
-fn oriented_normal(neighbours: &[[f64; 3]], centre: &[f64; 3], cfg: &NormalsConfig) -> Option<[f32; 3]> {
-    if neighbours.len() < cfg.min_neighbors {
+fn oriented_normal(sums: &Moments, centre: &[f64; 3], cfg: &NormalsConfig) -> Option<[f32; 3]> {
+    if sums.n < cfg.min_neighbors {
         return None;
     }
-    let n = plane_normal(neighbours, cfg.max_planarity_ratio)?;
+    let n = plane_of(&sums.covariance(), cfg.max_planarity_ratio)?;
     // Orient towards the sensor at the origin: n · (0 − p) > 0.
     let facing = -(n.x * centre[0] + n.y * centre[1] + n.z * centre[2]);
     let s = if facing < 0.0 { -1.0 } else { 1.0 };
     Some([(s * n.x) as f32, (s * n.y) as f32, (s * n.z) as f32])
 }
 
-/// Unit normal of the least-squares plane through `offsets` (points relative to the centre), or
-/// `None` if the points are not planar enough or do not span a plane.
-pub(crate) fn plane_normal(offsets: &[[f64; 3]], max_planarity_ratio: f64) -> Option<Vector3<f64>> {
-    let n = offsets.len() as f64;
-    let mut mean = [0.0f64; 3];
-    for d in offsets {
-        for k in 0..3 {
-            mean[k] += d[k];
-        }
-    }
-    for m in &mut mean {
-        *m /= n;
-    }
-    // The six distinct sums of the outer products v·vᵀ (each entry v_i·v_j, summed in order).
-    let mut c = [0.0f64; 6];
-    for d in offsets {
-        let v = [d[0] - mean[0], d[1] - mean[1], d[2] - mean[2]];
-        c[0] += v[0] * v[0];
-        c[1] += v[0] * v[1];
-        c[2] += v[0] * v[2];
-        c[3] += v[1] * v[1];
-        c[4] += v[1] * v[2];
-        c[5] += v[2] * v[2];
-    }
-    let c = c.map(|x| x / n);
-    let cov = Matrix3::new(c[0], c[1], c[2], c[1], c[3], c[4], c[2], c[4], c[5]);
-    let (values, vector) = smallest_eigen(&cov)?;
+/// The smallest-eigenvalue direction of a neighbourhood's covariance, if the neighbourhood is a
+/// plane: spread in two directions and flat enough in the third.
+fn plane_of(cov: &Matrix3<f64>, max_planarity_ratio: f64) -> Option<Vector3<f64>> {
+    let (values, vector) = smallest_eigen(cov)?;
     let [l0, l1, l2] = values;
     if l2.is_nan() || l2 <= 0.0 || l1 <= MIN_LINE_SPREAD_RATIO * l2 {
         return None;
@@ -459,6 +474,25 @@ pub(crate) fn plane_normal(offsets: &[[f64; 3]], max_planarity_ratio: f64) -> Op
         return None;
     }
     Some(vector)
+}
+
+/// The two-pass covariance (mean first, then the outer products about it) the fit used before
+/// [`Moments`]: the reference the one-pass sums are tested against.
+#[cfg(test)]
+fn two_pass_covariance(offsets: &[[f64; 3]]) -> Matrix3<f64> {
+    let n = offsets.len() as f64;
+    let mut mean = [0.0f64; 3];
+    for d in offsets {
+        for k in 0..3 {
+            mean[k] += d[k] / n;
+        }
+    }
+    let mut c = Matrix3::zeros();
+    for d in offsets {
+        let v = Vector3::new(d[0] - mean[0], d[1] - mean[1], d[2] - mean[2]);
+        c += v * v.transpose() / n;
+    }
+    c
 }
 
 /// Ascending eigenvalues of a symmetric 3×3 matrix and the unit eigenvector of the smallest, by the
@@ -630,6 +664,40 @@ mod tests {
         let angle_dense = good_fraction(&dense, &bake_scan_normals_in(&dense, &cfg, &win).unwrap());
         assert!(cells_dense < cells_coarse - 0.05, "fixed cells: {cells_coarse} -> {cells_dense}");
         assert!(angle_dense > cells_coarse - 0.01, "fixed angle: {cells_coarse} -> {angle_dense}");
+    }
+
+    #[test]
+    fn one_pass_sums_give_the_two_pass_covariance() {
+        // Neighbourhoods as the fit sees them: offsets from a centre point of a noisy plane patch
+        // up to 30 cm wide (5 mm noise), some off the plane (a fold), at any orientation.
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for trial in 0..500 {
+            let n = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0))
+                .normalize();
+            let u = n.cross(&Vector3::new(0.3, 1.0, -0.2)).normalize();
+            let v = n.cross(&u);
+            let half_m = rng.random_range(0.01..0.15);
+            let count = rng.random_range(6..82);
+            let fold = trial % 5 == 0;
+            let offsets: Vec<[f64; 3]> = (0..count)
+                .map(|_| {
+                    let (a, b): (f64, f64) = (rng.random_range(-half_m..half_m), rng.random_range(-half_m..half_m));
+                    let h = rng.random_range(-0.005..0.005) + if fold && a > 0.0 { a } else { 0.0 };
+                    let p = u * a + v * b + n * h;
+                    [p.x, p.y, p.z]
+                })
+                .collect();
+            let mut sums = Moments::default();
+            offsets.iter().for_each(|d| sums.add(*d));
+            let (one, two) = (sums.covariance(), two_pass_covariance(&offsets));
+            let scale = two.norm();
+            assert!((one - two).norm() <= 1e-12 * scale.max(1e-12), "trial {trial}: {one} vs {two}");
+            let (va, na) = smallest_eigen(&one).unwrap();
+            let (vb, nb) = smallest_eigen(&two).unwrap();
+            assert!(na.dot(&nb).abs() > 1.0 - 1e-9, "trial {trial}: {na} vs {nb}");
+            assert!((va[0] - vb[0]).abs() <= 1e-12 * vb[2], "trial {trial}: {va:?} vs {vb:?}");
+            assert_eq!(plane_of(&one, 0.2).is_some(), plane_of(&two, 0.2).is_some(), "trial {trial}");
+        }
     }
 
     #[test]

@@ -15,7 +15,8 @@ use crate::source::{candidates_key, db_key, query_key, scan_key};
 use crate::{Ctx, check_upstream, stage, stage_spec};
 
 /// 2: normals stored octahedral (`u16 × 2`, [`crate::codec::encode_normals_oct`]).
-pub const NORMALS_CODE_VERSION: u32 = 2;
+/// 3: the plane fit sums its neighbourhood in one pass (last bits of some normals differ).
+pub const NORMALS_CODE_VERSION: u32 = 3;
 /// 2: images over `[scangraph] max_image_pixels` tested on pixel blocks against subsampled scans.
 pub const SCANGRAPH_CODE_VERSION: u32 = 2;
 /// 4: `render_sources` rows (each scan's pixels of a render) and `[render.renderer] merge`.
