@@ -449,7 +449,7 @@ impl Moments {
     }
 }
 
-/// The plane normal of a gathered neighbourhood, oriented towards the sensor at the origin.
+/// The plane normal of a neighbourhood from its sums, oriented towards the sensor at the origin.
 #[inline]
 fn oriented_normal(sums: &Moments, centre: &[f64; 3], cfg: &NormalsConfig) -> Option<[f32; 3]> {
     if sums.n < cfg.min_neighbors {

@@ -27,12 +27,9 @@ pub const MODE_SINGLE: &str = "single";
 pub const MODE_GRAPH: &str = "graph";
 
 enum NormalsItem {
-    /// `wrap`: the scan is a panorama whose first and last columns are neighbours; `window_rad`:
-    /// the angular size of the fit's window (`[normals] window_unit = "render_pixels"`), `None`
-    /// for a window of `window_size` scan cells.
+    /// `wrap`: the scan is a panorama whose first and last columns are neighbours.
     Scan {
         wrap: bool,
-        window_rad: Option<f64>,
     },
     Db {
         camera_from_scan: rp_core::Iso3,
@@ -43,6 +40,8 @@ enum NormalsItem {
 pub fn normals(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
     let spec = stage_spec(ctx.cfg, stage::NORMALS)?;
     let cat = Catalog::load(ctx.store)?;
+    // The angular size of the fit's window (`window_unit = "render_pixels"`), the same for every
+    // scan; `None` for a window of `window_size` scan cells.
     let window_rad = match ctx.cfg.normals.window_unit {
         rp_geom::WindowUnit::ScanCells => None,
         rp_geom::WindowUnit::RenderPixels => {
@@ -56,8 +55,7 @@ pub fn normals(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
     let mut items = Vec::new();
     for (name, s) in &cat.scans {
         let wrap = s.projection.wraps_columns();
-        let mut item =
-            WorkItem::new(scan_key(name), NormalsItem::Scan { wrap, window_rad }).input(stage::IMPORT, scan_key(name));
+        let mut item = WorkItem::new(scan_key(name), NormalsItem::Scan { wrap }).input(stage::IMPORT, scan_key(name));
         if let Some(a) = window_rad {
             // The queries' cameras size the window: the same scan is refitted if they change.
             item = item.extra("window_rad", a.to_bits().to_le_bytes().to_vec());
@@ -80,7 +78,7 @@ pub fn normals(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
     let r = crate::exec(ctx, &spec, &items, |item, ictx| {
         let key = ictx.key;
         match item {
-            NormalsItem::Scan { wrap, window_rad } => {
+            NormalsItem::Scan { wrap } => {
                 let xyz = crate::bulk::scan_points(&ctx.cfg.dataset, ictx, key.strip_prefix("scan/").unwrap_or(key))?;
                 if !xyz.data.iter().any(|v| v.is_finite()) {
                     let why = "scan has no valid point".to_string();
@@ -89,7 +87,7 @@ pub fn normals(ctx: &Ctx<'_>) -> anyhow::Result<rp_runner::RunReport> {
                 // A perspective depth frame never wraps its columns, whatever the config says.
                 let cfg = rp_geom::NormalsConfig { wrap_columns: *wrap && cfg.wrap_columns, ..cfg.clone() };
                 let window = match window_rad {
-                    Some(a) => rp_geom::ScanWindow::for_angle(&xyz, *a)?,
+                    Some(a) => rp_geom::ScanWindow::for_angle(&xyz, a)?,
                     None => None,
                 }
                 .unwrap_or_else(|| rp_geom::ScanWindow::square(cfg.window_size, xyz.height));
