@@ -6,7 +6,9 @@ pub mod camera;
 pub mod dataset;
 pub mod grid;
 pub mod pose;
+pub mod range;
 
 pub use camera::Intrinsics;
 pub use grid::Grid;
 pub use pose::{Iso3, PoseError};
+pub use range::RangeGrid;

@@ -4,7 +4,7 @@
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use rayon::prelude::*;
 use rp_core::Intrinsics;
-use rp_geom::synthetic::{bench_candidates, bench_room, bench_scan, box_room_scan, equirect_shape};
+use rp_geom::synthetic::{bench_candidates, bench_range_scan, bench_room, bench_scan, box_room_scan, equirect_shape};
 use rp_geom::{
     NormalsConfig, PreparedScan, Projection, RenderConfig, ScanWindow, bake_scan_normals, bake_scan_normals_in,
     points_in_visible_blocks, render,
@@ -70,6 +70,18 @@ fn bench_render(c: &mut Criterion) {
                 })
             });
         }
+        // The f64 projection from a scan kept as ranges (4 bytes of coordinates a point instead
+        // of 12: a panorama stored as millimetre ranges), the same renders bit for bit.
+        let ranges = bench_range_scan(mpts * 1_000_000, &cfg, [0.0, 0.0]).unwrap();
+        assert!(ranges.holds_ranges());
+        group.bench_function(BenchmarkId::new("candidate_culled_1thread_ranges", mpts), |b| {
+            let mut i = 0;
+            b.iter(|| {
+                i = (i + 1) % poses.len();
+                black_box(render(&[&ranges], &poses[i], &k, &cfg).unwrap())
+            })
+        });
+        drop(ranges);
         // All threads, candidates in parallel: one iteration renders every candidate, so the
         // throughput is points × candidates.
         group.throughput(Throughput::Elements((n * poses.len()) as u64));

@@ -16,7 +16,7 @@ pub use graph::{
 pub use normals::{
     MAX_WINDOW, NormalsConfig, ScanWindow, WindowUnit, bake_image_normals, bake_scan_normals, bake_scan_normals_in,
 };
-pub use prepared::{Block, PreparedScan};
+pub use prepared::{Block, PointStorage, PreparedScan};
 pub use render::{
     BackfaceCulling, MergeRule, NO_SOURCE, OcclusionTest, Projection, Render, RenderConfig, points_in_visible_blocks,
     render,

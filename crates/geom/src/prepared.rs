@@ -4,14 +4,17 @@
 //! A prepared scan holds one set of coordinates: world-frame `f32` for [`Projection::F32`], or the
 //! scan-frame `f32` input for [`Projection::F64`] (which recomputes the world points from them in
 //! `f64`); the other frame's points, where a pass needs them, are computed from these with the
-//! arithmetic the preparation always used, so they are the same bits as if they were stored. With
-//! 10 bytes of attributes and 4 of sampling spacing a point costs 26 bytes (40 when both frames
-//! were kept and the attributes padded to 12).
+//! arithmetic the preparation always used, so they are the same bits as if they were stored.
+//! Scan-frame points that are exactly a range image's ([`RangeGrid::point`]: a panorama stored as
+//! millimetre ranges, as the built-in presets store theirs) are kept as their range and their cell
+//! in the block, 4 bytes instead of 12, and computed again where a pass reads them, bit for bit.
+//! With 10 bytes of attributes and 4 of sampling spacing a point costs 18 bytes in that form, 26
+//! otherwise (40 when both frames were kept and the attributes padded to 12).
 
 use std::borrow::Cow;
 
 use nalgebra::{Matrix3, Point3, Vector3};
-use rp_core::{Grid, Iso3};
+use rp_core::{Grid, Iso3, RangeGrid};
 
 use crate::render_config::{Projection, RenderConfig};
 use crate::{GeomError, check_pose, xyz_channels};
@@ -43,6 +46,9 @@ pub struct Block {
     pub hi: [f32; 3],
     /// The largest sampling spacing of its points (see [`PreparedScan::spacing`]).
     pub max_spacing: f32,
+    /// The grid row and column of its first cell.
+    pub row0: u32,
+    pub col0: u32,
 }
 
 /// The frame of a prepared scan's stored coordinates.
@@ -52,6 +58,30 @@ enum Frame {
     World,
     /// Scan frame, the input `f32` values ([`Projection::F64`]).
     Scan,
+}
+
+/// How a prepared scan holds its points' coordinates.
+#[derive(Clone, Debug)]
+pub(crate) enum Coords {
+    /// `[x, y, z]` in the scan's [`Frame`], one array each.
+    Xyz([Vec<f32>; 3]),
+    /// Scan-frame points of a range image: per point its range in millimetres and its cell in its
+    /// block (`row << 8 | col` from the block's first cell), the point being
+    /// [`RangeGrid::point`] of that cell and range, bit for bit (checked when prepared).
+    Range { mm: Vec<u16>, cell: Vec<u16>, grid: RangeGrid },
+}
+
+/// Largest block side whose cells [`Coords::Range`] addresses (a byte each for row and column).
+const MAX_RANGE_BLOCK: usize = 256;
+
+/// How [`PreparedScan::with_storage`] may keep a scan's coordinates.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PointStorage {
+    /// As ranges where every point is a range image's (scan frame, blocks of at most 256 cells a
+    /// side), else as `f32` coordinates: what [`PreparedScan::new`] does.
+    Auto,
+    /// Always three `f32` per point.
+    Xyz,
 }
 
 /// A scan ready to be rendered many times. Valid points only, in block-major scanner order (blocks
@@ -68,8 +98,8 @@ pub struct PreparedScan {
     cols: usize,
     block_size: usize,
     frame: Frame,
-    /// Coordinates `[x, y, z]` in `frame`, one array each.
-    pub(crate) xyz: [Vec<f32>; 3],
+    /// The points' coordinates in `frame`.
+    pub(crate) coords: Coords,
     /// Per-point attributes, packed so a z-buffer winner costs one cache access.
     pub(crate) attrs: Vec<PointAttrs>,
     /// Per-point sampling spacing on the surface, metres (distance to the nearest grid neighbours,
@@ -94,6 +124,20 @@ impl PreparedScan {
         labels: Option<&[u16]>,
         world_from_scan: &Iso3,
         cfg: &RenderConfig,
+    ) -> Result<PreparedScan, GeomError> {
+        Self::with_storage(xyz, rgb, normals, labels, world_from_scan, cfg, PointStorage::Auto)
+    }
+
+    /// [`PreparedScan::new`] keeping the coordinates as `storage` says (the same renders either
+    /// way; [`PointStorage::Xyz`] is for comparing the two).
+    pub fn with_storage(
+        xyz: &Grid<f32>,
+        rgb: &Grid<u8>,
+        normals: &Grid<f32>,
+        labels: Option<&[u16]>,
+        world_from_scan: &Iso3,
+        cfg: &RenderConfig,
+        storage: PointStorage,
     ) -> Result<PreparedScan, GeomError> {
         cfg.validate()?;
         check_pose(world_from_scan)?;
@@ -140,6 +184,17 @@ impl PreparedScan {
         let bs = cfg.block_size_cells;
         let spacing = grid_spacing(xyz);
         let frame = if cfg.projection == Projection::F64 { Frame::Scan } else { Frame::World };
+        let ranges = (storage == PointStorage::Auto && frame == Frame::Scan && bs <= MAX_RANGE_BLOCK)
+            .then(|| exact_ranges(xyz))
+            .flatten();
+        let coords = match ranges {
+            Some(_) => Coords::Range {
+                mm: Vec::with_capacity(valid),
+                cell: Vec::with_capacity(valid),
+                grid: RangeGrid::new(rows, cols),
+            },
+            None => Coords::Xyz(std::array::from_fn(|_| Vec::with_capacity(valid))),
+        };
         let mut out = PreparedScan {
             world_from_scan: *world_from_scan,
             rot,
@@ -148,7 +203,7 @@ impl PreparedScan {
             cols,
             block_size: bs,
             frame,
-            xyz: std::array::from_fn(|_| Vec::with_capacity(valid)),
+            coords,
             attrs: Vec::with_capacity(valid),
             spacing: Vec::with_capacity(valid),
             blocks: Vec::with_capacity(rows.div_ceil(bs) * cols.div_ceil(bs)),
@@ -174,9 +229,18 @@ impl PreparedScan {
                             lo[a] = lo[a].min(w[a]);
                             hi[a] = hi[a].max(w[a]);
                         }
-                        let stored = if frame == Frame::World { w } else { [p[0], p[1], p[2]] };
-                        for (a, v) in out.xyz.iter_mut().zip(stored) {
-                            a.push(v);
+                        match (&mut out.coords, &ranges) {
+                            (Coords::Range { mm, cell, .. }, Some(ranges)) => {
+                                mm.push(ranges[i]);
+                                cell.push(((r - r0) << 8 | (c - c0)) as u16);
+                            }
+                            (Coords::Xyz(a), _) => {
+                                let stored = if frame == Frame::World { w } else { [p[0], p[1], p[2]] };
+                                for (a, v) in a.iter_mut().zip(stored) {
+                                    a.push(v);
+                                }
+                            }
+                            (Coords::Range { .. }, None) => unreachable!("range storage without ranges"),
                         }
                         out.spacing.push(spacing[i]);
                         let n = &normals.data[i * 3..i * 3 + 3];
@@ -194,6 +258,7 @@ impl PreparedScan {
                 let end = out.len();
                 let mut block = bounding_block(&block_points, start as u32, end as u32);
                 (block.lo, block.hi) = (lo, hi);
+                (block.row0, block.col0) = (r0 as u32, c0 as u32);
                 block.max_spacing = out.spacing[start..end].iter().copied().fold(0.0, f32::max);
                 out.blocks.push(block);
             }
@@ -213,12 +278,12 @@ impl PreparedScan {
 
     /// Number of valid points.
     pub fn len(&self) -> usize {
-        self.xyz[0].len()
+        self.spacing.len()
     }
 
     /// Never true: a prepared scan has at least one point.
     pub fn is_empty(&self) -> bool {
-        self.xyz[0].is_empty()
+        self.spacing.is_empty()
     }
 
     /// `(rows, cols)` of the scanner grid.
@@ -236,10 +301,35 @@ impl PreparedScan {
         &self.blocks
     }
 
+    /// Whether the points are kept as range-image cells (4 bytes of coordinates a point) rather
+    /// than three `f32`.
+    pub fn holds_ranges(&self) -> bool {
+        matches!(self.coords, Coords::Range { .. })
+    }
+
+    /// The block holding point `i` (storage order).
+    #[inline]
+    fn block_of(&self, i: usize) -> &Block {
+        &self.blocks[self.blocks.partition_point(|b| b.end as usize <= i)]
+    }
+
+    /// Point `i` in the stored frame.
+    #[inline]
+    fn stored_point(&self, i: usize) -> [f32; 3] {
+        match &self.coords {
+            Coords::Xyz([x, y, z]) => [x[i], y[i], z[i]],
+            Coords::Range { mm, cell, grid } => {
+                let b = self.block_of(i);
+                let c = cell[i] as usize;
+                grid.point(b.row0 as usize + (c >> 8), b.col0 as usize + (c & 0xff), mm[i])
+            }
+        }
+    }
+
     /// World-frame point `i` (storage order): the `f32` rounding of its `f64` world point.
     #[inline]
     pub fn point_world(&self, i: usize) -> [f32; 3] {
-        let p = [self.xyz[0][i], self.xyz[1][i], self.xyz[2][i]];
+        let p = self.stored_point(i);
         match self.frame {
             Frame::World => p,
             Frame::Scan => {
@@ -254,27 +344,87 @@ impl PreparedScan {
         (0..self.len()).map(|i| self.point_world(i))
     }
 
-    /// The world-frame coordinates of points `range` (storage order) as arrays `[x, y, z]`:
-    /// borrowed when the scan holds them, computed into `buf` (resized to the range's length) when
-    /// it holds scan-frame coordinates.
+    /// The stored-frame coordinates of points `range` (storage order, inside one block) as arrays
+    /// `[x, y, z]`: borrowed when the scan holds them, computed into `buf` (resized to the range's
+    /// length) when it holds ranges.
+    #[inline]
+    fn stored_coordinates_into<'a>(
+        &'a self,
+        range: std::ops::Range<usize>,
+        buf: &'a mut [Vec<f32>; 3],
+    ) -> [&'a [f32]; 3] {
+        match &self.coords {
+            Coords::Xyz([x, y, z]) => [&x[range.clone()], &y[range.clone()], &z[range]],
+            Coords::Range { mm, cell, grid } => {
+                let n = range.len();
+                for b in buf.iter_mut() {
+                    b.resize(n, 0.0);
+                }
+                if n == 0 {
+                    return [&buf[0][..0], &buf[1][..0], &buf[2][..0]];
+                }
+                let b = self.block_of(range.start);
+                debug_assert!(range.end <= b.end as usize, "a range inside one block");
+                let (r0, c0) = (b.row0 as usize, b.col0 as usize);
+                let [bx, by, bz] = buf;
+                for (j, i) in range.enumerate() {
+                    let c = cell[i] as usize;
+                    [bx[j], by[j], bz[j]] = grid.point(r0 + (c >> 8), c0 + (c & 0xff), mm[i]);
+                }
+                [&bx[..n], &by[..n], &bz[..n]]
+            }
+        }
+    }
+
+    /// The scan-frame coordinates of points `range` (storage order, inside one block) as arrays
+    /// `[x, y, z]`, if the scan was prepared for [`Projection::F64`]: borrowed when it holds them,
+    /// computed into `buf` when it holds ranges.
+    #[inline]
+    pub fn scan_coordinates_into<'a>(
+        &'a self,
+        range: std::ops::Range<usize>,
+        buf: &'a mut [Vec<f32>; 3],
+    ) -> Option<[&'a [f32]; 3]> {
+        (self.frame == Frame::Scan).then(|| self.stored_coordinates_into(range, buf))
+    }
+
+    /// The world-frame coordinates of points `range` (storage order, inside one block) as arrays
+    /// `[x, y, z]`: borrowed when the scan holds them, computed into `buf` (resized to the range's
+    /// length) when it holds scan-frame coordinates or ranges.
     #[inline]
     pub fn world_coordinates_into<'a>(
         &'a self,
         range: std::ops::Range<usize>,
         buf: &'a mut [Vec<f32>; 3],
     ) -> [&'a [f32]; 3] {
-        let [x, y, z] = &self.xyz;
         if self.frame == Frame::World {
-            return [&x[range.clone()], &y[range.clone()], &z[range]];
+            return self.stored_coordinates_into(range, buf);
         }
         let n = range.len();
         for b in buf.iter_mut() {
             b.resize(n, 0.0);
         }
         let [bx, by, bz] = buf;
-        for (j, i) in range.enumerate() {
-            let w = world_f64(&self.rot, &self.t, [x[i], y[i], z[i]]);
+        let mut put = |j: usize, p: [f32; 3]| {
+            let w = world_f64(&self.rot, &self.t, p);
             (bx[j], by[j], bz[j]) = (w.x as f32, w.y as f32, w.z as f32);
+        };
+        match &self.coords {
+            Coords::Xyz([x, y, z]) => {
+                for (j, i) in range.enumerate() {
+                    put(j, [x[i], y[i], z[i]]);
+                }
+            }
+            Coords::Range { mm, cell, grid } if n > 0 => {
+                let b = self.block_of(range.start);
+                debug_assert!(range.end <= b.end as usize, "a range inside one block");
+                let (r0, c0) = (b.row0 as usize, b.col0 as usize);
+                for (j, i) in range.enumerate() {
+                    let c = cell[i] as usize;
+                    put(j, grid.point(r0 + (c >> 8), c0 + (c & 0xff), mm[i]));
+                }
+            }
+            Coords::Range { .. } => {}
         }
         [&bx[..n], &by[..n], &bz[..n]]
     }
@@ -282,18 +432,38 @@ impl PreparedScan {
     /// The world-frame coordinate arrays `[x, y, z]` in storage order (computed when the scan was
     /// prepared for [`Projection::F64`], which keeps scan-frame coordinates).
     pub fn coordinates_world(&self) -> [Cow<'_, [f32]>; 3] {
-        if self.frame == Frame::World {
-            return [0, 1, 2].map(|a| Cow::Borrowed(self.xyz[a].as_slice()));
+        if let (Frame::World, Coords::Xyz(xyz)) = (self.frame, &self.coords) {
+            return [0, 1, 2].map(|a| Cow::Borrowed(xyz[a].as_slice()));
         }
-        let mut buf: [Vec<f32>; 3] = Default::default();
-        self.world_coordinates_into(0..self.len(), &mut buf);
-        buf.map(Cow::Owned)
+        self.collect_blocks(|s, r, buf| s.world_coordinates_into(r, buf)).map(Cow::Owned)
     }
 
     /// The scan-frame coordinate arrays `[x, y, z]` in storage order, if the scan was prepared for
-    /// [`Projection::F64`].
-    pub fn coordinates_scan(&self) -> Option<[&[f32]; 3]> {
-        (self.frame == Frame::Scan).then(|| [0, 1, 2].map(|a| self.xyz[a].as_slice()))
+    /// [`Projection::F64`] (borrowed, or computed from the ranges it holds).
+    pub fn coordinates_scan(&self) -> Option<[Cow<'_, [f32]>; 3]> {
+        match (self.frame, &self.coords) {
+            (Frame::World, _) => None,
+            (Frame::Scan, Coords::Xyz(xyz)) => Some([0, 1, 2].map(|a| Cow::Borrowed(xyz[a].as_slice()))),
+            (Frame::Scan, Coords::Range { .. }) => {
+                Some(self.collect_blocks(|s, r, buf| s.stored_coordinates_into(r, buf)).map(Cow::Owned))
+            }
+        }
+    }
+
+    /// Every point's coordinates as `get` gives them a block at a time.
+    fn collect_blocks(
+        &self,
+        get: impl for<'a> Fn(&'a Self, std::ops::Range<usize>, &'a mut [Vec<f32>; 3]) -> [&'a [f32]; 3],
+    ) -> [Vec<f32>; 3] {
+        let mut out: [Vec<f32>; 3] = std::array::from_fn(|_| Vec::with_capacity(self.len()));
+        let mut buf: [Vec<f32>; 3] = Default::default();
+        for b in &self.blocks {
+            let c = get(self, b.start as usize..b.end as usize, &mut buf);
+            for (o, c) in out.iter_mut().zip(c) {
+                o.extend_from_slice(c);
+            }
+        }
+        out
     }
 
     /// Per-point surface sampling spacing (metres) in storage order, 0 where unknown.
@@ -304,16 +474,28 @@ impl PreparedScan {
     /// Bytes the prepared scan holds on the heap (what a cache of prepared scans counts).
     pub fn heap_bytes(&self) -> usize {
         let f = std::mem::size_of::<f32>();
-        self.xyz.iter().map(|c| c.capacity() * f).sum::<usize>()
+        let coords = match &self.coords {
+            Coords::Xyz(xyz) => xyz.iter().map(|c| c.capacity() * f).sum::<usize>(),
+            Coords::Range { mm, cell, grid } => {
+                let (rows, cols) = grid.shape();
+                (mm.capacity() + cell.capacity()) * 2 + (rows + cols) * std::mem::size_of::<(f64, f64)>()
+            }
+        };
+        coords
             + self.attrs.capacity() * std::mem::size_of::<PointAttrs>()
             + self.spacing.capacity() * f
             + self.blocks.capacity() * std::mem::size_of::<Block>()
     }
 
-    /// Heap bytes per valid point of a prepared scan (block index aside): 12 of coordinates, 10 of
-    /// attributes, 4 of spacing, for either projection.
+    /// Heap bytes per valid point of a prepared scan (block index aside) that holds `f32`
+    /// coordinates: 12 of coordinates, 10 of attributes, 4 of spacing, for either projection.
     pub const BYTES_PER_POINT: usize =
         3 * std::mem::size_of::<f32>() + std::mem::size_of::<PointAttrs>() + std::mem::size_of::<f32>();
+
+    /// The same for a scan that holds ranges ([`PreparedScan::holds_ranges`]): 4 of coordinates
+    /// (range and cell), 10 of attributes, 4 of spacing.
+    pub const RANGE_BYTES_PER_POINT: usize =
+        2 * std::mem::size_of::<u16>() + std::mem::size_of::<PointAttrs>() + std::mem::size_of::<f32>();
 
     /// An upper bound of [`PreparedScan::heap_bytes`] for a scan of `valid_points` valid points on
     /// a `rows × cols` grid prepared with `cfg` (step 1), known before anything is loaded, so a
@@ -324,10 +506,30 @@ impl PreparedScan {
         valid_points * Self::BYTES_PER_POINT + blocks * std::mem::size_of::<Block>()
     }
 
-    /// Bytes of point coordinates a full projection pass streams (the same for either projection).
+    /// Bytes of point coordinates a full projection pass streams (the same for either projection;
+    /// 4 a point where the scan holds ranges).
     pub fn point_bytes(&self) -> usize {
-        self.len() * std::mem::size_of::<[f32; 3]>()
+        match self.coords {
+            Coords::Xyz(_) => self.len() * std::mem::size_of::<[f32; 3]>(),
+            Coords::Range { .. } => self.len() * 2 * std::mem::size_of::<u16>(),
+        }
     }
+}
+
+/// The range (mm) of every cell of `xyz` (0 where it has no point) if every valid point is
+/// exactly its cell's range-image point ([`RangeGrid::exact_range`]); `None` as soon as one is
+/// not (a scan that was not stored as a range image).
+fn exact_ranges(xyz: &Grid<f32>) -> Option<Vec<u16>> {
+    let (rows, cols) = (xyz.height, xyz.width);
+    let grid = RangeGrid::new(rows, cols);
+    let mut out = vec![0u16; rows * cols];
+    for (i, p) in xyz.data.chunks_exact(3).enumerate() {
+        if !p.iter().all(|v| v.is_finite()) {
+            continue;
+        }
+        out[i] = grid.exact_range(i / cols, i % cols, [p[0], p[1], p[2]])?;
+    }
+    Some(out)
 }
 
 /// Largest accepted ratio of a point's spacing to the scan's median spacing at the same range:
@@ -424,6 +626,8 @@ fn bounding_block(points: &[Vector3<f64>], start: u32, end: u32) -> Block {
         lo: [0.0; 3],
         hi: [0.0; 3],
         max_spacing: 0.0,
+        row0: 0,
+        col0: 0,
     }
 }
 

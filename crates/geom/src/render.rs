@@ -139,7 +139,7 @@ fn rasterize_scans(
             }
         }
         Projection::F64 => {
-            if scans.iter().any(|s| s.coordinates_scan().is_none()) {
+            if scans.iter().any(|s| s.scan_coordinates_into(0..0, &mut Default::default()).is_none()) {
                 return Err(GeomError::BadConfig(
                     "render: projection = \"f64\" needs scans prepared with it (scan-frame coordinates)".into(),
                 ));
@@ -490,7 +490,7 @@ fn project_scan_f64(
     depth: &mut [f64],
     ids: &mut [u32],
 ) {
-    let Some([xs, ys, zs]) = scan.coordinates_scan() else { return };
+    let mut buf: [Vec<f32>; 3] = Default::default();
     let a = rows_3x4(scan.world_from_scan());
     let kmat = [[k.fx, 0.0, k.cx + 0.5, 0.0], [0.0, k.fy, k.cy + 0.5, 0.0], [0.0, 0.0, 1.0, 0.0]];
     let p = mul_3x4(&kmat, &rows_3x4(camera_from_world));
@@ -507,15 +507,8 @@ fn project_scan_f64(
         for c0 in (start..end).step_by(CHUNK) {
             let c1 = (c0 + CHUNK).min(end);
             let n = c1 - c0;
-            let any = project_chunk_f64(
-                [&xs[c0..c1], &ys[c0..c1], &zs[c0..c1]],
-                &a,
-                &p,
-                [near, far, wf, hf],
-                width,
-                &mut pixels[..n],
-                &mut depths[..n],
-            );
+            let Some(pts) = scan.scan_coordinates_into(c0..c1, &mut buf) else { return };
+            let any = project_chunk_f64(pts, &a, &p, [near, far, wf, hf], width, &mut pixels[..n], &mut depths[..n]);
             if !any {
                 continue;
             }

@@ -106,6 +106,39 @@ pub fn bench_scan(
     crate::PreparedScan::new(&xyz, &rgb, &normals, None, &world_from_scan, cfg)
 }
 
+/// [`bench_scan`] with its points moved onto the range-image points of its grid
+/// ([`to_range_grid`]), so a preparation for the `f64` projection keeps them as ranges.
+pub fn bench_range_scan(
+    points: usize,
+    cfg: &crate::RenderConfig,
+    offset: [f64; 2],
+) -> Result<crate::PreparedScan, crate::GeomError> {
+    let (rows, cols) = equirect_shape(points);
+    let r = bench_room();
+    let mut xyz = box_room_scan(&r, rows, cols);
+    to_range_grid(&mut xyz);
+    let normals = box_room_normals(&r, rows, cols);
+    let rgb = Grid::filled(cols, rows, 3, 128u8);
+    let world_from_scan = rp_core::Iso3::translation(r.scanner[0] + offset[0], r.scanner[1] + offset[1], r.scanner[2]);
+    crate::PreparedScan::new(&xyz, &rgb, &normals, None, &world_from_scan, cfg)
+}
+
+/// Moves every valid point of a panoramic `rows × cols × 3` grid to its cell's range-image point
+/// ([`rp_core::RangeGrid::point`]) at its range rounded to millimetres (at least 1): what a scan
+/// stored as a 16-bit millimetre range image reads back as.
+pub fn to_range_grid(xyz: &mut Grid<f32>) {
+    let (rows, cols) = (xyz.height, xyz.width);
+    let grid = rp_core::RangeGrid::new(rows, cols);
+    for (i, p) in xyz.data.chunks_exact_mut(3).enumerate() {
+        if !p.iter().all(|v| v.is_finite()) {
+            continue;
+        }
+        let len = p.iter().map(|&v| (v as f64).powi(2)).sum::<f64>().sqrt();
+        let mm = (len * 1000.0).round().clamp(1.0, u16::MAX as f64) as u16;
+        p.copy_from_slice(&grid.point(i / cols, i % cols, mm));
+    }
+}
+
 /// `n` candidate poses near [`bench_room`]'s scanner, each looking roughly horizontally at a wall.
 pub fn bench_candidates(n: usize) -> Vec<rp_core::Iso3> {
     use nalgebra::{Point3, Vector3};

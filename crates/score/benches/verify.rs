@@ -188,14 +188,11 @@ impl Scene {
 /// `f64` projection, the camera composed with its pose), f32 arithmetic as the renderer's splat
 /// pass.
 fn stream_pass(scan: &PreparedScan, cam_from_world: &Iso3, k: &Intrinsics) -> usize {
-    let world;
-    let (cam_from_points, [xs, ys, zs]): (Iso3, [&[f32]; 3]) = match scan.coordinates_scan() {
+    let (cam_from_points, [xs, ys, zs]) = match scan.coordinates_scan() {
         Some(c) => (cam_from_world * scan.world_from_scan(), c),
-        None => {
-            world = scan.coordinates_world();
-            (*cam_from_world, [&world[0], &world[1], &world[2]])
-        }
+        None => (*cam_from_world, scan.coordinates_world()),
     };
+    let (xs, ys, zs) = (&*xs, &*ys, &*zs);
     let m = cam_from_points.to_homogeneous().map(|v| v as f32);
     let (fx, fy, cx, cy) = (k.fx as f32, k.fy as f32, k.cx as f32, k.cy as f32);
     let (w, h) = (k.width as f32, k.height as f32);

@@ -8,7 +8,7 @@
 //!   they need not be stored at all.
 
 use nalgebra::Vector3;
-use rp_core::{Grid, Intrinsics, Iso3};
+use rp_core::{Grid, Intrinsics, Iso3, RangeGrid};
 
 use crate::panorama::{panorama_cell, panorama_direction};
 
@@ -30,26 +30,6 @@ pub enum RangeError {
     OffGrid { row: usize, col: usize, angle_rad: f64 },
     #[error("a range image needs 3 channels of xyz, got {0}")]
     Channels(usize),
-}
-
-/// (cos, sin) pairs of one angle per grid row or column.
-type Trig = Vec<(f64, f64)>;
-
-/// Per-row (cos, sin) of elevation and per-column (cos, sin) of azimuth of the grid directions.
-fn grid_trig(rows: usize, cols: usize) -> (Trig, Trig) {
-    let el = (0..rows)
-        .map(|r| {
-            let e = std::f64::consts::FRAC_PI_2 - (r as f64 + 0.5) / rows as f64 * std::f64::consts::PI;
-            (e.cos(), e.sin())
-        })
-        .collect();
-    let az = (0..cols)
-        .map(|c| {
-            let a = (c as f64 + 0.5) / cols as f64 * std::f64::consts::TAU;
-            (a.cos(), a.sin())
-        })
-        .collect();
-    (el, az)
 }
 
 /// The range image (millimetres, 0 = no return) of a panoramic scan whose points lie on its grid
@@ -85,20 +65,19 @@ pub fn xyz_to_range_mm(xyz: &Grid<f32>) -> Result<Grid<u16>, RangeError> {
     Ok(Grid { width: cols, height: rows, channels: 1, data })
 }
 
-/// The scan-frame points of a range image: `panorama_direction(row, col) · mm / 1000` (computed
-/// in `f64`, stored as `f32`), NaN where the range is 0.
+/// The scan-frame points of a range image ([`RangeGrid::point`]: the cell's direction times
+/// `mm / 1000`, computed in `f64`, stored as `f32`), NaN where the range is 0.
 pub fn range_mm_to_xyz(range: &Grid<u16>) -> Grid<f32> {
     let (rows, cols) = (range.height, range.width);
-    let (el, az) = grid_trig(rows, cols);
+    let grid = RangeGrid::new(rows, cols);
     let mut data = Vec::with_capacity(rows * cols * 3);
-    for (r, &(ce, se)) in el.iter().enumerate() {
-        for (c, &(ca, sa)) in az.iter().enumerate() {
+    for r in 0..rows {
+        for c in 0..cols {
             let mm = range.data[r * cols + c];
             if mm == 0 {
                 data.extend([f32::NAN; 3]);
             } else {
-                let t = mm as f64 / 1000.0;
-                data.extend([(ce * ca * t) as f32, (ce * sa * t) as f32, (se * t) as f32]);
+                data.extend(grid.point(r, c, mm));
             }
         }
     }
