@@ -1,8 +1,9 @@
-//! The compact storage forms at InLoc size: a few InLoc-size scans (2048 × 4096) and cut-outs
-//! (1024 × 768), written once with full `xyz` files and once in the compact forms (millimetre
-//! range images, cut-out points resampled from their scans). The cut-out form is lossless; the
-//! range form moves points by at most half a millimetre; the whole pipeline on both, with the
-//! cache keeping one copy, gives the same Table 1. The one-copy import gives exactly the scores
+//! The compact storage forms at the size of the older `inloc` preset: a few scans of 2048 × 4096
+//! and cut-outs of 1024 × 768, written once with full `xyz` files and once in the compact forms
+//! (millimetre range images, cut-out points resampled from their scans). The cut-out form is
+//! lossless; the range form moves points by at most half a millimetre; the points read back from
+//! a range image are prepared as ranges and render exactly as when kept as `f32`; the whole
+//! pipeline on both, with the cache keeping one copy, gives the same Table 1. The one-copy import gives exactly the scores
 //! of an import that copies the bulk into the cache, and a dataset file changed after the
 //! import is refused with its name.
 
@@ -27,10 +28,12 @@ fn ok(bin: &str, args: &[&str]) -> String {
     text
 }
 
-/// The `inloc` preset cut down to a handful of its scans and queries (same scan and cut-out
-/// sizes), with the given storage.
+/// The `inloc` preset cut down to a handful of its scans and queries, at the older preset's scan
+/// and cut-out sizes (a quarter of InLoc's points: the suite's time), with the given storage.
 fn few_inloc_scans(scans: ScanStorage, cutouts: CutoutXyzStorage) -> rp_synth::SynthConfig {
     let mut c = rp_synth::SynthConfig::preset("inloc").expect("the inloc preset");
+    (c.scans.rows, c.scans.cols) = (2048, 4096);
+    (c.cutouts.width, c.cutouts.height) = (1024, 768);
     c.building.rooms_per_floor = 1;
     c.scans.per_room = 1;
     c.scans.corridor_spacing_m = 50.0;
@@ -92,6 +95,32 @@ fn compact_forms_at_inloc_size_round_trip_and_keep_the_table() {
         }
     }
     assert!(worst <= 0.000_501, "a point moved by {worst} m");
+    // The points the reader decodes from a range image are prepared as ranges (18 bytes a point),
+    // those of an xyz file are not, and the two forms of the same points render the same bits.
+    let scan = compact.load_scan(0).unwrap();
+    let normals = rp_core::Grid::filled(scan.xyz.width, scan.xyz.height, 3, f32::NAN);
+    let cfg = rp_geom::RenderConfig::default();
+    let prepare = |s: &rp_core::dataset::Scan, storage| {
+        rp_geom::PreparedScan::with_storage(&s.xyz, &s.rgb, &normals, None, &s.world_from_scan, &cfg, storage).unwrap()
+    };
+    let ranges = prepare(&scan, rp_geom::PointStorage::Auto);
+    let plain = prepare(&scan, rp_geom::PointStorage::Xyz);
+    assert!(ranges.holds_ranges() && !plain.holds_ranges());
+    assert!(!prepare(&full.load_scan(0).unwrap(), rp_geom::PointStorage::Auto).holds_ranges());
+    assert!(ranges.heap_bytes() * 100 < plain.heap_bytes() * 70, "{} vs {}", ranges.heap_bytes(), plain.heap_bytes());
+    let db = (0..compact.num_db_images())
+        .map(|i| compact.load_db_image(i).unwrap())
+        .find(|d| d.scan == scan.name)
+        .expect("a cut-out of the scan");
+    let k = rp_core::Intrinsics::iphone7(504, 378);
+    let (a, b) = (
+        rp_geom::render(&[&ranges], &db.camera_from_world, &k, &cfg).unwrap(),
+        rp_geom::render(&[&plain], &db.camera_from_world, &k, &cfg).unwrap(),
+    );
+    assert!(a.valid_pixels() > k.width * k.height / 2, "{} pixels", a.valid_pixels());
+    let bits = |r: &rp_geom::Render| r.depth.data.iter().map(|d| d.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&a), bits(&b));
+    assert_eq!((&a.rgb, &a.valid, &a.source_scan), (&b.rgb, &b.valid, &b.source_scan));
     // bytes on disk: the compact dataset is a fraction of the full one
     let size = |d: &str| common::list_files(&t.path().join(d)).iter().map(|(_, n)| n).sum::<u64>();
     let (full_bytes, compact_bytes) = (size("full"), size("compact"));

@@ -6,7 +6,8 @@
 # Writes DIR/dataset, DIR/cache, DIR/logs/<stage>.err and DIR/logs/status. Needs release binaries
 # (`cargo build --release --bins`; BIN=folder runs copies of them, so a rebuild does not change a
 # run midway) and GNU time. SCAN_GRID="ROWS COLS" sets the preset's panorama grid (the density
-# runs of issue 29: `SCAN_GRID="2048 4096" tools/timed_run.sh demo DIR` is the demo at 4x points).
+# runs of issue 29: `SCAN_GRID="2048 4096" tools/timed_run.sh demo DIR` is the demo at 4x points);
+# SCAN_CACHE_MB sets [run] scan_cache_mb (the inloc preset's merged renders need more than 3 GiB).
 set -euo pipefail
 preset=${1:?preset}; dir=${2:?output folder}
 root=$(cd "$(dirname "$0")/.." && pwd)
@@ -25,6 +26,11 @@ if [ -n "${SCAN_GRID:-}" ]; then
     { print }' "$config" > "$config.tmp" && mv "$config.tmp" "$config"
   grep -A2 -F "[synth.$preset.scans]" "$config" | tail -2 | tr '\n' ' ' | grep -q "rows = $rows cols = $cols" ||
     { echo "SCAN_GRID: could not set [synth.$preset.scans] rows and cols in $config" >&2; exit 1; }
+fi
+if [ -n "${SCAN_CACHE_MB:-}" ]; then
+  sed -i "s/^scan_cache_mb = .*/scan_cache_mb = $SCAN_CACHE_MB/" "$config"
+  grep -q "^scan_cache_mb = $SCAN_CACHE_MB\$" "$config" ||
+    { echo "SCAN_CACHE_MB: could not set [run] scan_cache_mb in $config" >&2; exit 1; }
 fi
 ln -sfn "$root/data" "$dir/data"
 R=(--config "$config" --cache "$dir/cache")

@@ -39,6 +39,21 @@ pub struct RunConfig {
     /// Memory for prepared scans shared by a stage's items (scan graph, render, TrainPV), in MiB;
     /// 0 = unbounded. Least recently used scans are dropped first.
     pub scan_cache_mb: usize,
+    /// How prepared scans keep points that are exactly a millimetre range image's.
+    #[serde(default)]
+    pub scan_points: ScanPoints,
+}
+
+/// `[run] scan_points`: the memory and speed of prepared scans, never their renders.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ScanPoints {
+    /// As their ranges (18 bytes a point instead of 26; a render computes them again, about 1.2x
+    /// its time), where every point of a scan is a range image's; else as `f32`.
+    #[default]
+    Compact,
+    /// Always three `f32` a point.
+    Xyz,
 }
 
 /// Where the dataset comes from.

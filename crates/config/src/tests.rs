@@ -169,3 +169,16 @@ fn a_config_needing_a_left_out_runtime_is_refused_with_the_build_command() {
     assert_eq!(BuildFeatures::THIS_BUILD.onnx, rp_predict::ONNX_RUNTIME);
     assert_eq!(BuildFeatures::THIS_BUILD.candle_reference, rp_trainpv::CANDLE_REFERENCE);
 }
+
+#[test]
+fn scan_points_parse_and_default_to_compact() {
+    let cfg = PipelineConfig::parse(SHIPPED, Path::new("p.toml")).unwrap();
+    assert_eq!(cfg.run.scan_points, crate::ScanPoints::Compact);
+    let text = SHIPPED.replacen("scan_points = \"compact\"", "scan_points = \"xyz\"", 1);
+    assert_eq!(PipelineConfig::parse(&text, Path::new("p.toml")).unwrap().run.scan_points, crate::ScanPoints::Xyz);
+    let text = SHIPPED.replacen("scan_points = \"compact\"\n", "", 1);
+    assert_eq!(PipelineConfig::parse(&text, Path::new("p.toml")).unwrap().run.scan_points, crate::ScanPoints::Compact);
+    let text = SHIPPED.replacen("scan_points = \"compact\"", "scan_points = \"ranges\"", 1);
+    let msg = PipelineConfig::parse(&text, Path::new("p.toml")).unwrap_err().to_string();
+    assert!(msg.starts_with("p.toml:") && msg.contains("scan_points"), "{msg}");
+}

@@ -10,6 +10,8 @@
 pub struct RangeGrid {
     el: Vec<(f64, f64)>,
     az: Vec<(f64, f64)>,
+    /// `mm / 1000` for every `mm` ([`metres_table`]).
+    metres: &'static [f64],
 }
 
 impl RangeGrid {
@@ -27,7 +29,7 @@ impl RangeGrid {
                 (a.cos(), a.sin())
             })
             .collect();
-        RangeGrid { el, az }
+        RangeGrid { el, az, metres: metres_table() }
     }
 
     /// `(rows, cols)`.
@@ -40,7 +42,7 @@ impl RangeGrid {
     #[inline(always)]
     pub fn point(&self, row: usize, col: usize, mm: u16) -> [f32; 3] {
         let ((ce, se), (ca, sa)) = (self.el[row], self.az[col]);
-        let t = mm as f64 / 1000.0;
+        let t = self.metres[mm as usize];
         [(ce * ca * t) as f32, (ce * sa * t) as f32, (se * t) as f32]
     }
 
@@ -63,9 +65,23 @@ impl RangeGrid {
     }
 }
 
+/// `mm / 1000` in `f64` (the division's own rounding) for every `mm`: a load instead of a
+/// division in the loops that compute a scan's points again for every render.
+fn metres_table() -> &'static [f64] {
+    static TABLE: std::sync::OnceLock<Vec<f64>> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| (0..=u16::MAX).map(|m| m as f64 / 1000.0).collect())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_table_is_the_division() {
+        for m in 0..=u16::MAX {
+            assert_eq!(metres_table()[m as usize].to_bits(), (m as f64 / 1000.0).to_bits());
+        }
+    }
 
     #[test]
     fn points_lie_on_their_cell_directions_and_come_back_exactly() {

@@ -344,48 +344,52 @@ impl PreparedScan {
         (0..self.len()).map(|i| self.point_world(i))
     }
 
-    /// The stored-frame coordinates of points `range` (storage order, inside one block) as arrays
+    /// The stored-frame coordinates of points `range` (storage order, inside `block`) as arrays
     /// `[x, y, z]`: borrowed when the scan holds them, computed into `buf` (resized to the range's
     /// length) when it holds ranges.
     #[inline]
-    fn stored_coordinates_into<'a>(
+    fn stored_coordinates_in<'a>(
         &'a self,
+        block: &Block,
         range: std::ops::Range<usize>,
         buf: &'a mut [Vec<f32>; 3],
     ) -> [&'a [f32]; 3] {
         match &self.coords {
             Coords::Xyz([x, y, z]) => [&x[range.clone()], &y[range.clone()], &z[range]],
             Coords::Range { mm, cell, grid } => {
+                debug_assert!(block.start as usize <= range.start && range.end <= block.end as usize);
                 let n = range.len();
                 for b in buf.iter_mut() {
                     b.resize(n, 0.0);
                 }
-                if n == 0 {
-                    return [&buf[0][..0], &buf[1][..0], &buf[2][..0]];
-                }
-                let b = self.block_of(range.start);
-                debug_assert!(range.end <= b.end as usize, "a range inside one block");
-                let (r0, c0) = (b.row0 as usize, b.col0 as usize);
+                let (r0, c0) = (block.row0 as usize, block.col0 as usize);
                 let [bx, by, bz] = buf;
-                for (j, i) in range.enumerate() {
-                    let c = cell[i] as usize;
-                    [bx[j], by[j], bz[j]] = grid.point(r0 + (c >> 8), c0 + (c & 0xff), mm[i]);
+                let out = bx.iter_mut().zip(by.iter_mut()).zip(bz.iter_mut());
+                for (((x, y), z), (&c, &m)) in out.zip(cell[range.clone()].iter().zip(&mm[range])) {
+                    let c = c as usize;
+                    [*x, *y, *z] = grid.point(r0 + (c >> 8), c0 + (c & 0xff), m);
                 }
                 [&bx[..n], &by[..n], &bz[..n]]
             }
         }
     }
 
-    /// The scan-frame coordinates of points `range` (storage order, inside one block) as arrays
-    /// `[x, y, z]`, if the scan was prepared for [`Projection::F64`]: borrowed when it holds them,
-    /// computed into `buf` when it holds ranges.
+    /// Whether the scan holds scan-frame points (prepared for [`Projection::F64`]).
+    pub fn holds_scan_frame(&self) -> bool {
+        self.frame == Frame::Scan
+    }
+
+    /// The scan-frame coordinates of points `range` (storage order, inside `block`, one of
+    /// [`PreparedScan::blocks`]) as arrays `[x, y, z]`, if the scan was prepared for
+    /// [`Projection::F64`]: borrowed when it holds them, computed into `buf` when it holds ranges.
     #[inline]
-    pub fn scan_coordinates_into<'a>(
+    pub fn scan_coordinates_in<'a>(
         &'a self,
+        block: &Block,
         range: std::ops::Range<usize>,
         buf: &'a mut [Vec<f32>; 3],
     ) -> Option<[&'a [f32]; 3]> {
-        (self.frame == Frame::Scan).then(|| self.stored_coordinates_into(range, buf))
+        (self.frame == Frame::Scan).then(|| self.stored_coordinates_in(block, range, buf))
     }
 
     /// The world-frame coordinates of points `range` (storage order, inside one block) as arrays
@@ -397,8 +401,24 @@ impl PreparedScan {
         range: std::ops::Range<usize>,
         buf: &'a mut [Vec<f32>; 3],
     ) -> [&'a [f32]; 3] {
+        if range.is_empty() {
+            return [&[], &[], &[]];
+        }
+        let block = *self.block_of(range.start);
+        self.world_coordinates_in(&block, range, buf)
+    }
+
+    /// [`PreparedScan::world_coordinates_into`] of points `range` inside `block` (one of
+    /// [`PreparedScan::blocks`]).
+    #[inline]
+    pub fn world_coordinates_in<'a>(
+        &'a self,
+        block: &Block,
+        range: std::ops::Range<usize>,
+        buf: &'a mut [Vec<f32>; 3],
+    ) -> [&'a [f32]; 3] {
         if self.frame == Frame::World {
-            return self.stored_coordinates_into(range, buf);
+            return self.stored_coordinates_in(block, range, buf);
         }
         let n = range.len();
         for b in buf.iter_mut() {
@@ -415,16 +435,14 @@ impl PreparedScan {
                     put(j, [x[i], y[i], z[i]]);
                 }
             }
-            Coords::Range { mm, cell, grid } if n > 0 => {
-                let b = self.block_of(range.start);
-                debug_assert!(range.end <= b.end as usize, "a range inside one block");
-                let (r0, c0) = (b.row0 as usize, b.col0 as usize);
+            Coords::Range { mm, cell, grid } => {
+                debug_assert!(block.start as usize <= range.start && range.end <= block.end as usize);
+                let (r0, c0) = (block.row0 as usize, block.col0 as usize);
                 for (j, i) in range.enumerate() {
                     let c = cell[i] as usize;
                     put(j, grid.point(r0 + (c >> 8), c0 + (c & 0xff), mm[i]));
                 }
             }
-            Coords::Range { .. } => {}
         }
         [&bx[..n], &by[..n], &bz[..n]]
     }
@@ -435,7 +453,8 @@ impl PreparedScan {
         if let (Frame::World, Coords::Xyz(xyz)) = (self.frame, &self.coords) {
             return [0, 1, 2].map(|a| Cow::Borrowed(xyz[a].as_slice()));
         }
-        self.collect_blocks(|s, r, buf| s.world_coordinates_into(r, buf)).map(Cow::Owned)
+        self.collect_blocks(|s, b, buf| s.world_coordinates_in(b, b.start as usize..b.end as usize, buf))
+            .map(Cow::Owned)
     }
 
     /// The scan-frame coordinate arrays `[x, y, z]` in storage order, if the scan was prepared for
@@ -444,21 +463,22 @@ impl PreparedScan {
         match (self.frame, &self.coords) {
             (Frame::World, _) => None,
             (Frame::Scan, Coords::Xyz(xyz)) => Some([0, 1, 2].map(|a| Cow::Borrowed(xyz[a].as_slice()))),
-            (Frame::Scan, Coords::Range { .. }) => {
-                Some(self.collect_blocks(|s, r, buf| s.stored_coordinates_into(r, buf)).map(Cow::Owned))
-            }
+            (Frame::Scan, Coords::Range { .. }) => Some(
+                self.collect_blocks(|s, b, buf| s.stored_coordinates_in(b, b.start as usize..b.end as usize, buf))
+                    .map(Cow::Owned),
+            ),
         }
     }
 
     /// Every point's coordinates as `get` gives them a block at a time.
     fn collect_blocks(
         &self,
-        get: impl for<'a> Fn(&'a Self, std::ops::Range<usize>, &'a mut [Vec<f32>; 3]) -> [&'a [f32]; 3],
+        get: impl for<'a> Fn(&'a Self, &Block, &'a mut [Vec<f32>; 3]) -> [&'a [f32]; 3],
     ) -> [Vec<f32>; 3] {
         let mut out: [Vec<f32>; 3] = std::array::from_fn(|_| Vec::with_capacity(self.len()));
         let mut buf: [Vec<f32>; 3] = Default::default();
         for b in &self.blocks {
-            let c = get(self, b.start as usize..b.end as usize, &mut buf);
+            let c = get(self, b, &mut buf);
             for (o, c) in out.iter_mut().zip(c) {
                 o.extend_from_slice(c);
             }

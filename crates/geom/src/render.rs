@@ -139,7 +139,7 @@ fn rasterize_scans(
             }
         }
         Projection::F64 => {
-            if scans.iter().any(|s| s.scan_coordinates_into(0..0, &mut Default::default()).is_none()) {
+            if scans.iter().any(|s| !s.holds_scan_frame()) {
                 return Err(GeomError::BadConfig(
                     "render: projection = \"f64\" needs scans prepared with it (scan-frame coordinates)".into(),
                 ));
@@ -390,7 +390,7 @@ fn project_scan(scan: &PreparedScan, first_id: u32, f: &Frustum, keys: &mut [u64
         for c0 in (start..end).step_by(CHUNK) {
             let c1 = (c0 + CHUNK).min(end);
             let (pixels, depths) = (&mut pixels[..c1 - c0], &mut depths[..c1 - c0]);
-            let [xs, ys, zs] = scan.world_coordinates_into(c0..c1, &mut world);
+            let [xs, ys, zs] = scan.world_coordinates_in(block, c0..c1, &mut world);
             if !project_chunk(xs, ys, zs, f, pixels, depths) {
                 continue;
             }
@@ -507,7 +507,7 @@ fn project_scan_f64(
         for c0 in (start..end).step_by(CHUNK) {
             let c1 = (c0 + CHUNK).min(end);
             let n = c1 - c0;
-            let Some(pts) = scan.scan_coordinates_into(c0..c1, &mut buf) else { return };
+            let Some(pts) = scan.scan_coordinates_in(block, c0..c1, &mut buf) else { return };
             let any = project_chunk_f64(pts, &a, &p, [near, far, wf, hf], width, &mut pixels[..n], &mut depths[..n]);
             if !any {
                 continue;
@@ -894,7 +894,7 @@ fn occluder_depth(
             let (start, end) = (block.start as usize, block.end as usize);
             for c0 in (start..end).step_by(CHUNK) {
                 let c1 = (c0 + CHUNK).min(end);
-                let [xs, ys, zs] = scan.world_coordinates_into(c0..c1, &mut world);
+                let [xs, ys, zs] = scan.world_coordinates_in(block, c0..c1, &mut world);
                 if !cam.project([xs, ys, zs, &scan.spacing[c0..c1]], &f, &sp) {
                     continue;
                 }

@@ -41,6 +41,12 @@ pub struct CacheStats {
     pub evictions: usize,
     /// Largest number of bytes held at once.
     pub peak_bytes: usize,
+    /// Of the scans prepared, those kept as ranges ([`PreparedScan::holds_ranges`]), and the
+    /// points of all of them.
+    pub as_ranges: usize,
+    pub points: usize,
+    /// Bytes of the scans prepared, when prepared.
+    pub prepared_bytes: usize,
 }
 
 /// The cache entry of `scan` subsampled by `step` (step 1: the whole scan).
@@ -51,6 +57,8 @@ fn entry(scan: &str, step: usize) -> String {
 /// A byte-bounded cache of prepared scans.
 pub struct ScanCache {
     budget: usize,
+    /// How prepared scans keep their points (`[run] scan_points`).
+    storage: rp_geom::PointStorage,
     /// How the scans' bulk is read ([`crate::bulk`]).
     dataset: rp_config::DatasetConfig,
     state: Mutex<State>,
@@ -60,13 +68,28 @@ impl ScanCache {
     /// A cache holding at most `budget_bytes` of prepared scans (it always keeps the one scan
     /// last prepared, even if that alone is larger), reading scans as `dataset` says.
     pub fn new(budget_bytes: usize, dataset: rp_config::DatasetConfig) -> Self {
-        ScanCache { budget: budget_bytes, dataset, state: Mutex::new(State::default()) }
+        ScanCache {
+            budget: budget_bytes,
+            storage: rp_geom::PointStorage::Auto,
+            dataset,
+            state: Mutex::new(State::default()),
+        }
+    }
+
+    /// The same cache keeping prepared scans' points as `points` says.
+    pub fn with_points(mut self, points: rp_config::ScanPoints) -> Self {
+        self.storage = match points {
+            rp_config::ScanPoints::Compact => rp_geom::PointStorage::Auto,
+            rp_config::ScanPoints::Xyz => rp_geom::PointStorage::Xyz,
+        };
+        self
     }
 
     /// The cache of a stage: `[run] scan_cache_mb` megabytes (0 = unbounded).
     pub fn for_stage(ctx: &crate::Ctx<'_>) -> Self {
         let mb = ctx.cfg.run.scan_cache_mb;
         ScanCache::new(if mb == 0 { usize::MAX } else { mb.saturating_mul(1 << 20) }, ctx.cfg.dataset.clone())
+            .with_points(ctx.cfg.run.scan_points)
     }
 
     /// The budget in bytes (`usize::MAX`: unbounded).
@@ -100,9 +123,11 @@ impl ScanCache {
         } else {
             rp_runner::human_bytes(self.budget as u64)
         };
+        let per_point = if s.points > 0 { s.prepared_bytes as f64 / s.points as f64 } else { 0.0 };
         format!(
-            "scan cache: {} scans prepared, {} hits, {} evictions, peak {} of {budget}",
+            "scan cache: {} scans prepared ({} of them as ranges; {per_point:.1} bytes a point), {} hits, {} evictions, peak {} of {budget}",
             s.prepared,
+            s.as_ranges,
             s.hits,
             s.evictions,
             rp_runner::human_bytes(s.peak_bytes as u64)
@@ -150,16 +175,20 @@ impl ScanCache {
             self.state.lock().unwrap().stats.hits += 1;
             return Ok(s.clone());
         }
-        let prepared = Arc::new(prepare(&self.dataset, ctx, cat, scan, step.max(1), with_labels, cfg)?);
+        let prepared = Arc::new(self.prepare(ctx, cat, scan, step.max(1), with_labels, cfg)?);
         *guard = Some(prepared.clone());
         drop(guard);
-        self.admit(name, prepared.heap_bytes());
+        self.admit(name, &prepared);
         Ok(prepared)
     }
 
     /// Records a newly prepared scan and evicts the least recently used others while over budget.
-    fn admit(&self, name: &str, bytes: usize) {
+    fn admit(&self, name: &str, scan: &PreparedScan) {
+        let bytes = scan.heap_bytes();
         let mut st = self.state.lock().unwrap();
+        st.stats.as_ranges += scan.holds_ranges() as usize;
+        st.stats.points += scan.len();
+        st.stats.prepared_bytes += bytes;
         st.tick += 1;
         let tick = st.tick;
         st.resident.insert(name.to_string(), (bytes, tick));
@@ -184,29 +213,33 @@ impl ScanCache {
     }
 }
 
-fn prepare(
-    dataset: &rp_config::DatasetConfig,
-    ctx: &ItemCtx<'_>,
-    cat: &Catalog,
-    name: &str,
-    step: usize,
-    with_labels: bool,
-    cfg: &RenderConfig,
-) -> anyhow::Result<PreparedScan> {
-    let info = cat.scans.get(name).with_context(|| format!("unknown scan {name}"))?;
-    let key = scan_key(name);
-    let (mut xyz, mut rgb) = crate::bulk::scan_arrays(dataset, ctx, name)?;
-    let mut normals = load_normals(ctx, stage::NORMALS, &key)?;
-    let mut labels: Option<Grid<u16>> =
-        if with_labels { Some(load_grid(ctx, stage::SEMANTICS, &key, "labels")?) } else { None };
-    if step > 1 {
-        xyz = xyz.subsampled(step);
-        rgb = rgb.subsampled(step);
-        normals = normals.subsampled(step);
-        labels = labels.map(|l| l.subsampled(step));
+impl ScanCache {
+    /// Loads scan `name` (subsampled by `step`) through the item's declared inputs and prepares it.
+    fn prepare(
+        &self,
+        ctx: &ItemCtx<'_>,
+        cat: &Catalog,
+        name: &str,
+        step: usize,
+        with_labels: bool,
+        cfg: &RenderConfig,
+    ) -> anyhow::Result<PreparedScan> {
+        let info = cat.scans.get(name).with_context(|| format!("unknown scan {name}"))?;
+        let key = scan_key(name);
+        let (mut xyz, mut rgb) = crate::bulk::scan_arrays(&self.dataset, ctx, name)?;
+        let mut normals = load_normals(ctx, stage::NORMALS, &key)?;
+        let mut labels: Option<Grid<u16>> =
+            if with_labels { Some(load_grid(ctx, stage::SEMANTICS, &key, "labels")?) } else { None };
+        if step > 1 {
+            xyz = xyz.subsampled(step);
+            rgb = rgb.subsampled(step);
+            normals = normals.subsampled(step);
+            labels = labels.map(|l| l.subsampled(step));
+        }
+        let labels = labels.as_ref().map(|l| l.data.as_slice());
+        PreparedScan::with_storage(&xyz, &rgb, &normals, labels, &info.world_from_scan, cfg, self.storage)
+            .with_context(|| format!("scan {name}"))
     }
-    PreparedScan::new(&xyz, &rgb, &normals, labels.as_ref().map(|l| l.data.as_slice()), &info.world_from_scan, cfg)
-        .with_context(|| format!("scan {name}"))
 }
 
 /// Estimated prepared bytes of `scan` (step 1) with `cfg`, from its import row.

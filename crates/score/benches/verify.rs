@@ -14,7 +14,9 @@
 //! query `n` times on one thread instead, printing each run's time: the loop to put under a
 //! sampling profiler (`perf record`), without the scene's preparation dominating. It first prints
 //! a digest of the 20 renders and of every score of them, which an optimisation must leave
-//! unchanged.
+//! unchanged. `RP_VERIFY_RANGES=1` moves the scans' points onto their grid's millimetre range-image
+//! points first, so they are prepared as ranges (18 bytes a point instead of 26), to compare the
+//! two forms.
 
 use criterion::Criterion;
 use nalgebra::{Point3, Vector3};
@@ -39,12 +41,19 @@ fn scan(scanner: [f64; 3]) -> PreparedScan {
     let room = BoxRoom { min: [0.0, 0.0, 0.0], max: [10.0, 8.0, 3.0], scanner };
     let rows = ((POINTS / 2) as f64).sqrt().round() as usize;
     let cols = 2 * rows;
-    let xyz = box_room_scan(&room, rows, cols);
+    let mut xyz = box_room_scan(&room, rows, cols);
+    let ranges = std::env::var("RP_VERIFY_RANGES").is_ok_and(|v| v == "1");
+    if ranges {
+        // The points a scan stored as a millimetre range image reads back as: prepared as ranges.
+        rp_geom::synthetic::to_range_grid(&mut xyz);
+    }
     let normals = box_room_normals(&room, rows, cols);
     let rgb = box_room_rgb(&room, &xyz);
     let labels = vec![1u16; rows * cols];
     let world_from_scan = Iso3::translation(scanner[0], scanner[1], scanner[2]);
-    PreparedScan::new(&xyz, &rgb, &normals, Some(&labels), &world_from_scan, &RenderConfig::default()).unwrap()
+    let s = PreparedScan::new(&xyz, &rgb, &normals, Some(&labels), &world_from_scan, &RenderConfig::default()).unwrap();
+    assert_eq!(s.holds_ranges(), ranges, "RP_VERIFY_RANGES=1 prepares the scans as ranges");
+    s
 }
 
 fn pose(i: usize) -> Iso3 {
