@@ -329,7 +329,13 @@ impl PreparedScan {
     /// World-frame point `i` (storage order): the `f32` rounding of its `f64` world point.
     #[inline]
     pub fn point_world(&self, i: usize) -> [f32; 3] {
-        let p = self.stored_point(i);
+        self.world_of_stored(self.stored_point(i))
+    }
+
+    /// The world-frame point of a point `p` in the stored frame (as a pass got it from
+    /// [`PreparedScan::scan_coordinates_in`]): [`PreparedScan::point_world`] without finding it.
+    #[inline]
+    pub(crate) fn world_of_stored(&self, p: [f32; 3]) -> [f32; 3] {
         match self.frame {
             Frame::World => p,
             Frame::Scan => {

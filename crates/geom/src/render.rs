@@ -526,7 +526,9 @@ fn project_scan_f64(
                     let take = d <= *cell;
                     *cell = if take { d } else { *cell };
                     *id = if take { first_id + i as u32 } else { *id };
-                } else if d <= *cell && faces_camera(scan, i, &scan.point_world(i), f) {
+                } else if d <= *cell
+                    && faces_camera(scan, i, &scan.world_of_stored([pts[0][j], pts[1][j], pts[2][j]]), f)
+                {
                     *cell = d;
                     *id = first_id + i as u32;
                 }
