@@ -97,13 +97,7 @@ pub fn bench_scan(
     cfg: &crate::RenderConfig,
     offset: [f64; 2],
 ) -> Result<crate::PreparedScan, crate::GeomError> {
-    let (rows, cols) = equirect_shape(points);
-    let r = bench_room();
-    let xyz = box_room_scan(&r, rows, cols);
-    let normals = box_room_normals(&r, rows, cols);
-    let rgb = Grid::filled(cols, rows, 3, 128u8);
-    let world_from_scan = rp_core::Iso3::translation(r.scanner[0] + offset[0], r.scanner[1] + offset[1], r.scanner[2]);
-    crate::PreparedScan::new(&xyz, &rgb, &normals, None, &world_from_scan, cfg)
+    bench_scan_on(points, cfg, offset, false)
 }
 
 /// [`bench_scan`] with its points moved onto the range-image points of its grid
@@ -113,10 +107,21 @@ pub fn bench_range_scan(
     cfg: &crate::RenderConfig,
     offset: [f64; 2],
 ) -> Result<crate::PreparedScan, crate::GeomError> {
+    bench_scan_on(points, cfg, offset, true)
+}
+
+fn bench_scan_on(
+    points: usize,
+    cfg: &crate::RenderConfig,
+    offset: [f64; 2],
+    range_grid: bool,
+) -> Result<crate::PreparedScan, crate::GeomError> {
     let (rows, cols) = equirect_shape(points);
     let r = bench_room();
     let mut xyz = box_room_scan(&r, rows, cols);
-    to_range_grid(&mut xyz);
+    if range_grid {
+        to_range_grid(&mut xyz);
+    }
     let normals = box_room_normals(&r, rows, cols);
     let rgb = Grid::filled(cols, rows, 3, 128u8);
     let world_from_scan = rp_core::Iso3::translation(r.scanner[0] + offset[0], r.scanner[1] + offset[1], r.scanner[2]);
