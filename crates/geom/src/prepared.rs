@@ -74,6 +74,20 @@ pub(crate) enum Coords {
 /// Largest block side whose cells [`Coords::Range`] addresses (a byte each for row and column).
 const MAX_RANGE_BLOCK: usize = 256;
 
+/// The [`Coords::Range`] cell of grid cell `(row, col)` in a block whose first cell is
+/// `(row0, col0)`.
+#[inline(always)]
+fn cell_in_block(row: usize, col: usize, row0: usize, col0: usize) -> u16 {
+    ((row - row0) << 8 | (col - col0)) as u16
+}
+
+/// The scan-frame point of a [`Coords::Range`] point: range `mm` in cell `cell` of `block`.
+#[inline(always)]
+fn range_point(grid: &RangeGrid, block: &Block, cell: u16, mm: u16) -> [f32; 3] {
+    let c = cell as usize;
+    grid.point(block.row0 as usize + (c >> 8), block.col0 as usize + (c & 0xff), mm)
+}
+
 /// How [`PreparedScan::with_storage`] may keep a scan's coordinates.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PointStorage {
@@ -184,16 +198,16 @@ impl PreparedScan {
         let bs = cfg.block_size_cells;
         let spacing = grid_spacing(xyz);
         let frame = if cfg.projection == Projection::F64 { Frame::Scan } else { Frame::World };
-        let ranges = (storage == PointStorage::Auto && frame == Frame::Scan && bs <= MAX_RANGE_BLOCK)
-            .then(|| exact_ranges(xyz))
-            .flatten();
-        let coords = match ranges {
-            Some(_) => Coords::Range {
-                mm: Vec::with_capacity(valid),
-                cell: Vec::with_capacity(valid),
-                grid: RangeGrid::new(rows, cols),
-            },
-            None => Coords::Xyz(std::array::from_fn(|_| Vec::with_capacity(valid))),
+        let may_hold_ranges = storage == PointStorage::Auto && frame == Frame::Scan && bs <= MAX_RANGE_BLOCK;
+        let grid_ranges = may_hold_ranges.then(|| RangeGrid::new(rows, cols)).and_then(|grid| {
+            let ranges = exact_ranges(xyz, &grid)?;
+            Some((grid, ranges))
+        });
+        let (coords, ranges) = match grid_ranges {
+            Some((grid, r)) => {
+                (Coords::Range { mm: Vec::with_capacity(valid), cell: Vec::with_capacity(valid), grid }, Some(r))
+            }
+            None => (Coords::Xyz(std::array::from_fn(|_| Vec::with_capacity(valid))), None),
         };
         let mut out = PreparedScan {
             world_from_scan: *world_from_scan,
@@ -232,7 +246,7 @@ impl PreparedScan {
                         match (&mut out.coords, &ranges) {
                             (Coords::Range { mm, cell, .. }, Some(ranges)) => {
                                 mm.push(ranges[i]);
-                                cell.push(((r - r0) << 8 | (c - c0)) as u16);
+                                cell.push(cell_in_block(r, c, r0, c0));
                             }
                             (Coords::Xyz(a), _) => {
                                 let stored = if frame == Frame::World { w } else { [p[0], p[1], p[2]] };
@@ -318,11 +332,7 @@ impl PreparedScan {
     fn stored_point(&self, i: usize) -> [f32; 3] {
         match &self.coords {
             Coords::Xyz([x, y, z]) => [x[i], y[i], z[i]],
-            Coords::Range { mm, cell, grid } => {
-                let b = self.block_of(i);
-                let c = cell[i] as usize;
-                grid.point(b.row0 as usize + (c >> 8), b.col0 as usize + (c & 0xff), mm[i])
-            }
+            Coords::Range { mm, cell, grid } => range_point(grid, self.block_of(i), cell[i], mm[i]),
         }
     }
 
@@ -368,12 +378,10 @@ impl PreparedScan {
                 for b in buf.iter_mut() {
                     b.resize(n, 0.0);
                 }
-                let (r0, c0) = (block.row0 as usize, block.col0 as usize);
                 let [bx, by, bz] = buf;
                 let out = bx.iter_mut().zip(by.iter_mut()).zip(bz.iter_mut());
                 for (((x, y), z), (&c, &m)) in out.zip(cell[range.clone()].iter().zip(&mm[range])) {
-                    let c = c as usize;
-                    [*x, *y, *z] = grid.point(r0 + (c >> 8), c0 + (c & 0xff), m);
+                    [*x, *y, *z] = range_point(grid, block, c, m);
                 }
                 [&bx[..n], &by[..n], &bz[..n]]
             }
@@ -398,24 +406,10 @@ impl PreparedScan {
         (self.frame == Frame::Scan).then(|| self.stored_coordinates_in(block, range, buf))
     }
 
-    /// The world-frame coordinates of points `range` (storage order, inside one block) as arrays
-    /// `[x, y, z]`: borrowed when the scan holds them, computed into `buf` (resized to the range's
-    /// length) when it holds scan-frame coordinates or ranges.
-    #[inline]
-    pub fn world_coordinates_into<'a>(
-        &'a self,
-        range: std::ops::Range<usize>,
-        buf: &'a mut [Vec<f32>; 3],
-    ) -> [&'a [f32]; 3] {
-        if range.is_empty() {
-            return [&[], &[], &[]];
-        }
-        let block = *self.block_of(range.start);
-        self.world_coordinates_in(&block, range, buf)
-    }
-
-    /// [`PreparedScan::world_coordinates_into`] of points `range` inside `block` (one of
-    /// [`PreparedScan::blocks`]).
+    /// The world-frame coordinates of points `range` (storage order, inside `block`, one of
+    /// [`PreparedScan::blocks`]) as arrays `[x, y, z]`: borrowed when the scan holds them,
+    /// computed into `buf` (resized to the range's length) when it holds scan-frame coordinates
+    /// or ranges.
     #[inline]
     pub fn world_coordinates_in<'a>(
         &'a self,
@@ -443,10 +437,8 @@ impl PreparedScan {
             }
             Coords::Range { mm, cell, grid } => {
                 debug_assert!(block.start as usize <= range.start && range.end <= block.end as usize);
-                let (r0, c0) = (block.row0 as usize, block.col0 as usize);
                 for (j, i) in range.enumerate() {
-                    let c = cell[i] as usize;
-                    put(j, grid.point(r0 + (c >> 8), c0 + (c & 0xff), mm[i]));
+                    put(j, range_point(grid, block, cell[i], mm[i]));
                 }
             }
         }
@@ -543,11 +535,10 @@ impl PreparedScan {
 }
 
 /// The range (mm) of every cell of `xyz` (0 where it has no point) if every valid point is
-/// exactly its cell's range-image point ([`RangeGrid::exact_range`]); `None` as soon as one is
+/// exactly its cell's range-image point on `grid` (of `xyz`'s shape) ([`RangeGrid::exact_range`]); `None` as soon as one is
 /// not (a scan that was not stored as a range image).
-fn exact_ranges(xyz: &Grid<f32>) -> Option<Vec<u16>> {
+fn exact_ranges(xyz: &Grid<f32>, grid: &RangeGrid) -> Option<Vec<u16>> {
     let (rows, cols) = (xyz.height, xyz.width);
-    let grid = RangeGrid::new(rows, cols);
     let mut out = vec![0u16; rows * cols];
     for (i, p) in xyz.data.chunks_exact(3).enumerate() {
         if !p.iter().all(|v| v.is_finite()) {
@@ -721,7 +712,9 @@ mod tests {
         let (wa, wb) = (a.coordinates_world(), b.coordinates_world());
         assert!((0..3).all(|k| wa[k].iter().zip(wb[k].iter()).all(|(x, y)| x.to_bits() == y.to_bits())));
         let mut buf = Default::default();
-        let chunk = b.world_coordinates_into(100..164, &mut buf);
+        let block = b.blocks()[0];
+        assert!(block.start <= 100 && 164 <= block.end);
+        let chunk = b.world_coordinates_in(&block, 100..164, &mut buf);
         assert!((0..3).all(|k| chunk[k] == &wa[k][100..164]));
         assert_eq!((a.attrs.as_slice(), a.blocks(), a.spacing()), (b.attrs.as_slice(), b.blocks(), b.spacing()));
         assert!(a.attrs.iter().any(|p| p.label == 150));

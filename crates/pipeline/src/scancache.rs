@@ -211,9 +211,7 @@ impl ScanCache {
         }
         st.stats.peak_bytes = st.stats.peak_bytes.max(st.bytes);
     }
-}
 
-impl ScanCache {
     /// Loads scan `name` (subsampled by `step`) through the item's declared inputs and prepares it.
     fn prepare(
         &self,
